@@ -1,0 +1,188 @@
+"""BodyModel: a batched numpy SMPL-family body layer."""
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from . import lbs
+from .errors import InputError
+from .keypoints import (DEFAULT_NAMES, JOINT_NAMES, SMPL24_IN, SMPL_JOINTS, KeypointSet, check_sides,
+                        load_regressor)
+from .model_file import ModelFile, read_model_file
+
+
+@dataclass
+class BodyOutput:
+    vertices: Optional[np.ndarray]  # (B, V, 3) float32 or None
+    joints: np.ndarray              # (B, J, 3) float32
+
+
+class _SkinSubset:
+    """What skinning a fixed set of vertices needs, precomputed once."""
+
+    def __init__(self, data, vertex_ids=None):
+        sel = slice(None) if vertex_ids is None else vertex_ids
+        pd = None if data.posedirs is None else data.posedirs[sel]
+        self.blocks = lbs.skinning_blocks(data.v_template[sel], data.shapedirs[sel], pd, data.weights[sel])
+        self.num_vertices = data.v_template.shape[0] if vertex_ids is None else len(vertex_ids)
+
+
+class BodyModel:
+    """SMPL / SMPL-H / SMPL-X / open body model. See docs/api.md."""
+
+    def __init__(self, data: ModelFile):
+        self.data = data
+        self.model_type = data.model_type
+        self.name = data.name
+        self.path = data.path
+        self.gender = data.gender
+        self.v_template = data.v_template
+        self.shapedirs = data.shapedirs
+        self.posedirs = data.posedirs
+        self.J_regressor = data.J_regressor
+        self.weights = data.weights
+        self.parents = data.parents
+        self.faces = data.faces
+        self.metadata = data.metadata
+        self.num_vertices = data.v_template.shape[0]
+        self.num_joints = data.J_regressor.shape[0]
+        self.num_betas = data.shapedirs.shape[2]
+        self.joint_names = list(JOINT_NAMES[self.model_type])
+        # Per-call constants: the joint template and joint shape directions make
+        # rest joints a (B,S)x(S,3J) product; the fused blend matrix makes shape +
+        # pose correctives one GEMM.
+        self._joint_template = (data.J_regressor @ data.v_template.astype(np.float64))
+        self._joint_shapedirs = np.einsum("jv,vcs->jcs", data.J_regressor.astype(np.float64),
+                                          data.shapedirs.astype(np.float64)).reshape(3 * self.num_joints, -1)
+        self._levels = lbs.kinematic_levels(self.parents)
+        self._full = _SkinSubset(data)
+        self._keypoint_sets = {"smpl24": KeypointSet("smpl24", list(SMPL_JOINTS), None, SMPL24_IN[self.model_type])}
+        self._subsets = {}
+        for name, reg in data.regressors.items():
+            self.add_keypoint_set(name, reg, data.regressor_names.get(name))
+
+    @classmethod
+    def load(cls, path="open", gender=None, model_type=None):
+        """Load a model file, a model folder (+ gender), or "open" / "open-male" / "open-female"."""
+        return cls(read_model_file(path, gender, model_type))
+
+    @property
+    def sha256(self):
+        return self.data.sha256
+
+    def __repr__(self):
+        return (f"BodyModel({self.name!r}, type={self.model_type}, gender={self.gender}, V={self.num_vertices}, "
+                f"J={self.num_joints}, betas={self.num_betas}, posedirs={'yes' if self.posedirs is not None else 'no'})")
+
+    # ---- keypoint sets -------------------------------------------------
+    def add_keypoint_set(self, name, regressor, names=None):
+        """Register a (K, V) regressor (array or .npy path) under ``name``; checks its sides."""
+        label = str(regressor) if not isinstance(regressor, np.ndarray) else f"{self.path}: keypoint set {name!r}"
+        reg = load_regressor(regressor, self.num_vertices, label)
+        names = list(names) if names is not None else DEFAULT_NAMES.get(name)
+        if names is None:
+            names = [f"{name}_{i}" for i in range(reg.shape[0])]
+        if len(names) != reg.shape[0]:
+            raise ValueError(f"{label}: {reg.shape[0]} regressor rows but {len(names)} names")
+        check_sides(names, reg @ self.v_template, label)
+        self._keypoint_sets[name] = KeypointSet(name, names, reg)
+        vids = np.nonzero(np.any(reg != 0, axis=0))[0]
+        self._subsets[name] = (_SkinSubset(self.data, vids),
+                               np.ascontiguousarray(reg[:, vids]))
+        return self._keypoint_sets[name]
+
+    def keypoint_set(self, name):
+        if name not in self._keypoint_sets:
+            hint = " (pass J_regressor_h36m.npy with add_keypoint_set)" if name == "h36m17" else ""
+            raise KeyError(f"{self.path}: keypoint set {name!r} is not available; known: "
+                           f"{sorted(self._keypoint_sets)}{hint}")
+        return self._keypoint_sets[name]
+
+    @property
+    def keypoint_sets(self):
+        return sorted(self._keypoint_sets)
+
+    # ---- forward -------------------------------------------------------
+    def _inputs(self, pose, betas, trans):
+        J = self.num_joints
+        pose = np.asarray(pose)
+        if pose.ndim == 2 and pose.shape[1] == 3 * J:
+            pass
+        elif pose.ndim == 4 and pose.shape[1:] == (J, 3, 3):
+            pass
+        else:
+            raise InputError(f"{self.name}: pose should be (B, {3 * J}) axis-angle or (B, {J}, 3, 3) rotation "
+                             f"matrices, found {pose.shape}")
+        B = pose.shape[0]
+        if betas is None:
+            betas = np.zeros((B, 0), np.float32)
+        betas = np.asarray(betas)
+        if betas.ndim != 2:
+            raise InputError(f"{self.name}: betas should be (B, n), found {betas.shape}")
+        if betas.shape[1] > self.num_betas:
+            raise InputError(f"{self.name}: {betas.shape[1]} betas given but the model has {self.num_betas}")
+        if trans is not None:
+            trans = np.asarray(trans)
+            if trans.shape != (trans.shape[0], 3) or trans.ndim != 2:
+                raise InputError(f"{self.name}: trans should be (B, 3), found {trans.shape}")
+        for label, arr in (("pose", pose), ("betas", betas), ("trans", trans)):
+            if arr is None:
+                continue
+            if arr.shape[0] != B:
+                raise InputError(f"{self.name}: batch sizes disagree: pose has {B}, {label} has {arr.shape[0]}")
+            if not np.isfinite(arr).all():
+                raise InputError(f"{self.name}: {label} contains NaN or inf")
+        return pose, betas, trans
+
+    def rest_joints(self, betas):
+        """Shaped rest-pose joints (B, J, 3) float64; J0 = [:, 0] is the rest pelvis."""
+        betas = np.asarray(betas, np.float64)
+        if betas.ndim != 2 or betas.shape[1] > self.num_betas:
+            raise InputError(f"{self.name}: betas should be (B, n<={self.num_betas}), found {betas.shape}")
+        return lbs.rest_joints(betas, self._joint_template, self._joint_shapedirs)
+
+    def _pose_chain(self, pose, betas):
+        rot = lbs.pose_to_rotmats(pose, self.num_joints)
+        joints, A = lbs.forward_kinematics(rot, self.rest_joints(betas), self.parents, self._levels)
+        return rot, joints, A
+
+    def _skin(self, subset, rot, betas, A):
+        """Posed vertices (B, n, 3) of a precomputed subset; only the passed betas' columns are used."""
+        feat = lbs.pose_feature(rot) if self.posedirs is not None else None
+        coef = lbs.blend_coefficients(betas, feat)
+        return lbs.skin(subset.blocks, coef, lbs.stacked_transforms(A), subset.num_vertices)
+
+    def __call__(self, pose, betas=None, trans=None, return_vertices=True):
+        pose, betas, trans = self._inputs(pose, betas, trans)
+        rot, joints, A = self._pose_chain(pose, betas)
+        verts = None
+        if return_vertices:
+            verts = self._skin(self._full, rot, betas, A)
+        joints = joints.astype(np.float32)
+        if trans is not None:
+            t = trans.astype(np.float32)[:, None]
+            joints += t
+            if verts is not None:
+                verts += t
+        return BodyOutput(verts, joints)
+
+    def forward(self, *args, **kwargs):
+        return self(*args, **kwargs)
+
+    def keypoints(self, pose, betas=None, trans=None, keypoint_set="coco17", return_joints=False):
+        """(B, K, 3) keypoints; skins only the vertices the regressor uses (exact: it is linear)."""
+        kset = self.keypoint_set(keypoint_set)
+        pose, betas, trans = self._inputs(pose, betas, trans)
+        rot, joints, A = self._pose_chain(pose, betas)
+        joints = joints.astype(np.float32)
+        if kset.regressor is None:
+            kp = joints[:, kset.joint_ids]
+        else:
+            subset, reg = self._subsets[keypoint_set]
+            v = self._skin(subset, rot, betas, A)  # (B, n, 3)
+            kp = np.matmul(reg, v)
+        if trans is not None:
+            t = trans.astype(np.float32)[:, None]
+            kp += t
+            joints += t
+        return (kp, joints) if return_joints else kp

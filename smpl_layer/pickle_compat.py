@@ -1,0 +1,98 @@
+"""Read the official SMPL-family pickles without chumpy.
+
+The distributed ``.pkl`` files are Python 2 pickles holding chumpy objects
+(``chumpy.ch.Ch`` with the array in ``.x``, ``chumpy.reordering.Select`` with
+``.a``/``.idxs``) and a scipy.sparse ``J_regressor`` pickled under module paths
+that no longer exist (``scipy.sparse.csc``). chumpy itself does not import on
+numpy >= 1.24 / Python 3.11, so we substitute stub classes at unpickling time
+and turn them into plain numpy arrays afterwards.
+"""
+import pickle
+
+import numpy as np
+import scipy.sparse
+
+
+class _ChumpyStub:
+    """Stand-in for any chumpy class: keeps the pickled state, nothing else."""
+
+    def __init__(self, *args, **kwargs):
+        self._args = args
+
+    def __setstate__(self, state):
+        if isinstance(state, tuple) and len(state) == 2:
+            state = {**(state[0] or {}), **(state[1] or {})}
+        if isinstance(state, dict):
+            self.__dict__.update(state)
+        else:
+            self.__dict__["_state"] = state
+
+
+class _SparseStub:
+    """Stand-in for scipy.sparse matrices pickled under old module paths."""
+
+    format = None
+
+    def __init__(self, *args, **kwargs):
+        pass
+
+    def __setstate__(self, state):
+        if isinstance(state, tuple) and len(state) == 2:
+            state = {**(state[0] or {}), **(state[1] or {})}
+        self.__dict__.update(state)
+
+    def to_scipy(self):
+        d = self.__dict__
+        shape = tuple(d.get("_shape") or d.get("shape"))
+        fmt = type(self).format
+        if fmt in ("csc", "csr"):
+            cls = scipy.sparse.csc_matrix if fmt == "csc" else scipy.sparse.csr_matrix
+            return cls((np.asarray(d["data"]), np.asarray(d["indices"]), np.asarray(d["indptr"])), shape=shape)
+        if fmt == "coo":
+            return scipy.sparse.coo_matrix((np.asarray(d["data"]), (np.asarray(d["row"]), np.asarray(d["col"]))), shape=shape)
+        raise pickle.UnpicklingError(f"unsupported sparse format {fmt!r}")
+
+
+def _sparse_stub(fmt):
+    return type(f"{fmt}_matrix", (_SparseStub,), {"format": fmt})
+
+
+_SPARSE_CLASSES = {f"{f}_matrix": _sparse_stub(f) for f in ("csc", "csr", "coo")}
+
+
+class _CompatUnpickler(pickle.Unpickler):
+    def find_class(self, module, name):
+        if module == "chumpy" or module.startswith("chumpy."):
+            return _ChumpyStub
+        if module.startswith("scipy.sparse") and name in _SPARSE_CLASSES:
+            return _SPARSE_CLASSES[name]
+        if module.startswith("numpy.core"):
+            # numpy 2 moved numpy.core to numpy._core; old pickles name the former.
+            module = "numpy._core" + module[len("numpy.core"):]
+        return super().find_class(module, name)
+
+
+def to_array(obj):
+    """Resolve chumpy stubs / sparse stubs / arrays into numpy or scipy.sparse."""
+    if isinstance(obj, _SparseStub):
+        return obj.to_scipy()
+    if isinstance(obj, _ChumpyStub):
+        d = obj.__dict__
+        if "x" in d:
+            return np.asarray(to_array(d["x"]))
+        if "a" in d and "idxs" in d:
+            base = np.asarray(to_array(d["a"])).ravel()
+            out = base[np.asarray(d["idxs"]).ravel()]
+            shape = d.get("preferred_shape")
+            return out.reshape(shape) if shape is not None else out
+        raise pickle.UnpicklingError(f"chumpy object without array data (attributes: {sorted(d)})")
+    return obj
+
+
+def load_pickle(path):
+    """Unpickle an SMPL-family model file into a dict of numpy / scipy.sparse values."""
+    with open(path, "rb") as f:
+        raw = _CompatUnpickler(f, encoding="latin1").load()
+    if not isinstance(raw, dict):
+        raise pickle.UnpicklingError(f"expected a dict at the top level, found {type(raw).__name__}")
+    return {str(k): to_array(v) for k, v in raw.items()}

@@ -1,0 +1,33 @@
+"""`xformer` command line: one subcommand per job; each lives in its own module."""
+import argparse
+import importlib
+import sys
+
+# name -> (module, help). Each module defines add_arguments(parser) and run(args) -> int.
+SUBCOMMANDS = {
+    "info": ("tools.cmd_info", "load a body model and print a summary"),
+    "demo": ("tools.cmd_demo", "run the main job end to end on the built-in defaults"),
+}
+
+
+def build_parser():
+    parser = argparse.ArgumentParser(prog="xformer", description=__doc__)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (module, help_text) in SUBCOMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        p.set_defaults(_module=module)
+        importlib.import_module(module).add_arguments(p)
+    return parser
+
+
+def main(argv=None):
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "command", None):
+        parser.print_help()
+        return 2
+    return int(importlib.import_module(args._module).run(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
