@@ -22,18 +22,22 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from smpl_layer import BodyModel  # noqa: E402
 
 
-def rate(fn, batch, min_time=0.6):
+def rate(fn, batch, rounds=5, min_time=0.15):
+    """Best of several rounds: robust to other processes sharing the core."""
     fn()
-    n, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < min_time:
-        fn()
-        n += 1
-    return batch * n / (time.perf_counter() - t0)
+    best = 0.0
+    for _ in range(rounds):
+        n, t0 = 0, time.perf_counter()
+        while time.perf_counter() - t0 < min_time:
+            fn()
+            n += 1
+        best = max(best, batch * n / (time.perf_counter() - t0))
+    return best
 
 
 def sgemm_rate(n=2048):
     a = np.random.default_rng(0).random((n, n), dtype=np.float32)
-    return rate(lambda: a @ a, 1, 1.0) * 2 * n ** 3
+    return rate(lambda: a @ a, 1) * 2 * n ** 3
 
 
 def flops_full(V, J, K):

@@ -1,14 +1,15 @@
 """Linear blend skinning, one pure function per step (smplx ``lbs.py`` order).
 
-Arrays are batch-minor inside the skinning kernels, ``(V, 3, B)``, so that every
-heavy step is one large matrix product (BLAS stays busy) and the per-vertex
-transform application runs over contiguous batch rows.
+Inside ``skin`` arrays are vertex-minor, ``(B, 3, V)``: the blend shapes and the
+skinning transforms of a whole sub-batch are each one large matrix product (BLAS
+stays busy, as opposed to B small products), and applying the transforms runs
+over long contiguous vertex rows.
 """
 import numpy as np
 
 from .rotations import axis_angle_to_matrix
 
-VERTEX_CHUNK = 1024  # vertices per block: keeps a block's transforms in cache
+BATCH_CHUNK = 64  # bodies per skinning pass; measured best on a 6890-vertex model
 
 
 def pose_to_rotmats(pose, num_joints):
@@ -25,7 +26,7 @@ def pose_feature(rotmats):
 
 
 def blend_coefficients(betas, pose_feat):
-    """Stack [1, pose_feat, betas] into (B, 1+P+n) to multiply fused blend blocks."""
+    """Stack [1, pose_feat, betas] into (B, 1+P+n) to multiply the fused blend matrix."""
     B = betas.shape[0]
     parts = [np.ones((B, 1), np.float32)]
     if pose_feat is not None:
@@ -34,26 +35,20 @@ def blend_coefficients(betas, pose_feat):
     return np.ascontiguousarray(np.concatenate(parts, axis=1))
 
 
-def skinning_blocks(v_template, shapedirs, posedirs, weights, chunk=VERTEX_CHUNK):
-    """Precompute per-vertex-block operands of ``skin`` (they never change per call).
+def skinning_operands(v_template, shapedirs, posedirs, weights):
+    """Precompute the two fixed operands of ``skin`` (they never change per call).
 
     v_template (V,3), shapedirs (V,3,S), posedirs (V,3,P)|None, weights (V,J).
-    Returns a list of (start, end, M (1+P+S, 3n), Wt (J, n)) with M's columns
-    ordered (coordinate, vertex) so that products land as (B, 3, n).
+    Returns M (1+P+S, 3V) with columns ordered (coordinate, vertex), so that
+    coef @ M lands as (B, 3, V), and Wt (J, V).
     """
-    V = v_template.shape[0]
     cols = [v_template[:, :, None]]
     if posedirs is not None:
         cols.append(posedirs)
     cols.append(shapedirs)
     full = np.concatenate(cols, axis=2).astype(np.float32)  # (V, 3, K)
-    blocks = []
-    for s in range(0, V, chunk):
-        e = min(s + chunk, V)
-        M = np.ascontiguousarray(full[s:e].transpose(2, 1, 0).reshape(full.shape[2], 3 * (e - s)))
-        Wt = np.ascontiguousarray(weights[s:e].T, dtype=np.float32)
-        blocks.append((s, e, M, Wt))
-    return blocks
+    M = np.ascontiguousarray(full.transpose(2, 1, 0).reshape(full.shape[2], -1))
+    return M, np.ascontiguousarray(weights.T, dtype=np.float32)
 
 
 def rest_joints(betas, joint_template, joint_shapedirs):
@@ -104,19 +99,22 @@ def stacked_transforms(A):
     return np.ascontiguousarray(A.transpose(0, 2, 3, 1).reshape(B * 12, J), dtype=np.float32)
 
 
-def skin(blocks, coef, A_stacked, num_vertices):
-    """Blend shapes + pose correctives + LBS, vertex block by vertex block.
+def skin(M, Wt, coef, A_stacked, batch_chunk=BATCH_CHUNK):
+    """Blend shapes + pose correctives + LBS for a batch, in sub-batches.
 
-    blocks from ``skinning_blocks``; coef (B, K') (K' <= K: leading columns used);
-    A_stacked (B*12, J). Returns posed vertices (B, V, 3) float32, no translation.
+    M (K, 3V), Wt (J, V) from ``skinning_operands``; coef (B, K') uses M's
+    leading K' rows; A_stacked (B*12, J). Returns (B, V, 3) float32, no translation.
+    Each sub-batch is two large GEMMs (the whole mesh at once keeps BLAS busy);
+    sub-batching bounds the transforms' working set (12 x chunk x V floats).
     """
     B, K = coef.shape
-    out = np.empty((B, num_vertices, 3), np.float32)
-    out_t = out.transpose(0, 2, 1)  # (B, 3, V) view
-    for s, e, M, Wt in blocks:
+    V = Wt.shape[1]
+    out = np.empty((B, V, 3), np.float32)
+    for s in range(0, B, batch_chunk):
+        e = min(s + batch_chunk, B)
         n = e - s
-        vp = (coef @ M[:K]).reshape(B, 1, 3, n)
-        T = (A_stacked @ Wt).reshape(B, 3, 4, n)
-        T[:, :, :3] *= vp  # in place: T's rotation columns times the rest-pose coordinates
-        np.sum(T, axis=2, out=out_t[:, :, s:e])
+        vp = (coef[s:e] @ M[:K]).reshape(n, 1, 3, V)
+        T = (A_stacked[12 * s:12 * e] @ Wt).reshape(n, 3, 4, V)
+        T[:, :, :3] *= vp  # in place: each transform's rotation columns times the rest coordinates
+        np.sum(T, axis=2, out=out[s:e].transpose(0, 2, 1))
     return out

@@ -23,8 +23,7 @@ class _SkinSubset:
     def __init__(self, data, vertex_ids=None):
         sel = slice(None) if vertex_ids is None else vertex_ids
         pd = None if data.posedirs is None else data.posedirs[sel]
-        self.blocks = lbs.skinning_blocks(data.v_template[sel], data.shapedirs[sel], pd, data.weights[sel])
-        self.num_vertices = data.v_template.shape[0] if vertex_ids is None else len(vertex_ids)
+        self.M, self.Wt = lbs.skinning_operands(data.v_template[sel], data.shapedirs[sel], pd, data.weights[sel])
 
 
 class BodyModel:
@@ -150,7 +149,7 @@ class BodyModel:
         """Posed vertices (B, n, 3) of a precomputed subset; only the passed betas' columns are used."""
         feat = lbs.pose_feature(rot) if self.posedirs is not None else None
         coef = lbs.blend_coefficients(betas, feat)
-        return lbs.skin(subset.blocks, coef, lbs.stacked_transforms(A), subset.num_vertices)
+        return lbs.skin(subset.M, subset.Wt, coef, lbs.stacked_transforms(A))
 
     def __call__(self, pose, betas=None, trans=None, return_vertices=True):
         pose, betas, trans = self._inputs(pose, betas, trans)
