@@ -1,0 +1,50 @@
+"""Tiny stand-ins for the trainer tests: a keypoint MLP bound as a Task, in-memory data."""
+import torch
+from torch import nn
+
+from train.config import RunConfig, config_from_dict
+from train.data.memory import MemorySource, synthetic_keypoint_samples
+from train.data.mixing import MixedDataset
+from train.task import Task
+
+
+class StubNet(nn.Module):
+    def __init__(self, k=17, j=24, hidden=32, dropout=0.1):
+        super().__init__()
+        self.j = j
+        self.net = nn.Sequential(nn.Linear(3 * k, hidden), nn.ReLU(), nn.Dropout(dropout), nn.Linear(hidden, 3 * j))
+
+    def forward(self, keypoints):
+        return self.net(keypoints.flatten(1)).view(-1, self.j, 3)
+
+
+class StubTask(Task):
+    """Plain mean L1 on joints (masked by has_3d like the real losses)."""
+
+    def __init__(self, k=17, j=24, dropout=0.1):
+        self.model = StubNet(k, j, dropout=dropout)
+        self.spec = {"kind": "stub", "k": k, "j": j}
+
+    def forward(self, model, batch):
+        return model(batch["keypoints_2d"])
+
+    def loss(self, out, batch):
+        m = batch["has_3d"][:, None, None]
+        l1 = ((out - batch["joints_3d"]).abs() * m).sum() / (m.sum() * out.shape[1] * 3).clamp(min=1)
+        return l1, {"l_joints": l1.detach()}
+
+    def predictions(self, out):
+        return {"kp": {"joints": out, "vertices": None}}
+
+
+def memory_dataset(n=64, seed=0, sources=1, weights=None):
+    srcs = [MemorySource(synthetic_keypoint_samples(n, seed=seed + i), name=f"mem{i}") for i in range(sources)]
+    return MixedDataset(srcs, weights=weights)
+
+
+def stub_config(tmp_path, **train):
+    d = {"data": {"batch_size": 8, "epoch_samples": 64},
+         "optim": {"lr": 1e-3},
+         "train": dict(dict(max_steps=10, out_dir=str(tmp_path), ckpt_every=5, val_every=0,
+                            log_every=1, progress=False, num_visualize=0), **train)}
+    return config_from_dict(d)

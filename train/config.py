@@ -1,0 +1,381 @@
+"""Typed trainer configuration: dataclasses, YAML files and ``key.sub=value`` overrides.
+
+A run is described by one :class:`RunConfig`.  It is built from (in order)
+the dataclass defaults, a YAML file (``--config cfg.yaml``) and command-line
+overrides such as ``optim.lr=3e-4`` or ``data.train.mocap.weight=0.5``
+(values are parsed as YAML, so ``true``, ``1e-4``, ``[1, 2]`` work).
+
+Every key is checked against the dataclasses: an unknown key or a value of
+the wrong type raises :class:`ConfigError` naming the key (with a "did you
+mean" hint) before anything is built, so a typo never trains for an hour
+with a silently ignored setting.
+
+Data sources are a mapping name -> :class:`SourceConfig` (so overrides can
+address them by name); ``--data NAME=PATH[:WEIGHT]`` is a shorthand handled by
+:func:`parse_data_spec`.
+"""
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Dict, List, Optional, Tuple
+
+import yaml
+
+__all__ = [
+    "ConfigError",
+    "SourceConfig",
+    "AugmentConfig",
+    "DataConfig",
+    "ModelConfig",
+    "LossConfig",
+    "OptimConfig",
+    "ScheduleConfig",
+    "TrainLoopConfig",
+    "RunConfig",
+    "load_config",
+    "apply_overrides",
+    "parse_data_spec",
+    "config_to_dict",
+    "config_from_dict",
+    "SOURCE_KINDS",
+]
+
+SOURCE_KINDS = ("auto", "mocap", "images", "coco", "memory")
+
+
+class ConfigError(ValueError):
+    """A configuration that cannot run (bad key, bad value, missing path)."""
+
+
+@dataclass
+class AugmentConfig:
+    """On-the-fly augmentation on top of what the shards already hold (all off by default)."""
+
+    flip_prob: float = 0.0            # horizontal flip with left/right swap
+    shift_px: float = 0.0             # extra global shift U[-shift_px, shift_px] (crop pixels)
+    scale_min: float = 1.0            # extra global scale U[scale_min, scale_max] about the crop centre
+    scale_max: float = 1.0
+    noise_px: float = 0.0             # per-keypoint Gaussian noise on the input only (pixels)
+    dropout: float = 0.0              # per-keypoint probability to zero the input (visibility 0)
+
+
+@dataclass
+class SourceConfig:
+    """One data source.  ``kind`` "auto" detects mocap / images / coco from the files."""
+
+    path: str = ""
+    kind: str = "auto"
+    weight: float = 1.0               # sampling weight in the mixture (normalised over sources)
+    augment: Optional[AugmentConfig] = None   # None: use data.augment for train, none for val
+    max_samples: int = 0              # 0 = all; else the first N samples (quick runs, tests)
+    clean_input: bool = False         # feed the exact target 2D (no jitter/dropout) as input
+    image_size: int = 0               # image sources: resize crops to this (0 = model default)
+    num_samples: int = 0              # kind "memory" only: synthetic samples to make
+    seed: int = 0                     # kind "memory" only
+
+
+@dataclass
+class DataConfig:
+    train: Dict[str, SourceConfig] = field(default_factory=dict)
+    val: Dict[str, SourceConfig] = field(default_factory=dict)
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
+    epoch_samples: int = 0            # samples per epoch (0 = sum of the sources' lengths)
+    batch_size: int = 64              # per process
+    val_batch_size: int = 128
+    num_workers: int = 0
+    image_size: int = 224             # network input resolution for image samples
+
+
+@dataclass
+class ModelConfig:
+    name: str = "keypoint-only"       # keypoint-only | small | large | keypoint-only-large | stub
+    body_model: str = "open"          # smpl_layer.BodyModel.load(...) argument
+    keypoint_set: str = "coco17"
+    overrides: Dict[str, Any] = field(default_factory=dict)  # XFormerConfig fields
+    init_from: str = ""               # checkpoint whose (matching) weights initialise the model
+
+
+@dataclass
+class LossConfig:
+    """Weights of the loss terms (see train/losses.py); empty = that module's defaults."""
+
+    weights: Dict[str, float] = field(default_factory=dict)
+
+
+@dataclass
+class OptimConfig:
+    name: str = "adam"                # the paper: Adam; "adamw" also accepted
+    lr: float = 1e-4                  # METRO/Graphormer practice (the paper gives none)
+    weight_decay: float = 0.0
+    betas: Tuple[float, float] = (0.9, 0.999)
+    eps: float = 1e-8
+    grad_clip: float = 1.0            # max global grad norm; 0 = off
+
+
+@dataclass
+class ScheduleConfig:
+    name: str = "cosine"              # cosine | step | constant
+    warmup_steps: int = 0
+    min_lr_ratio: float = 0.01        # cosine floor as a fraction of lr
+    step_every: int = 0               # step: decay every N steps
+    gamma: float = 0.1
+
+
+@dataclass
+class TrainLoopConfig:
+    max_steps: int = 1000
+    max_minutes: float = 0.0          # stop (with a checkpoint) after this wall time; 0 = off
+    seed: int = 0
+    out_dir: str = "runs/default"
+    device: str = "auto"              # auto | cpu | cuda | cuda:N
+    amp: bool = True                  # mixed precision, used only on CUDA
+    ckpt_every: int = 500
+    val_every: int = 500
+    log_every: int = 20
+    val_max_samples: int = 0          # 0 = the whole validation split
+    best_metric: str = "mpjpe"        # key of the validation metric (lower is better)
+    num_visualize: int = 4            # samples in the prediction-vs-truth PNG (0 = none)
+    progress: bool = True             # tqdm bar
+    deterministic: bool = True
+
+
+@dataclass
+class RunConfig:
+    data: DataConfig = field(default_factory=DataConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    schedule: ScheduleConfig = field(default_factory=ScheduleConfig)
+    train: TrainLoopConfig = field(default_factory=TrainLoopConfig)
+
+
+# --- conversion dict <-> dataclasses -------------------------------------------
+def _type_name(tp) -> str:
+    return getattr(tp, "__name__", None) or str(tp).replace("typing.", "")
+
+
+def _convert(value, tp, key: str):
+    """Check/convert ``value`` to the annotated type ``tp`` (raising ConfigError at ``key``)."""
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if tp is Any:
+        return value
+    if origin is typing.Union:  # Optional[X]
+        if value is None and type(None) in args:
+            return None
+        inner = [a for a in args if a is not type(None)]
+        return _convert(value, inner[0], key)
+    if dataclasses.is_dataclass(tp):
+        if isinstance(tp, type) and isinstance(value, tp):
+            return value
+        if not isinstance(value, dict):
+            raise ConfigError(f"{key}: expected a mapping, got {value!r}")
+        return _from_dict(tp, value, key)
+    if origin in (dict, Dict):
+        if not isinstance(value, dict):
+            raise ConfigError(f"{key}: expected a mapping, got {value!r}")
+        kt, vt = args if args else (str, Any)
+        return {str(k): _convert(v, vt, f"{key}.{k}") for k, v in value.items()}
+    if origin in (list, List):
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{key}: expected a list, got {value!r}")
+        (it,) = args if args else (Any,)
+        return [_convert(v, it, f"{key}[{i}]") for i, v in enumerate(value)]
+    if origin in (tuple, Tuple):
+        if not isinstance(value, (list, tuple)) or (args and len(value) != len(args)):
+            raise ConfigError(f"{key}: expected a list of {len(args)} values, got {value!r}")
+        return tuple(_convert(v, t, f"{key}[{i}]") for i, (v, t) in enumerate(zip(value, args)))
+    if tp is bool:
+        if isinstance(value, bool):
+            return value
+        raise ConfigError(f"{key}: expected true/false, got {value!r}")
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, float) and value.is_integer():
+                return int(value)
+            raise ConfigError(f"{key}: expected an integer, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{key}: expected a number, got {value!r}")
+        return float(value)
+    if tp is str:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return str(value)
+        if not isinstance(value, str):
+            raise ConfigError(f"{key}: expected a string, got {value!r}")
+        return value
+    raise ConfigError(f"{key}: unsupported type {_type_name(tp)}")  # pragma: no cover
+
+
+def _unknown_key(cls, name: str, where: str) -> ConfigError:
+    fields = [f.name for f in dataclasses.fields(cls)]
+    hint = difflib.get_close_matches(name, fields, n=1)
+    full = f"{where}.{name}" if where else name
+    msg = f"unknown config key {full!r}"
+    if hint:
+        msg += f" (did you mean {(where + '.' if where else '') + hint[0]!r}?)"
+    msg += f"; valid keys{' of ' + where if where else ''}: {', '.join(fields)}"
+    return ConfigError(msg)
+
+
+def _from_dict(cls, d: dict, where: str = ""):
+    hints = typing.get_type_hints(cls)
+    kwargs = {}
+    for k, v in d.items():
+        if k not in hints:
+            raise _unknown_key(cls, k, where)
+        kwargs[k] = _convert(v, hints[k], f"{where}.{k}" if where else k)
+    obj = cls(**kwargs)
+    return obj
+
+
+def config_from_dict(d: Optional[dict]) -> RunConfig:
+    cfg = _from_dict(RunConfig, d or {})
+    validate(cfg)
+    return cfg
+
+
+def config_to_dict(cfg) -> dict:
+    def conv(x):
+        if dataclasses.is_dataclass(x):
+            return {f.name: conv(getattr(x, f.name)) for f in dataclasses.fields(x)}
+        if isinstance(x, dict):
+            return {k: conv(v) for k, v in x.items()}
+        if isinstance(x, (list, tuple)):
+            return [conv(v) for v in x]
+        return x
+
+    return conv(cfg)
+
+
+# --- overrides -------------------------------------------------------------------
+def _set_path(d: dict, dotted: str, value) -> None:
+    parts = dotted.split(".")
+    cur = d
+    for p in parts[:-1]:
+        nxt = cur.get(p)
+        if nxt is None:
+            nxt = cur[p] = {}
+        if not isinstance(nxt, dict):
+            raise ConfigError(f"{dotted}: {p!r} is not a section")
+        cur = nxt
+    cur[parts[-1]] = value
+
+
+def apply_overrides(d: dict, overrides: List[str]) -> dict:
+    """Apply ``key.sub=value`` strings to a plain config dict (values parsed as YAML)."""
+    d = yaml.safe_load(yaml.safe_dump(d or {}))  # deep copy
+    for o in overrides or []:
+        if "=" not in o:
+            raise ConfigError(f"override {o!r} is not of the form key.sub=value")
+        key, raw = o.split("=", 1)
+        key = key.strip()
+        if not key:
+            raise ConfigError(f"override {o!r} has an empty key")
+        try:
+            value = yaml.safe_load(raw) if raw.strip() else ""
+        except yaml.YAMLError as e:
+            raise ConfigError(f"override {o!r}: cannot parse the value ({e})") from None
+        _set_path(d, key, value)
+    return d
+
+
+def parse_data_spec(spec: str) -> Tuple[str, dict]:
+    """``NAME=PATH[:WEIGHT]`` -> (name, {path, weight[, kind]}).
+
+    ``NAME`` doubles as the kind when it is one of mocap/images/coco/memory
+    (``mocap=DIR:0.5``), otherwise the kind is detected from the files.
+    """
+    if "=" not in spec:
+        raise ConfigError(f"--data {spec!r}: expected NAME=PATH[:WEIGHT], e.g. mocap=shards/:0.5")
+    name, rest = spec.split("=", 1)
+    name = name.strip()
+    if not name or not rest:
+        raise ConfigError(f"--data {spec!r}: expected NAME=PATH[:WEIGHT]")
+    out: Dict[str, Any] = {"path": rest}
+    head, sep, tail = rest.rpartition(":")
+    if sep and head:
+        try:
+            out = {"path": head, "weight": float(tail)}
+        except ValueError:
+            pass
+    if name in SOURCE_KINDS:
+        out["kind"] = name
+    return name, out
+
+
+# --- validation ------------------------------------------------------------------
+def validate(cfg: RunConfig) -> None:
+    for split in ("train", "val"):
+        for name, src in getattr(cfg.data, split).items():
+            where = f"data.{split}.{name}"
+            if src.kind not in SOURCE_KINDS:
+                raise ConfigError(f"{where}.kind: {src.kind!r} is not one of {', '.join(SOURCE_KINDS)}")
+            if src.weight < 0:
+                raise ConfigError(f"{where}.weight must be >= 0, got {src.weight}")
+            if src.kind != "memory" and not src.path:
+                raise ConfigError(f"{where}.path is empty")
+    if cfg.data.train and sum(s.weight for s in cfg.data.train.values()) <= 0:
+        raise ConfigError("data.train: the source weights sum to 0")
+    if cfg.data.batch_size < 1:
+        raise ConfigError("data.batch_size must be >= 1")
+    if cfg.optim.name.lower() not in ("adam", "adamw"):
+        raise ConfigError(f"optim.name: {cfg.optim.name!r} is not adam or adamw")
+    if cfg.optim.lr <= 0:
+        raise ConfigError("optim.lr must be > 0")
+    if cfg.schedule.name not in ("cosine", "step", "constant"):
+        raise ConfigError(f"schedule.name: {cfg.schedule.name!r} is not cosine, step or constant")
+    if cfg.schedule.name == "step" and cfg.schedule.step_every < 1:
+        raise ConfigError("schedule.step_every must be >= 1 for the step schedule")
+    if cfg.train.max_steps < 1:
+        raise ConfigError("train.max_steps must be >= 1")
+    for a in [cfg.data.augment] + [s.augment for s in cfg.data.train.values() if s.augment]:
+        if not 0 <= a.flip_prob <= 1 or not 0 <= a.dropout <= 1:
+            raise ConfigError("augment.flip_prob and augment.dropout must lie in [0, 1]")
+        if a.scale_min <= 0 or a.scale_max < a.scale_min:
+            raise ConfigError("augment: need 0 < scale_min <= scale_max")
+
+
+def check_paths(cfg: RunConfig, splits=("train", "val")) -> None:
+    """Fail early (before any training) on data paths that do not exist."""
+    for split in splits:
+        for name, src in getattr(cfg.data, split).items():
+            if src.kind == "memory":
+                continue
+            if not Path(src.path).exists():
+                raise ConfigError(f"data.{split}.{name}.path: {src.path!r} does not exist")
+    if cfg.model.init_from and not Path(cfg.model.init_from).exists():
+        raise ConfigError(f"model.init_from: {cfg.model.init_from!r} does not exist")
+
+
+def load_config(path: Optional[str] = None, overrides: Optional[List[str]] = None,
+                data_specs: Optional[List[str]] = None, val_specs: Optional[List[str]] = None) -> RunConfig:
+    """YAML file (optional) + ``--data``/``--val`` shorthands + ``key=value`` overrides."""
+    d: dict = {}
+    if path:
+        p = Path(path)
+        if not p.exists():
+            raise ConfigError(f"config file {path!r} does not exist")
+        try:
+            d = yaml.safe_load(p.read_text()) or {}
+        except yaml.YAMLError as e:
+            raise ConfigError(f"{path}: not valid YAML ({e})") from None
+        if not isinstance(d, dict):
+            raise ConfigError(f"{path}: the top level must be a mapping")
+    for split, specs in (("train", data_specs), ("val", val_specs)):
+        if specs:
+            d.setdefault("data", {})[split] = {}  # --data replaces the file's sources
+            for s in specs:
+                name, src = parse_data_spec(s)
+                d["data"][split][name] = src
+    d = apply_overrides(d, overrides or [])
+    return config_from_dict(d)
+
+
+def dump_config(cfg: RunConfig) -> str:
+    return yaml.safe_dump(config_to_dict(cfg), sort_keys=False)

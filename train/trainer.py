@@ -1,0 +1,316 @@
+"""The training loop: device-agnostic, DDP under ``torchrun``, exact resume, validation.
+
+:class:`Trainer` runs a :class:`train.task.Task` on a :class:`train.data.mixing.MixedDataset`.
+
+* Optimiser Adam/AdamW, LR schedule per step, global-norm gradient clipping,
+  AMP (autocast + GradScaler) only on CUDA, never ``.cuda()``: everything goes
+  through ``self.device``.
+* DDP when ``WORLD_SIZE > 1`` (``torchrun``), gloo on CPU, NCCL on CUDA; the
+  data stream gives rank r the positions ``p % world == r`` of one global
+  stream, so the global batch does not depend on the number of processes.
+* Checkpoints (atomic) every ``ckpt_every`` steps, at the end, at the time
+  limit and on Ctrl-C: model, optimiser, scheduler, scaler, step, stream
+  position, RNG states, config.  ``resume=`` continues bit-for-bit on CPU.
+* Validation every ``val_every`` steps on the *validation* sources only; the
+  best checkpoint (``best.pt``) is chosen on ``train.best_metric``.
+* Logs: tqdm bar (loss, samples/s), ``train.csv`` / ``val.csv``, TensorBoard
+  if installed, ``predictions_stepN.png`` at each validation.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+import warnings
+from contextlib import nullcontext
+from pathlib import Path
+from typing import Callable, Dict, Optional
+
+import torch
+from torch.utils.data import DataLoader
+
+from . import checkpoint as ckpt_io
+from .config import RunConfig, config_to_dict, dump_config
+from .data.collate import collate, move_to
+from .data.mixing import MixedDataset, MixturePlan, MixtureSampler, SequentialSampler
+from .distributed import DistInfo, all_reduce_sum, barrier, init_distributed, resolve_device
+from .logs import RunLogger
+from .optim import build_optimizer, build_scheduler
+from .task import Task
+
+__all__ = ["Trainer", "make_train_loader", "make_eval_loader"]
+
+
+def make_train_loader(dataset: MixedDataset, cfg: RunConfig, rank: int, world: int, start: int) -> DataLoader:
+    plan = MixturePlan(dataset.sizes, dataset.weights, cfg.data.epoch_samples, cfg.train.seed)
+    sampler = MixtureSampler(plan, rank, world, start=start)
+    return DataLoader(
+        dataset, batch_size=cfg.data.batch_size, sampler=sampler, collate_fn=collate,
+        num_workers=cfg.data.num_workers, drop_last=True,
+        # own generator: creating the iterator must not consume the global RNG (exact resume)
+        generator=torch.Generator().manual_seed(cfg.train.seed),
+        persistent_workers=False, pin_memory=False,
+    )
+
+
+def make_eval_loader(dataset: MixedDataset, batch_size: int, num_workers: int = 0, rank: int = 0,
+                     world: int = 1, max_per_source: int = 0) -> DataLoader:
+    sampler = SequentialSampler(dataset.sizes, rank, world, max_per_source)
+    return DataLoader(dataset, batch_size=batch_size, sampler=sampler, collate_fn=collate,
+                      num_workers=num_workers, generator=torch.Generator().manual_seed(0))
+
+
+class Trainer:
+    def __init__(
+        self,
+        cfg: RunConfig,
+        task: Task,
+        train_data: MixedDataset,
+        val_data: Optional[MixedDataset] = None,
+        resume: Optional[str] = None,
+        evaluate_fn: Optional[Callable] = None,
+        visualize_fn: Optional[Callable] = None,
+    ):
+        self.cfg = cfg
+        tc = cfg.train
+        self.device = resolve_device(tc.device, _local_rank())
+        self.dist: DistInfo = init_distributed(self.device)
+        self.task = task
+        self.out_dir = Path(tc.out_dir)
+        self.ckpt_dir = self.out_dir / "checkpoints"
+        self.train_data, self.val_data = train_data, val_data
+        self.evaluate_fn, self.visualize_fn = evaluate_fn, visualize_fn
+
+        model = task.model.to(self.device)
+        self.raw_model = model
+        if self.dist.enabled:
+            from torch.nn.parallel import DistributedDataParallel as DDP
+
+            ids = [self.device.index] if self.device.type == "cuda" else None
+            self.model = DDP(model, device_ids=ids, find_unused_parameters=True)
+        else:
+            self.model = model
+        params = [p for p in model.parameters() if p.requires_grad]
+        self.optimizer = build_optimizer(params, cfg.optim)
+        self.scheduler = build_scheduler(self.optimizer, cfg.schedule, tc.max_steps)
+        self.use_amp = bool(tc.amp) and self.device.type == "cuda"
+        self.amp_dtype = torch.bfloat16 if self.use_amp and torch.cuda.is_bf16_supported() else torch.float16
+        self.scaler = torch.amp.GradScaler("cuda", enabled=self.use_amp and self.amp_dtype == torch.float16)
+
+        self.step = 0
+        self.samples_seen = 0
+        self.best = {"metric": tc.best_metric, "value": math.inf, "step": -1}
+        self.last_metrics: Dict = {}
+        if resume:
+            self._load(resume)
+        self.logger = RunLogger(self.out_dir, enabled=self.dist.is_main, resume_step=self.step if resume else None)
+        if self.dist.is_main:
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+            (self.out_dir / "config.yaml").write_text(dump_config(cfg))
+
+    # --- checkpoints ----------------------------------------------------------------
+    def state(self) -> Dict:
+        return {
+            "model": self.raw_model.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "scheduler": self.scheduler.state_dict(),
+            "scaler": self.scaler.state_dict(),
+            "step": self.step,
+            "samples_seen": self.samples_seen,
+            "rng": ckpt_io.rng_state(),
+            "config": config_to_dict(self.cfg),
+            "model_spec": getattr(self.task, "spec", {}),
+            "best": dict(self.best),
+            "metrics": dict(self.last_metrics),
+            "world_size": self.dist.world_size,
+        }
+
+    def save(self, name: str = "last") -> Optional[Path]:
+        path = None
+        if self.dist.is_main:
+            path = ckpt_io.save_checkpoint(self.ckpt_dir / f"{name}.pt", self.state())
+        barrier()
+        return path
+
+    def _load(self, path) -> None:
+        ck = ckpt_io.load_checkpoint(path, map_location=self.device)
+        self.raw_model.load_state_dict(ck["model"])
+        self.optimizer.load_state_dict(ck["optimizer"])
+        self.scheduler.load_state_dict(ck["scheduler"])
+        self.scaler.load_state_dict(ck["scaler"])
+        self.step, self.samples_seen = int(ck["step"]), int(ck["samples_seen"])
+        self.best = ck.get("best", self.best)
+        old = ck.get("config", {})
+        new = config_to_dict(self.cfg)
+        diff = _config_diff(old, new, ignore={"train.max_steps", "train.max_minutes", "train.progress",
+                                               "data.num_workers", "train.out_dir"})
+        if diff and self.dist.is_main:
+            warnings.warn(f"resuming with a config that differs from the checkpoint's: {', '.join(diff)}")
+        if ck.get("world_size", 1) != self.dist.world_size and self.dist.is_main:
+            warnings.warn("resuming with a different number of processes: same stream, different per-rank split")
+        ckpt_io.set_rng_state(ck["rng"])
+
+    # --- one step -----------------------------------------------------------------------
+    def _autocast(self):
+        if self.use_amp:
+            return torch.autocast(device_type="cuda", dtype=self.amp_dtype)
+        return nullcontext()
+
+    def train_step(self, batch: Dict) -> Dict[str, float]:
+        self.model.train()
+        batch = move_to(batch, self.device)
+        with self._autocast():
+            out = self.task.forward(self.model, batch)
+            loss, terms = self.task.loss(out, batch)
+        self.optimizer.zero_grad(set_to_none=True)
+        if not torch.isfinite(loss):
+            self._bad_steps += 1
+            if self._bad_steps >= 20:
+                raise FloatingPointError(f"step {self.step}: 20 consecutive non-finite losses ({_floats(terms)})")
+            self.scheduler.step()
+            return {"loss": float("nan"), **_floats(terms)}
+        self._bad_steps = 0
+        self.scaler.scale(loss).backward()
+        gnorm = None
+        if self.cfg.optim.grad_clip > 0:
+            self.scaler.unscale_(self.optimizer)
+            gnorm = torch.nn.utils.clip_grad_norm_(self.raw_model.parameters(), self.cfg.optim.grad_clip)
+        self.scaler.step(self.optimizer)
+        self.scaler.update()
+        self.scheduler.step()
+        row = {"loss": float(loss.detach()), **_floats(terms)}
+        if gnorm is not None:
+            row["grad_norm"] = float(gnorm)
+        return row
+
+    # --- validation ------------------------------------------------------------------------
+    def validate(self) -> Dict:
+        if self.val_data is None or self.evaluate_fn is None:
+            return {}
+        loader = make_eval_loader(self.val_data, self.cfg.data.val_batch_size, self.cfg.data.num_workers,
+                                  self.dist.rank, self.dist.world_size, self.cfg.train.val_max_samples)
+        result = self.evaluate_fn(self.task, self.raw_model, loader, self.device)
+        summary = result["summary"] if "summary" in result else result
+        if self.dist.is_main and self.visualize_fn is not None and self.cfg.train.num_visualize > 0:
+            try:
+                self.visualize_fn(self.task, self.raw_model, self.val_data, self.device,
+                                  self.out_dir / f"predictions_step{self.step:06d}.png",
+                                  self.cfg.train.num_visualize)
+            except Exception as e:  # a plotting problem never stops training
+                warnings.warn(f"prediction plot failed: {e}")
+        return summary
+
+    # --- the loop ----------------------------------------------------------------------------
+    def fit(self, stop_at: Optional[int] = None) -> Dict:
+        """Train to ``train.max_steps`` (or the time limit).  ``stop_at`` simulates an interruption."""
+        tc = self.cfg.train
+        world, bs = self.dist.world_size, self.cfg.data.batch_size
+        global_batch = bs * world
+        loader = make_train_loader(self.train_data, self.cfg, self.dist.rank, world, self.samples_seen)
+        it = iter(loader)
+        self._bad_steps = 0
+        t0 = time.time()
+        start_step = self.step
+        bar = None
+        if self.dist.is_main and tc.progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=tc.max_steps, initial=self.step, desc="train", dynamic_ncols=True,
+                       file=sys.stderr, mininterval=1.0)
+        stopped = "done"
+        running: Dict[str, float] = {}
+        n_running = 0
+        try:
+            while self.step < tc.max_steps:
+                if stop_at is not None and self.step >= stop_at:
+                    stopped = "interrupted"
+                    break
+                if tc.max_minutes > 0 and self._time_up(t0):
+                    stopped = "time limit"
+                    break
+                batch = next(it)
+                row = self.train_step(batch)
+                self.step += 1
+                self.samples_seen += global_batch
+                for k, v in row.items():
+                    if math.isfinite(v):
+                        running[k] = running.get(k, 0.0) + v
+                n_running += 1
+                elapsed = time.time() - t0
+                sps = (self.step - start_step) * global_batch / max(elapsed, 1e-9)
+                if bar is not None:
+                    bar.update(1)
+                    bar.set_postfix(loss=f"{row['loss']:.4g}", samples_s=f"{sps:.0f}", refresh=False)
+                if self.step % tc.log_every == 0 or self.step == tc.max_steps:
+                    mean = {k: v / n_running for k, v in running.items()}
+                    self.logger.log_train(self.step, dict(samples=self.samples_seen,
+                                                          lr=self.optimizer.param_groups[0]["lr"],
+                                                          samples_per_s=sps, elapsed_s=elapsed, **mean))
+                    running, n_running = {}, 0
+                if tc.val_every and self.step % tc.val_every == 0:
+                    self._validate_and_track(elapsed)
+                if tc.ckpt_every and self.step % tc.ckpt_every == 0:
+                    self.save("last")
+        except KeyboardInterrupt:
+            stopped = "interrupted (Ctrl-C)"
+            self.save("last")
+            if bar is not None:
+                bar.close()
+            self.logger.close()
+            raise
+        if bar is not None:
+            bar.close()
+        if stopped == "done" or stopped == "time limit":
+            if not (tc.val_every and self.step % tc.val_every == 0) or self.step == start_step:
+                self._validate_and_track(time.time() - t0)
+        self.save("last")
+        self.logger.close()
+        return {"step": self.step, "samples_seen": self.samples_seen, "stopped": stopped,
+                "elapsed_s": time.time() - t0, "best": dict(self.best), "metrics": dict(self.last_metrics),
+                "out_dir": str(self.out_dir)}
+
+    def _time_up(self, t0: float) -> bool:
+        up = torch.tensor([float(time.time() - t0 > 60.0 * self.cfg.train.max_minutes)])
+        all_reduce_sum(up)
+        return bool(up.item() > 0)
+
+    def _validate_and_track(self, elapsed: float) -> None:
+        metrics = self.validate()
+        if not metrics:
+            return
+        self.last_metrics = metrics
+        self.logger.log_val(self.step, dict(samples=self.samples_seen, elapsed_s=elapsed, **metrics))
+        key = self.cfg.train.best_metric
+        if key not in metrics:
+            raise KeyError(f"train.best_metric {key!r} is not among the validation metrics {sorted(metrics)}")
+        value = float(metrics[key])
+        if value < self.best["value"]:
+            self.best = {"metric": key, "value": value, "step": self.step}
+            self.save("best")
+
+
+def _floats(terms: Dict) -> Dict[str, float]:
+    return {k: float(v.detach()) if isinstance(v, torch.Tensor) else float(v) for k, v in terms.items()}
+
+
+def _local_rank() -> int:
+    import os
+
+    return int(os.environ.get("LOCAL_RANK", 0))
+
+
+def _flatten(d: Dict, prefix: str = "") -> Dict:
+    out = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict) and v:
+            out.update(_flatten(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def _config_diff(old: Dict, new: Dict, ignore=()) -> list:
+    a, b = _flatten(old), _flatten(new)
+    keys = sorted(set(a) | set(b))
+    return [k for k in keys if k not in ignore and a.get(k) != b.get(k)]
