@@ -29,6 +29,12 @@ class Task:
     root_index: int = 0
     #: names of the flip-able joints etc., used by the data pipeline (optional)
     flip_maps = None
+    #: DDP must look for unused parameters (e.g. an image branch idle on image-less batches)
+    ddp_find_unused: bool = False
+
+    def to(self, device):
+        self.model.to(device)
+        return self
 
     def forward(self, model: nn.Module, batch: Dict):  # pragma: no cover - interface
         raise NotImplementedError

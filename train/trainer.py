@@ -81,13 +81,14 @@ class Trainer:
         self.train_data, self.val_data = train_data, val_data
         self.evaluate_fn, self.visualize_fn = evaluate_fn, visualize_fn
 
-        model = task.model.to(self.device)
+        task.to(self.device)
+        model = task.model
         self.raw_model = model
         if self.dist.enabled:
             from torch.nn.parallel import DistributedDataParallel as DDP
 
             ids = [self.device.index] if self.device.type == "cuda" else None
-            self.model = DDP(model, device_ids=ids, find_unused_parameters=True)
+            self.model = DDP(model, device_ids=ids, find_unused_parameters=bool(getattr(task, "ddp_find_unused", False)))
         else:
             self.model = model
         params = [p for p in model.parameters() if p.requires_grad]

@@ -1,0 +1,79 @@
+"""Config: typed dataclasses, YAML + key=value overrides, clear start-up failures."""
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from train.config import ConfigError, apply_overrides, config_from_dict, load_config, parse_data_spec
+
+ROOT = Path(__file__).resolve().parent.parent
+CONFIGS = ROOT / "train" / "configs"
+
+
+def test_defaults_and_overrides(tmp_path):
+    f = tmp_path / "c.yaml"
+    f.write_text("optim:\n  lr: 0.001\ndata:\n  train:\n    mocap: {path: /x, weight: 0.5}\n")
+    cfg = load_config(str(f), ["optim.lr=3e-4", "train.max_steps=7", "data.train.mocap.weight=0.25",
+                               "data.augment.flip_prob=0.5", "optim.betas=[0.8, 0.9]"])
+    assert cfg.optim.lr == 3e-4 and cfg.train.max_steps == 7
+    assert cfg.data.train["mocap"].weight == 0.25 and cfg.data.train["mocap"].path == "/x"
+    assert cfg.data.augment.flip_prob == 0.5 and cfg.optim.betas == (0.8, 0.9)
+    assert cfg.optim.name == "adam"  # the paper's optimiser
+
+
+@pytest.mark.parametrize("override, words", [
+    ("optim.lrr=1", ["optim.lrr", "did you mean 'optim.lr'"]),
+    ("trian.max_steps=1", ["trian", "train"]),
+    ("train.max_steps=abc", ["train.max_steps", "integer"]),
+    ("data.train.mocap.wieght=1", ["data.train.mocap.wieght", "weight"]),
+    ("optim.name=sgd", ["optim.name", "adam"]),
+    ("noequals", ["key.sub=value"]),
+])
+def test_bad_keys_and_values_fail_clearly(override, words):
+    with pytest.raises(ConfigError) as e:
+        load_config(None, ["data.train.mocap.path=/x", override])
+    for w in words:
+        assert w in str(e.value)
+
+
+def test_data_specs():
+    assert parse_data_spec("mocap=/a/b:0.5") == ("mocap", {"path": "/a/b", "weight": 0.5, "kind": "mocap"})
+    assert parse_data_spec("amass=/a/b") == ("amass", {"path": "/a/b"})
+    assert parse_data_spec("coco=C:/x") == ("coco", {"path": "C:/x", "kind": "coco"})
+    cfg = load_config(None, [], ["mocap=/m:0.7", "images=/i:0.3"], ["mocap=/v"])
+    assert {k: v.weight for k, v in cfg.data.train.items()} == {"mocap": 0.7, "images": 0.3}
+    assert cfg.data.val["mocap"].path == "/v"
+    with pytest.raises(ConfigError):
+        parse_data_spec("nopath")
+
+
+def test_ready_configs_load():
+    for name in ("keypoint_mocap", "small_mixed", "large_mixed"):
+        cfg = load_config(str(CONFIGS / f"{name}.yaml"))
+        assert cfg.data.train and cfg.train.max_steps > 0
+    assert load_config(str(CONFIGS / "keypoint_mocap.yaml")).model.name == "keypoint-only"
+
+
+def test_round_trip():
+    from train.config import config_to_dict
+
+    cfg = config_from_dict({"data": {"train": {"a": {"path": "p", "augment": {"flip_prob": 0.5}}}}})
+    assert config_from_dict(config_to_dict(cfg)) == cfg
+
+
+def _cli(args, cwd):
+    env = dict(os.environ, PYTHONPATH=str(ROOT), OMP_NUM_THREADS="1")
+    return subprocess.run([sys.executable, "-m", "tools.cli", "train"] + args, cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_cli_fails_at_startup_before_training(tmp_path):
+    out = tmp_path / "run"
+    r = _cli(["--config", "keypoint_mocap", "--data", f"mocap={tmp_path}/missing", f"train.out_dir={out}"], tmp_path)
+    assert r.returncode == 2 and "does not exist" in r.stderr and "missing" in r.stderr
+    assert not out.exists()
+    r = _cli(["--config", "keypoint_mocap", "train.max_stepz=3", f"train.out_dir={out}"], tmp_path)
+    assert r.returncode == 2 and "train.max_stepz" in r.stderr and "max_steps" in r.stderr
+    assert not out.exists()

@@ -1,0 +1,106 @@
+"""`xformer eval CHECKPOINT DATA [DATA ...]`: MPJPE / PA-MPJPE / PVE (mm) of a checkpoint.
+
+Prints the keypoint branch, the image branch (samples with images) and the
+fused output, overall and per source (and per sequence with
+``--per-sequence``), and writes everything as JSON (``--json``, default
+``<checkpoint>.eval.json``).  DATA is a path (kind detected) or NAME=PATH.
+"""
+import json
+import sys
+from pathlib import Path
+
+
+def add_arguments(p):
+    p.add_argument("checkpoint", help="checkpoint file or run folder (uses checkpoints/best.pt, else last.pt)")
+    p.add_argument("data", nargs="+", help="data to evaluate on: PATH or NAME=PATH (mocap/images/coco)")
+    p.add_argument("--json", default=None, help="where to write the results (default: next to the checkpoint)")
+    p.add_argument("--batch-size", type=int, default=128)
+    p.add_argument("--workers", type=int, default=0)
+    p.add_argument("--max-samples", type=int, default=0, help="first N samples of each source (0 = all)")
+    p.add_argument("--clean-input", action="store_true",
+                   help="feed the exact 2D keypoints (no jitter / dropout from the shards) as input")
+    p.add_argument("--joints", choices=["all", "lsp14"], default="all",
+                   help="joints to evaluate: all model joints, or the 14 LSP/H36M-like SMPL joints")
+    p.add_argument("--per-sequence", action="store_true", help="also report every source sequence")
+    p.add_argument("--device", default="cpu")
+
+
+def _resolve_checkpoint(path):
+    p = Path(path)
+    if p.is_dir():
+        for name in ("best.pt", "last.pt"):
+            for cand in (p / "checkpoints" / name, p / name):
+                if cand.exists():
+                    return cand
+    return p
+
+
+def _format(result):
+    lines = []
+    head = f"{'':28s}{'MPJPE':>9s}{'PA-MPJPE':>10s}{'PVE':>9s}{'n':>8s}"
+    lines.append(head)
+
+    def row(label, d, n=""):
+        f = lambda k: f"{d[k]:9.1f}" if k in d else f"{'-':>9s}"  # noqa: E731
+        pa = f"{d['pa_mpjpe']:10.1f}" if "pa_mpjpe" in d else f"{'-':>10s}"
+        lines.append(f"{label:28s}{f('mpjpe')}{pa}{f('pve')}{str(n):>8s}")
+
+    for b, d in result["branches"].items():
+        row(f"{b} (all)", d, d.get("count", ""))
+    for s, per in result["sources"].items():
+        for b, d in per.items():
+            row(f"{b} [{s}]"[:28], d)
+    return "\n".join(lines)
+
+
+def run(args):
+    import torch
+
+    from train.build import build_task
+    from train.checkpoint import CheckpointError, load_checkpoint
+    from train.config import ConfigError, RunConfig, SourceConfig
+    from train.data.build import build_source
+    from train.data.mixing import MixedDataset
+    from train.evaluate import evaluate
+    from train.model import H36M14_FROM_SMPL24
+    from train.trainer import make_eval_loader
+
+    ck_path = _resolve_checkpoint(args.checkpoint)
+    try:
+        ck = load_checkpoint(ck_path)
+        task = build_task(ck["model_spec"])
+        task.model.load_state_dict(ck["model"])
+        cfg = RunConfig()
+        names, sources = [], []
+        for i, spec in enumerate(args.data):
+            name, _, path = spec.rpartition("=") if "=" in spec else ("", "", spec)
+            name = name or Path(path.rstrip("/")).name or f"data{i}"
+            if not Path(path).exists():
+                raise ConfigError(f"{path!r} does not exist")
+            src = SourceConfig(path=path, kind=name if name in ("mocap", "images", "coco") else "auto",
+                               max_samples=args.max_samples, clean_input=args.clean_input)
+            names.append(name)
+            sources.append(build_source(name, src, cfg, task, "val"))
+    except (ConfigError, CheckpointError) as e:
+        print(f"xformer eval: {e}", file=sys.stderr)
+        return 2
+    torch.set_grad_enabled(False)
+    device = torch.device(args.device)
+    task.to(device)
+    dataset = MixedDataset(sources, names)
+    loader = make_eval_loader(dataset, args.batch_size, args.workers)
+    subset = H36M14_FROM_SMPL24 if args.joints == "lsp14" else None
+    result = evaluate(task, task.model, loader, device, names, per_sequence=args.per_sequence,
+                      joint_subset=subset)
+    result["checkpoint"] = str(ck_path)
+    result["step"] = int(ck.get("step", -1))
+    result["data"] = list(args.data)
+    result["clean_input"] = bool(args.clean_input)
+    result["joints"] = args.joints
+    print(f"{ck_path} (step {result['step']}), {len(dataset)} samples, mm")
+    print(_format(result))
+    out = Path(args.json) if args.json else Path(str(ck_path) + ".eval.json")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=2))
+    print(f"written {out}")
+    return 0

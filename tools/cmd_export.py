@@ -1,0 +1,127 @@
+"""`xformer export CHECKPOINT --onnx out.onnx [--keypoint-only]`: ONNX, checked against PyTorch.
+
+Full model: ``images (B,3,H,W)`` -> ``joints, vertices, camera, keypoints``.
+Keypoint-only (``--keypoint-only``, or a checkpoint of the keypoint-only
+model): ``keypoints (B,K,2), confidence (B,K)`` -> ``joints, vertices, camera``.
+The batch dimension is dynamic.  After writing, the file is run with
+onnxruntime on fresh random inputs (another batch size than the export's)
+and compared with PyTorch; ``--atol`` is the largest difference accepted.
+``onnx`` (and ``onnxruntime`` for the check) are optional dependencies: without
+them the command explains what to install and exits with code 3.
+"""
+import sys
+from pathlib import Path
+
+
+def add_arguments(p):
+    p.add_argument("checkpoint", help="checkpoint file or run folder")
+    p.add_argument("--onnx", required=True, help="output .onnx file")
+    p.add_argument("--keypoint-only", action="store_true", help="export only the keypoint branch")
+    p.add_argument("--image-size", type=int, default=224)
+    p.add_argument("--opset", type=int, default=17)
+    p.add_argument("--atol", type=float, default=1e-4, help="max |onnx - torch| accepted (metres / [-1,1])")
+    p.add_argument("--no-check", action="store_true", help="skip the onnxruntime comparison")
+
+
+def _missing(name):
+    try:
+        __import__(name)
+        return False
+    except ImportError:
+        return True
+
+
+def _export(module, inputs, path, input_names, output_names, opset):
+    """Try the TorchScript exporter, then the dynamo exporter; return the error text of both on failure."""
+    import torch
+
+    dyn = {n: {0: "batch"} for n in input_names}
+    errors = []
+    try:
+        torch.onnx.export(module, inputs, str(path), input_names=input_names, output_names=output_names,
+                          dynamic_axes=dyn, opset_version=opset, dynamo=False)
+        return None
+    except Exception as e:  # noqa: BLE001 - report and try the other exporter
+        errors.append(f"torchscript exporter: {type(e).__name__}: {str(e).splitlines()[0][:300]}")
+    if not _missing("onnxscript"):
+        try:
+            batch = torch.export.Dim("batch", min=1, max=4096)
+            shapes = tuple({0: batch} for _ in input_names)
+            torch.onnx.export(module, inputs, str(path), input_names=input_names, output_names=output_names,
+                              dynamic_shapes=shapes, opset_version=max(opset, 18), dynamo=True)
+            return None
+        except Exception as e:  # noqa: BLE001
+            errors.append(f"dynamo exporter: {type(e).__name__}: {str(e).splitlines()[0][:300]}")
+    else:
+        errors.append("dynamo exporter: onnxscript not installed")
+    return "; ".join(errors)
+
+
+def run(args):
+    if _missing("onnx"):
+        print("xformer export: the 'onnx' package is not installed; `pip install onnx onnxruntime` "
+              "(onnxruntime is needed for the check against PyTorch)", file=sys.stderr)
+        return 3
+    import numpy as np
+    import torch
+
+    from tools.cmd_eval import _resolve_checkpoint
+    from train.build import build_task
+    from train.checkpoint import CheckpointError, load_checkpoint
+    from train.config import ConfigError
+    from train.model import KeypointInference, XFormerInference
+
+    ck_path = _resolve_checkpoint(args.checkpoint)
+    try:
+        ck = load_checkpoint(ck_path)
+        task = build_task(ck["model_spec"])
+        task.model.load_state_dict(ck["model"])
+    except (ConfigError, CheckpointError) as e:
+        print(f"xformer export: {e}", file=sys.stderr)
+        return 2
+    model = task.model.eval()
+    keypoint_only = args.keypoint_only or not model.cfg.use_image
+    g = torch.Generator().manual_seed(0)
+    k = model.num_keypoints
+
+    def make_inputs(b):
+        if keypoint_only:
+            return (torch.rand(b, k, 2, generator=g) * 1.6 - 0.8, torch.ones(b, k))
+        return (torch.randn(b, 3, args.image_size, args.image_size, generator=g),)
+
+    if keypoint_only:
+        module, in_names, out_names = KeypointInference(model), ["keypoints", "confidence"], ["joints", "vertices", "camera"]
+    else:
+        module, in_names, out_names = XFormerInference(model), ["images"], ["joints", "vertices", "camera", "keypoints"]
+    module.eval()
+    out = Path(args.onnx)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with torch.no_grad():
+        err = _export(module, make_inputs(2), out, in_names, out_names, args.opset)
+    if err:
+        print(f"xformer export: the network could not be exported to ONNX ({err})", file=sys.stderr)
+        return 1
+    print(f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB): inputs {in_names} -> outputs {out_names}")
+    if args.no_check:
+        return 0
+    if _missing("onnxruntime"):
+        print("xformer export: onnxruntime is not installed: the file was NOT checked against PyTorch "
+              "(`pip install onnxruntime`)", file=sys.stderr)
+        return 3
+    import onnxruntime as ort
+
+    sess = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+    inputs = make_inputs(3)
+    with torch.no_grad():
+        ref = module(*inputs)
+    got = sess.run(None, {n: t.numpy() for n, t in zip(in_names, inputs)})
+    worst = 0.0
+    for name, a, b in zip(out_names, got, ref):
+        d = float(np.abs(a - b.numpy()).max())
+        worst = max(worst, d)
+        print(f"  {name:10s} {tuple(a.shape)}  max |onnx - torch| = {d:.2e}")
+    if worst > args.atol:
+        print(f"xformer export: onnxruntime differs from PyTorch by {worst:.2e} > --atol {args.atol}", file=sys.stderr)
+        return 1
+    print(f"checked against PyTorch with onnxruntime: max difference {worst:.2e} <= {args.atol}")
+    return 0

@@ -1,0 +1,110 @@
+"""Sources from the config: kind detection, construction, start-up checks.
+
+Every source is opened (lazily: metadata only) at start-up, so a missing
+path, an empty folder or a shard made with another body model fails before
+the first training step, with the config key in the message.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Dict, List, Optional
+
+from ..config import ConfigError, RunConfig, SourceConfig
+from .augment import is_identity
+from .mixing import MixedDataset
+
+__all__ = ["detect_kind", "build_source", "build_dataset"]
+
+
+def detect_kind(path: str) -> str:
+    """mocap (HDF5 shards without images) | images (shards with ``images``) | coco (person_keypoints json)."""
+    p = Path(path)
+    if p.is_file() and p.suffix == ".json":
+        return "coco"
+    if p.is_dir():
+        if any(p.glob("person_keypoints_*.json")) or any(p.glob("annotations/person_keypoints_*.json")):
+            return "coco"
+        shards = sorted(p.glob("*.h5")) + sorted(p.glob("*.hdf5"))
+        if not shards:
+            raise ConfigError(f"{path}: no HDF5 shards (*.h5) and no person_keypoints_*.json found")
+        return "images" if _has_images(shards[0]) else "mocap"
+    if p.is_file() and p.suffix in (".h5", ".hdf5"):
+        return "images" if _has_images(p) else "mocap"
+    raise ConfigError(f"{path}: cannot tell what kind of data this is (pass kind: mocap|images|coco)")
+
+
+def _has_images(shard: Path) -> bool:
+    import h5py
+
+    with h5py.File(shard, "r") as f:
+        return "images" in f
+
+
+def build_source(name: str, src: SourceConfig, cfg: RunConfig, task, split: str):
+    """One source object (``__len__`` + ``get(index, rng)``) for ``split`` ('train' | 'val')."""
+    where = f"data.{split}.{name}"
+    aug = src.augment if src.augment is not None else (cfg.data.augment if split == "train" else None)
+    if aug is not None and is_identity(aug):
+        aug = None
+    flip_maps = getattr(task, "flip_maps", None)
+    kind = src.kind
+    if kind == "auto":
+        if not src.path:
+            raise ConfigError(f"{where}.path is empty")
+        if not Path(src.path).exists():
+            raise ConfigError(f"{where}.path: {src.path!r} does not exist")
+        kind = detect_kind(src.path)
+    try:
+        if kind == "memory":
+            from .memory import MemorySource, synthetic_keypoint_samples
+
+            samples = synthetic_keypoint_samples(
+                src.num_samples or 256, getattr(task, "num_keypoints", 17), getattr(task, "num_joints", 24),
+                getattr(task, "num_vertices", 0), seed=src.seed)
+            source = MemorySource(samples, name=name, augment=aug, flip_maps=flip_maps)
+        elif kind == "mocap":
+            from .mocap import MocapSource
+
+            source = MocapSource(src.path, name=name, augment=aug, flip_maps=flip_maps,
+                                 clean_input=src.clean_input, max_samples=src.max_samples,
+                                 expect=_expectations(task))
+        elif kind == "images":
+            from .image_shards import ImageShardSource
+
+            source = ImageShardSource(src.path, name=name, augment=aug, flip_maps=flip_maps,
+                                      image_size=src.image_size or cfg.data.image_size,
+                                      clean_input=src.clean_input, max_samples=src.max_samples,
+                                      expect=_expectations(task))
+        elif kind == "coco":
+            from .coco import CocoKeypointSource
+
+            source = CocoKeypointSource(src.path, name=name, augment=aug, flip_maps=flip_maps,
+                                        image_size=src.image_size or cfg.data.image_size,
+                                        max_samples=src.max_samples)
+        else:
+            raise ConfigError(f"{where}.kind: unknown kind {kind!r}")
+    except ConfigError:
+        raise
+    except (OSError, ValueError, KeyError) as e:
+        raise ConfigError(f"{where} ({src.path}): {e}") from None
+    if len(source) == 0:
+        raise ConfigError(f"{where} ({src.path}): no samples")
+    source.kind = kind
+    return source
+
+
+def _expectations(task) -> Dict:
+    """What the network expects of the data (checked against each shard's metadata)."""
+    return {k: getattr(task, k) for k in ("num_keypoints", "num_joints", "num_vertices", "body_sha256", "body_name")
+            if getattr(task, k, None)}
+
+
+def build_dataset(cfg: RunConfig, task, split: str) -> Optional[MixedDataset]:
+    entries = getattr(cfg.data, split)
+    if not entries:
+        if split == "train":
+            raise ConfigError("data.train: no training source given (use --data NAME=PATH[:WEIGHT])")
+        return None
+    names: List[str] = list(entries)
+    sources = [build_source(n, entries[n], cfg, task, split) for n in names]
+    return MixedDataset(sources, names, [entries[n].weight for n in names])
