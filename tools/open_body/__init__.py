@@ -1,0 +1,14 @@
+"""Builder of the open SMPL-compatible body model (``smpl_layer/data/open_body_*.npz``).
+
+The model is derived from the ``anny`` package (Apache-2.0 code, CC0 MakeHuman
+assets), using only what ships in its wheel. ``tools/build_open_body.py`` is the
+entry point; the modules here are small, mostly pure helpers:
+
+- ``skeleton``: SMPL joint names/parents, the anny bone -> SMPL joint recipe,
+  the anny -> SMPL frame change (numpy only).
+- ``geometry``: numpy LBS, rotations, winding numbers, T-pose measurements
+  (numpy only; the tests use it).
+- ``fit``: PCA shape space, NNLS vertex regressors, weight aggregation (numpy/scipy).
+- ``anny_source``: everything that touches anny/torch: models, T-pose, shape draws.
+- ``export``: the SMPL-layout ``.npz`` writer and its metadata record.
+"""
