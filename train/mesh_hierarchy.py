@@ -1,0 +1,359 @@
+"""Mesh hierarchy full -> ~1/4 -> ~1/16 vertices, built from a mesh's own faces.
+
+METRO-lineage models predict a coarse mesh (431 of SMPL's 6890 vertices) and
+up-sample it (431 -> 1723 -> 6890).  The public matrices only exist for SMPL, so
+this module builds an equivalent hierarchy for any triangle mesh (SMPL, the open
+body model, a test icosphere):
+
+* **Down-sampling is vertex selection**: level ``l+1`` keeps ``ceil(n_l / factor)``
+  vertices of level ``l``, picked by farthest-point sampling (deterministic,
+  starting at vertex 0).  Ground-truth coarse meshes are therefore plain index
+  selections of the full mesh (``MeshHierarchy.downsample``).
+* **Up-sampling is sparse and affine**: every vertex of level ``l`` is a weighted
+  sum of ``k`` nearby vertices of level ``l+1`` (neighbours in the geodesic
+  Voronoi graph of the kept vertices, so weights never mix e.g. an arm and the
+  torso).  Weights sum to one per row, which makes up-sampling translation
+  equivariant; the model still applies it root-relative (see
+  ``train.model.heads.MeshUpsampler``) so that user-supplied, non-affine
+  matrices behave too.  Weights are convex (non-negative, fitted on the
+  template by non-negative least squares with a small ridge towards
+  inverse-distance weights), so they never extrapolate wildly on posed meshes.
+
+The result depends only on (faces, template vertices, build parameters) and is
+cached to ``<cache dir>/mesh_hierarchy/<key>.npz`` where the key is a SHA-256 of
+those inputs.  The cache dir is ``$XFORMER_CACHE_DIR`` if set, otherwise
+``$XDG_CACHE_HOME/xformer-mocap`` (``~/.cache/xformer-mocap``); pass
+``cache_dir=`` to override or ``cache=False`` to skip the disk entirely.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import List, Optional, Sequence, Tuple, Union
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse import csgraph
+from scipy.optimize import nnls
+from scipy.spatial import cKDTree
+
+__all__ = [
+    "HierarchyConfig",
+    "MeshHierarchy",
+    "build_mesh_hierarchy",
+    "default_cache_dir",
+    "hierarchy_key",
+]
+
+_ALGORITHM_VERSION = 1
+
+
+@dataclass(frozen=True)
+class HierarchyConfig:
+    """Parameters of the hierarchy (all part of the cache key)."""
+
+    #: level l+1 keeps ceil(n_l / factors[l]) vertices: (4, 4) gives 6890 -> 1723 -> 431
+    #: (SMPL) and 13348 -> 3337 -> 835 (open body); (4, 8) gives 13348 -> 3337 -> 418.
+    factors: Tuple[int, ...] = (4, 4)
+    num_neighbors: int = 4     # non-zeros per row of each up-sampling matrix
+    regularization: float = 0.01  # ridge pulling the fitted weights towards inverse-distance weights
+
+    def __post_init__(self):
+        object.__setattr__(self, "factors", tuple(int(f) for f in self.factors))
+        if not self.factors or min(self.factors) < 2 or self.num_neighbors < 1:
+            raise ValueError(f"invalid hierarchy config {self}")
+
+
+@dataclass
+class MeshHierarchy:
+    """Index/weight arrays of a mesh hierarchy (level 0 = full mesh).
+
+    ``select[l]`` (``sizes[l+1]``,) indexes level ``l`` vertices kept at level
+    ``l+1``; ``select_full[l]`` indexes the *full* mesh for level ``l``.
+    ``up_index[l]`` / ``up_weight[l]`` (``sizes[l]``, k) map level ``l+1`` back to
+    level ``l``: ``x_l[i] = sum_j up_weight[l][i, j] * x_{l+1}[up_index[l][i, j]]``.
+    """
+
+    sizes: Tuple[int, ...]
+    select: List[np.ndarray]
+    up_index: List[np.ndarray]
+    up_weight: List[np.ndarray]
+    key: str = ""
+    config: HierarchyConfig = field(default_factory=HierarchyConfig)
+
+    @property
+    def num_levels(self) -> int:
+        return len(self.sizes)
+
+    @property
+    def select_full(self) -> List[np.ndarray]:
+        out = [np.arange(self.sizes[0], dtype=np.int64)]
+        for s in self.select:
+            out.append(out[-1][s])
+        return out
+
+    def downsample(self, x, level: int):
+        """Select level ``level`` vertices from full-mesh ``x`` (..., V, C); numpy or torch."""
+        idx = self.select_full[level]
+        if _is_torch(x):
+            import torch
+
+            return x.index_select(-2, torch.as_tensor(idx, device=x.device))
+        return np.take(np.asarray(x), idx, axis=-2)
+
+    def upsample(self, x, from_level: int, to_level: int = 0):
+        """Up-sample (..., sizes[from_level], C) to level ``to_level`` (numpy or torch)."""
+        for lvl in range(from_level - 1, to_level - 1, -1):
+            idx, w = self.up_index[lvl], self.up_weight[lvl]
+            if _is_torch(x):
+                import torch
+
+                idx_t = torch.as_tensor(idx, device=x.device)
+                w_t = torch.as_tensor(w, device=x.device, dtype=x.dtype)
+                x = (x[..., idx_t, :] * w_t[..., None]).sum(-2)
+            else:
+                x = (np.asarray(x)[..., idx, :] * w[..., None]).sum(-2)
+        return x
+
+    def upsampling_matrix(self, level: int) -> sp.csr_matrix:
+        """Sparse (sizes[level], sizes[level+1]) matrix of ``up_*[level]``."""
+        idx, w = self.up_index[level], self.up_weight[level]
+        rows = np.repeat(np.arange(idx.shape[0]), idx.shape[1])
+        return sp.csr_matrix(
+            (w.ravel(), (rows, idx.ravel())), shape=(self.sizes[level], self.sizes[level + 1])
+        )
+
+    # --- serialisation -------------------------------------------------------
+    def to_npz(self, path: Union[str, Path]) -> None:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        arrays = {"sizes": np.asarray(self.sizes, dtype=np.int64)}
+        for i, s in enumerate(self.select):
+            arrays[f"select_{i}"] = s
+        for i, (ix, w) in enumerate(zip(self.up_index, self.up_weight)):
+            arrays[f"up_index_{i}"] = ix
+            arrays[f"up_weight_{i}"] = w
+        arrays["meta"] = np.asarray(json.dumps({"key": self.key, "config": asdict(self.config)}))
+        # atomic write: a killed writer never leaves a truncated cache entry
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                np.savez(f, **arrays)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+
+    @classmethod
+    def from_npz(cls, path: Union[str, Path]) -> "MeshHierarchy":
+        with np.load(path, allow_pickle=False) as z:
+            sizes = tuple(int(s) for s in z["sizes"])
+            n = len(sizes) - 1
+            meta = json.loads(str(z["meta"]))
+            return cls(
+                sizes=sizes,
+                select=[z[f"select_{i}"].astype(np.int64) for i in range(n)],
+                up_index=[z[f"up_index_{i}"].astype(np.int64) for i in range(n)],
+                up_weight=[z[f"up_weight_{i}"].astype(np.float32) for i in range(n)],
+                key=meta["key"],
+                config=HierarchyConfig(**meta["config"]),
+            )
+
+
+def _is_torch(x) -> bool:
+    return type(x).__module__.startswith("torch")
+
+
+def default_cache_dir() -> Path:
+    """``$XFORMER_CACHE_DIR``, else ``$XDG_CACHE_HOME/xformer-mocap``, else ``~/.cache/xformer-mocap``."""
+    env = os.environ.get("XFORMER_CACHE_DIR")
+    if env:
+        return Path(env).expanduser()
+    xdg = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(xdg) / "xformer-mocap"
+
+
+def hierarchy_key(vertices: np.ndarray, faces: np.ndarray, config: HierarchyConfig) -> str:
+    """SHA-256 over the faces, the template vertices (float32) and the build parameters."""
+    h = hashlib.sha256()
+    h.update(b"faces:")
+    h.update(np.ascontiguousarray(faces, dtype=np.int64).tobytes())
+    h.update(b"vertices:")
+    h.update(np.ascontiguousarray(vertices, dtype=np.float32).tobytes())
+    h.update(json.dumps({"config": asdict(config), "version": _ALGORITHM_VERSION}, sort_keys=True).encode())
+    return h.hexdigest()[:32]
+
+
+# --- construction -------------------------------------------------------------
+def _edges_from_faces(faces: np.ndarray) -> np.ndarray:
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]], 0)
+    e = np.sort(e, axis=1)
+    e = e[e[:, 0] != e[:, 1]]
+    return np.unique(e, axis=0)
+
+
+def _graph(points: np.ndarray, edges: np.ndarray) -> sp.csr_matrix:
+    n = points.shape[0]
+    if edges.size == 0:
+        return sp.csr_matrix((n, n))
+    length = np.linalg.norm(points[edges[:, 0]] - points[edges[:, 1]], axis=1)
+    length = np.maximum(length, 1e-12)  # zero-length edges would read as "no edge"
+    g = sp.coo_matrix((length, (edges[:, 0], edges[:, 1])), shape=(n, n))
+    return (g + g.T).tocsr()
+
+
+def _farthest_point_sampling(points: np.ndarray, n_keep: int) -> np.ndarray:
+    """Deterministic Euclidean FPS starting at vertex 0; returns sorted indices."""
+    n = points.shape[0]
+    if n_keep >= n:
+        return np.arange(n)
+    chosen = np.empty(n_keep, dtype=np.int64)
+    chosen[0] = 0
+    d = np.sum((points - points[0]) ** 2, axis=1)
+    for i in range(1, n_keep):
+        j = int(np.argmax(d))
+        chosen[i] = j
+        np.minimum(d, np.sum((points - points[j]) ** 2, axis=1), out=d)
+    return np.sort(chosen)
+
+
+def _coarsen(points: np.ndarray, edges: np.ndarray, n_keep: int, cfg: HierarchyConfig):
+    """One level: (selected indices, up_index, up_weight, coarse edges)."""
+    n = points.shape[0]
+    sel = _farthest_point_sampling(points, n_keep)
+    rank = -np.ones(n, dtype=np.int64)
+    rank[sel] = np.arange(sel.size)
+    coarse = points[sel]
+
+    # geodesic Voronoi cells of the kept vertices (multi-source Dijkstra)
+    g = _graph(points, edges)
+    _, _, sources = csgraph.dijkstra(g, directed=False, indices=sel, min_only=True, return_predecessors=True)
+    owner = np.where(sources >= 0, rank[np.maximum(sources, 0)], -1)
+    unreachable = owner < 0  # other connected components without a kept vertex
+    tree = cKDTree(coarse)
+    if unreachable.any():
+        owner[unreachable] = tree.query(points[unreachable])[1]
+
+    # coarse graph: cells that touch along a fine edge
+    if edges.size:
+        oe = np.sort(owner[edges], axis=1)
+        oe = np.unique(oe[oe[:, 0] != oe[:, 1]], axis=0)
+    else:
+        oe = np.zeros((0, 2), dtype=np.int64)
+    m = sel.size
+    adj = sp.coo_matrix((np.ones(len(oe)), (oe[:, 0], oe[:, 1])), shape=(m, m))
+    adj = ((adj + adj.T) + sp.eye(m)).tocsr()
+
+    k = min(cfg.num_neighbors, m)
+    n_cand = min(max(2 * k, 8), m)
+    knn = None
+    up_index = np.zeros((n, k), dtype=np.int64)
+    up_weight = np.zeros((n, k), dtype=np.float64)
+    for i in range(n):
+        o = owner[i]
+        # candidates: the owning Voronoi cell and the cells touching it
+        cand = adj.indices[adj.indptr[o]:adj.indptr[o + 1]]
+        if cand.size < k:  # isolated cell (e.g. a loose part): Euclidean neighbours
+            if knn is None:
+                knn = tree.query(points, k=n_cand)[1].reshape(n, n_cand)
+            cand = np.unique(np.concatenate([cand, knn[i]]))
+        d2 = np.sum((coarse[cand] - points[i]) ** 2, axis=1)
+        cand = cand[np.argsort(d2, kind="stable")[:n_cand]]
+        w = _convex_weights(points[i], coarse[cand], cfg.regularization)
+        top = np.argsort(-w, kind="stable")[:k]
+        w = _convex_weights(points[i], coarse[cand[top]], cfg.regularization)
+        up_index[i, : top.size] = cand[top]
+        up_weight[i, : top.size] = w
+    # kept vertices map exactly onto themselves
+    up_index[sel] = np.arange(m)[:, None]
+    up_weight[sel] = 0.0
+    up_weight[sel, 0] = 1.0
+    return sel, up_index, up_weight.astype(np.float32), oe
+
+
+def _convex_weights(p: np.ndarray, cand: np.ndarray, reg: float) -> np.ndarray:
+    """Convex weights (w >= 0, sum 1) whose combination of ``cand`` is closest to ``p``.
+
+    A small ridge pulls towards inverse-distance weights so that the solution is
+    unique when more than three candidates enclose ``p``.
+    """
+    rel = cand - p
+    d2 = np.sum(rel ** 2, axis=1)
+    if np.any(d2 < 1e-20):
+        w = (d2 < 1e-20).astype(np.float64)
+        return w / w.sum()
+    scale = np.sqrt(d2.mean())
+    inv = 1.0 / d2
+    w0 = inv / inv.sum()
+    m = cand.shape[0]
+    rho = 10.0  # weight of the sum-to-one row
+    a = np.concatenate([rel.T / scale, rho * np.ones((1, m)), np.sqrt(reg) * np.eye(m)], 0)
+    b = np.concatenate([np.zeros(3), [rho], np.sqrt(reg) * w0])
+    w, _ = nnls(a, b)
+    s = w.sum()
+    return w / s if s > 0 else w0
+
+
+def _compute(vertices: np.ndarray, faces: np.ndarray, cfg: HierarchyConfig, key: str) -> MeshHierarchy:
+    points = vertices.astype(np.float64)
+    edges = _edges_from_faces(faces)
+    sizes = [points.shape[0]]
+    select, up_index, up_weight = [], [], []
+    for factor in cfg.factors:
+        n_keep = -(-sizes[-1] // factor)  # ceil: 6890 -> 1723 -> 431
+        sel, ui, uw, edges = _coarsen(points, edges, n_keep, cfg)
+        select.append(sel)
+        up_index.append(ui)
+        up_weight.append(uw)
+        points = points[sel]
+        sizes.append(sel.size)
+    return MeshHierarchy(tuple(sizes), select, up_index, up_weight, key=key, config=cfg)
+
+
+def build_mesh_hierarchy(
+    vertices,
+    faces,
+    config: Optional[HierarchyConfig] = None,
+    cache: bool = True,
+    cache_dir: Optional[Union[str, Path]] = None,
+) -> MeshHierarchy:
+    """Build (or load from cache) the hierarchy of a mesh given its template vertices and faces."""
+    cfg = config or HierarchyConfig()
+    vertices = _to_numpy(vertices).astype(np.float32)
+    faces = _to_numpy(faces).astype(np.int64)
+    if vertices.ndim != 2 or vertices.shape[1] != 3 or faces.ndim != 2 or faces.shape[1] != 3:
+        raise ValueError(f"expected vertices (V,3) and faces (F,3), got {vertices.shape}, {faces.shape}")
+    if faces.size and (faces.min() < 0 or faces.max() >= vertices.shape[0]):
+        raise ValueError("faces index outside the vertex array")
+    key = hierarchy_key(vertices, faces, cfg)
+    path = None
+    if cache:
+        path = Path(cache_dir).expanduser() if cache_dir is not None else default_cache_dir()
+        path = path / "mesh_hierarchy" / f"{key}.npz"
+        if path.exists():
+            try:
+                h = MeshHierarchy.from_npz(path)
+                if h.key == key and h.sizes[0] == vertices.shape[0]:
+                    return h
+            except Exception:  # corrupt/old entry: rebuild below
+                pass
+    h = _compute(vertices, faces, cfg, key)
+    if path is not None:
+        try:
+            h.to_npz(path)
+        except OSError:  # read-only cache dir: the hierarchy is still usable
+            pass
+    return h
+
+
+def _to_numpy(x) -> np.ndarray:
+    if _is_torch(x):
+        return x.detach().cpu().numpy()
+    return np.asarray(x)
