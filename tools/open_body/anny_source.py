@@ -100,11 +100,13 @@ def sample_phenotypes(model, n: int, seed: int, prior: PriorConfig) -> dict:
     import torch
     from anny.shape_distribution import SimpleShapeDistribution
 
-    lo = lambda x: torch.tensor(x, dtype=model.dtype)  # noqa: E731
+    def uniform(low, high):
+        return torch.distributions.Uniform(torch.tensor(low, dtype=model.dtype), torch.tensor(high, dtype=model.dtype))
+
     dist = SimpleShapeDistribution(
         model,
-        morphological_age_distribution=torch.distributions.Uniform(lo(prior.age_min), lo(prior.age_max)),
-        gender_distribution=torch.distributions.Uniform(lo(prior.gender_min), lo(prior.gender_max)),
+        morphological_age_distribution=uniform(prior.age_min, prior.age_max),
+        gender_distribution=uniform(prior.gender_min, prior.gender_max),
     )
     state = torch.random.get_rng_state()
     torch.manual_seed(seed)

@@ -1,4 +1,4 @@
-"""Numpy geometry helpers: rotations, SMPL-style LBS, winding numbers, T-pose checks."""
+"""Numpy geometry helpers: rotations, winding numbers, T-pose checks, body measures."""
 from __future__ import annotations
 
 import numpy as np
@@ -26,50 +26,6 @@ def skew(v: np.ndarray) -> np.ndarray:
         ],
         -2,
     )
-
-
-def axis_angle_to_matrix(aa: np.ndarray) -> np.ndarray:
-    """(..., 3) axis-angle -> (..., 3, 3)."""
-    aa = np.asarray(aa, dtype=np.float64)
-    theta = np.linalg.norm(aa, axis=-1, keepdims=True)
-    axis = aa / np.maximum(theta, 1e-12)
-    K = skew(axis)
-    s = np.sin(theta)[..., None]
-    c = np.cos(theta)[..., None]
-    return np.eye(3) + s * K + (1 - c) * (K @ K)
-
-
-def lbs(v_template, shapedirs, J_regressor, weights, parents, pose, betas=None, trans=None):
-    """SMPL linear blend skinning without pose correctives (float64 numpy).
-
-    pose (B, J, 3) axis-angle; betas (B, S'); returns (vertices (B,V,3), joints (B,J,3)).
-    """
-    pose = np.asarray(pose, dtype=np.float64)
-    B, J = pose.shape[:2]
-    v = np.broadcast_to(v_template.astype(np.float64), (B,) + v_template.shape).copy()
-    if betas is not None:
-        betas = np.asarray(betas, dtype=np.float64)
-        v += np.einsum("vcs,bs->bvc", shapedirs[..., : betas.shape[1]], betas)
-    joints_rest = np.einsum("jv,bvc->bjc", J_regressor.astype(np.float64), v)
-    R = axis_angle_to_matrix(pose)
-    G = np.zeros((B, J, 4, 4))
-    G[..., 3, 3] = 1.0
-    for j in range(J):
-        p = parents[j]
-        local = np.zeros((B, 4, 4))
-        local[:, :3, :3] = R[:, j]
-        local[:, :3, 3] = joints_rest[:, j] - (joints_rest[:, p] if p >= 0 else 0.0)
-        local[:, 3, 3] = 1.0
-        G[:, j] = local if p < 0 else G[:, p] @ local
-    joints = G[:, :, :3, 3].copy()
-    A = G.copy()
-    A[:, :, :3, 3] -= np.einsum("bjik,bjk->bji", G[:, :, :3, :3], joints_rest)
-    T = np.einsum("vj,bjik->bvik", weights.astype(np.float64), A[:, :, :3, :])
-    verts = np.einsum("bvik,bvk->bvi", T[..., :3], v) + T[..., 3]
-    if trans is not None:
-        verts += np.asarray(trans)[:, None]
-        joints += np.asarray(trans)[:, None]
-    return verts, joints
 
 
 def winding_numbers(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
