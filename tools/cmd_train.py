@@ -37,11 +37,27 @@ def resolve_config_path(name):
     return str(cand) if cand.exists() else name
 
 
+def split_overrides(args):
+    """``--data a=X b=Y key.sub=v``: argparse puts the trailing overrides into the list; move them out.
+
+    Source names never contain a dot, override keys always do.
+    """
+    overrides = list(args.overrides or [])
+    lists = {}
+    for name in ("data", "val"):
+        keep = []
+        for item in getattr(args, name) or []:
+            (overrides if "." in item.split("=", 1)[0] else keep).append(item)
+        lists[name] = keep if getattr(args, name) is not None else None
+    return lists["data"], lists["val"], overrides
+
+
 def run(args):
     from train.config import ConfigError, dump_config, load_config
 
+    data, val, overrides = split_overrides(args)
     try:
-        cfg = load_config(resolve_config_path(args.config), args.overrides, args.data, args.val)
+        cfg = load_config(resolve_config_path(args.config), overrides, data, val)
     except ConfigError as e:
         print(f"xformer train: {e}", file=sys.stderr)
         return 2

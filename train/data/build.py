@@ -63,13 +63,13 @@ def build_source(name: str, src: SourceConfig, cfg: RunConfig, task, split: str)
                 getattr(task, "num_vertices", 0), seed=src.seed)
             source = MemorySource(samples, name=name, augment=aug, flip_maps=flip_maps)
         elif kind == "mocap":
-            from .mocap import MocapSource
+            from .shard_source import MocapSource
 
             source = MocapSource(src.path, name=name, augment=aug, flip_maps=flip_maps,
                                  clean_input=src.clean_input, max_samples=src.max_samples,
                                  expect=_expectations(task))
         elif kind == "images":
-            from .image_shards import ImageShardSource
+            from .shard_source import ImageShardSource
 
             source = ImageShardSource(src.path, name=name, augment=aug, flip_maps=flip_maps,
                                       image_size=src.image_size or cfg.data.image_size,
