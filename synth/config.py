@@ -1,0 +1,248 @@
+"""Generation configuration: typed dataclasses whose defaults are the paper's recipe.
+
+Everything that changes the bytes of a dataset lives here (and is stored in every
+shard as JSON); how the work is run (output folder, workers, job partition) does not,
+so the same config and seed give the same shards however they are produced.
+Load order: defaults < YAML file (same nesting as ``to_dict``) < command-line flags.
+"""
+import dataclasses
+import hashlib
+import json
+import math
+import typing
+from dataclasses import dataclass, field
+from typing import List, Optional, Tuple
+
+PRIMITIVES = ("walk", "run", "squat", "reach", "wave", "sit", "kick", "turn")
+KEYPOINT_SETS = ("coco17", "smpl24", "h36m17")
+SPLITS = ("train", "val", "test")
+
+
+class ConfigError(ValueError):
+    """A configuration value is invalid; the message names the key."""
+
+
+@dataclass
+class SourceConfig:
+    kind: str = "procedural"                  # procedural | amass
+    fps: float = 10.0                         # samples per second of motion (time-based subsampling)
+    amass_root: Optional[str] = None
+    split: Optional[str] = None               # official AMASS split: train | val | test
+    subsets: List[str] = field(default_factory=list)          # include only these AMASS subsets
+    exclude_subsets: List[str] = field(default_factory=list)
+    primitives: List[str] = field(default_factory=lambda: list(PRIMITIVES))
+    procedural_sequences: int = 1000
+    procedural_seed: Optional[int] = None     # None: the run's seed
+    duration_s: Tuple[float, float] = (2.0, 6.0)
+    perturbation_deg: float = 6.0             # std of the smooth per-joint perturbations
+
+
+@dataclass
+class BodyConfig:
+    model: str = "open"                       # open | a model file | a model folder
+    gendered: bool = True                     # use male/female files when the model provides them
+    betas: str = "auto"                       # auto (keep for user models, sample for open) | keep | sample
+    betas_std: float = 1.0
+    betas_clip: float = 3.0
+    keypoints: str = "coco17"                 # coco17 | smpl24 | h36m17
+    keypoint_regressor: Optional[str] = None  # (K, V) .npy for a set the model file lacks
+
+
+@dataclass
+class RotationConfig:
+    """Degrees, about the camera axes, around the canonical upright camera-facing orientation."""
+    roll_deg: Tuple[float, float] = (-30.0, 30.0)    # about the optical axis z
+    pitch_deg: Tuple[float, float] = (-30.0, 30.0)   # about the image's horizontal axis x
+    yaw_deg: Tuple[float, float] = (-60.0, 60.0)     # about the image's vertical axis y
+
+
+@dataclass
+class CropConfig:
+    size: int = 224
+    margin: float = 0.1   # fraction of the crop left on each side of the keypoints' box
+
+
+@dataclass
+class JitterConfig:
+    """The paper's crop-level similarity, applied to inputs, targets and camera alike."""
+    shift_px: float = 20.0
+    scale: Tuple[float, float] = (0.9, 1.1)
+
+
+@dataclass
+class NoiseConfig:
+    """Detector-like corruption of the input keypoints only (off by default: not in the paper)."""
+    std_px: float = 0.0
+    per_keypoint: str = "uniform"   # uniform | coco_oks (std scaled by the COCO OKS sigmas)
+    outlier_prob: float = 0.0
+    outlier_px: float = 25.0
+    dropout_prob: float = 0.0
+
+
+@dataclass
+class GenerateConfig:
+    seed: int = 0
+    num_samples: Optional[int] = None   # None: every subsampled frame of the source once
+    samples_per_shard: int = 4096
+    vertices: str = "float16"           # none | float16 | float32
+    silhouettes: bool = False           # needs synth.render (issue 5)
+    images: str = "none"                # none | rgb (needs synth.render)
+    source: SourceConfig = field(default_factory=SourceConfig)
+    body: BodyConfig = field(default_factory=BodyConfig)
+    rotation: RotationConfig = field(default_factory=RotationConfig)
+    crop: CropConfig = field(default_factory=CropConfig)
+    jitter: JitterConfig = field(default_factory=JitterConfig)
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
+
+    def to_dict(self):
+        return _plain(dataclasses.asdict(self))
+
+    def to_json(self):
+        return json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
+
+    @property
+    def hash(self):
+        return hashlib.sha256(self.to_json().encode()).hexdigest()
+
+    @property
+    def needs_vertices(self):
+        return self.vertices != "none" or self.silhouettes or self.images != "none"
+
+    @classmethod
+    def from_dict(cls, data, where="config"):
+        cfg = _build(cls, data or {}, where)
+        validate(cfg)
+        return cfg
+
+    def replace(self, dotted, value):
+        """Set ``section.key`` (or ``key``) from an override, coerced to the field's type."""
+        parts = dotted.split(".")
+        obj = self
+        for p in parts[:-1]:
+            obj = getattr(obj, p)
+        hints = typing.get_type_hints(type(obj))
+        if parts[-1] not in hints:
+            raise ConfigError(f"unknown config key {dotted!r}")
+        setattr(obj, parts[-1], _coerce(hints[parts[-1]], value, dotted))
+
+
+def _plain(x):
+    if isinstance(x, dict):
+        return {k: _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
+    return x
+
+
+def _coerce(tp, value, key):
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin is typing.Union and type(None) in args:  # Optional[X]
+        if value is None:
+            return None
+        return _coerce(next(a for a in args if a is not type(None)), value, key)
+    if dataclasses.is_dataclass(tp):
+        return _build(tp, value, key)
+    if origin in (list, List):
+        if isinstance(value, str):
+            value = [v for v in value.split(",") if v]
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{key}: expected a list, got {value!r}")
+        return [_coerce(args[0], v, key) for v in value]
+    if origin in (tuple, Tuple):
+        if not isinstance(value, (list, tuple)) or len(value) != len(args):
+            raise ConfigError(f"{key}: expected {len(args)} values, got {value!r}")
+        return tuple(_coerce(a, v, key) for a, v in zip(args, value))
+    if tp is bool:
+        if isinstance(value, bool):
+            return value
+        if isinstance(value, str) and value.lower() in ("true", "yes", "1", "false", "no", "0"):
+            return value.lower() in ("true", "yes", "1")
+        raise ConfigError(f"{key}: expected true or false, got {value!r}")
+    if tp is int:
+        if isinstance(value, bool) or not (isinstance(value, int) or (isinstance(value, str) and value.lstrip("-").isdigit())):
+            raise ConfigError(f"{key}: expected an integer, got {value!r}")
+        return int(value)
+    if tp is float:
+        try:
+            if isinstance(value, bool):
+                raise ValueError
+            return float(value)
+        except (TypeError, ValueError):
+            raise ConfigError(f"{key}: expected a number, got {value!r}") from None
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{key}: expected a string, got {value!r}")
+        return value
+    raise ConfigError(f"{key}: unsupported type {tp}")
+
+
+def _build(cls, data, where):
+    if isinstance(data, cls):
+        return data
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where}: expected a mapping, got {type(data).__name__}")
+    hints = typing.get_type_hints(cls)
+    unknown = sorted(set(data) - set(hints))
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {unknown}; known: {sorted(hints)}")
+    kwargs = {k: _coerce(hints[k], v, f"{where}.{k}" if where != "config" else k) for k, v in data.items()}
+    return cls(**kwargs)
+
+
+def load_yaml(path):
+    import yaml
+    try:
+        with open(path) as f:
+            data = yaml.safe_load(f)
+    except OSError as e:
+        raise ConfigError(f"{path}: cannot read config file ({e.strerror})") from e
+    except yaml.YAMLError as e:
+        raise ConfigError(f"{path}: not valid YAML ({e})") from e
+    return _build(GenerateConfig, data or {}, str(path))  # validated once the flags are applied
+
+
+def _range(key, r, lo=-math.inf, hi=math.inf):
+    if not (lo <= r[0] <= r[1] <= hi):
+        raise ConfigError(f"{key}: expected lo <= hi within [{lo}, {hi}], got {list(r)}")
+
+
+def validate(cfg):
+    """Raise ConfigError naming the first invalid key."""
+    def need(cond, msg):
+        if not cond:
+            raise ConfigError(msg)
+    s, b = cfg.source, cfg.body
+    need(cfg.samples_per_shard >= 1, f"samples_per_shard must be >= 1, got {cfg.samples_per_shard}")
+    need(cfg.num_samples is None or cfg.num_samples >= 1, f"num_samples must be >= 1, got {cfg.num_samples}")
+    need(cfg.vertices in ("none", "float16", "float32"), f"vertices must be none, float16 or float32, got {cfg.vertices!r}")
+    need(cfg.images in ("none", "rgb"), f"images must be none or rgb, got {cfg.images!r}")
+    need(0 <= cfg.seed < 2 ** 63, f"seed must be in [0, 2^63), got {cfg.seed}")
+    need(s.kind in ("procedural", "amass"), f"source.kind must be procedural or amass, got {s.kind!r}")
+    need(s.fps > 0 and math.isfinite(s.fps), f"source.fps must be > 0, got {s.fps}")
+    need(s.kind != "amass" or s.amass_root, "source.kind amass needs source.amass_root (--amass-root DIR)")
+    need(s.split in (None,) + SPLITS, f"source.split must be one of {SPLITS}, got {s.split!r}")
+    bad = [p for p in s.primitives if p not in PRIMITIVES]
+    need(not bad, f"source.primitives: unknown {bad}; known: {list(PRIMITIVES)}")
+    need(len(s.primitives) > 0, "source.primitives must not be empty")
+    need(s.procedural_sequences >= 1, f"source.procedural_sequences must be >= 1, got {s.procedural_sequences}")
+    _range("source.duration_s", s.duration_s, 0.0)
+    need(s.duration_s[0] > 0, f"source.duration_s must be > 0, got {list(s.duration_s)}")
+    need(s.perturbation_deg >= 0, f"source.perturbation_deg must be >= 0, got {s.perturbation_deg}")
+    need(b.betas in ("auto", "keep", "sample"), f"body.betas must be auto, keep or sample, got {b.betas!r}")
+    need(b.betas_std >= 0 and b.betas_clip > 0, "body.betas_std must be >= 0 and body.betas_clip > 0")
+    need(b.keypoints in KEYPOINT_SETS, f"body.keypoints must be one of {KEYPOINT_SETS}, got {b.keypoints!r}")
+    r = cfg.rotation
+    _range("rotation.roll_deg", r.roll_deg, -180, 180)
+    _range("rotation.pitch_deg", r.pitch_deg, -90, 90)
+    _range("rotation.yaw_deg", r.yaw_deg, -180, 180)
+    need(cfg.crop.size >= 8, f"crop.size must be >= 8, got {cfg.crop.size}")
+    need(0 <= cfg.crop.margin < 0.5, f"crop.margin must be in [0, 0.5), got {cfg.crop.margin}")
+    need(cfg.jitter.shift_px >= 0, f"jitter.shift_px must be >= 0, got {cfg.jitter.shift_px}")
+    _range("jitter.scale", cfg.jitter.scale, 1e-3)
+    n = cfg.noise
+    need(n.std_px >= 0 and n.outlier_px >= 0, "noise.std_px and noise.outlier_px must be >= 0")
+    need(n.per_keypoint in ("uniform", "coco_oks"), f"noise.per_keypoint must be uniform or coco_oks, got {n.per_keypoint!r}")
+    for k in ("outlier_prob", "dropout_prob"):
+        need(0 <= getattr(n, k) <= 1, f"noise.{k} must be in [0, 1], got {getattr(n, k)}")
+    return cfg
