@@ -1,0 +1,303 @@
+"""AMASS motion files: SMPL+H ``*_poses.npz`` and SMPL-X ``*_stageii.npz``.
+
+Robust to the variants of the releases (see ../shared/reference/FACTS.md, section 2):
+``gender`` as str, bytes or a 0-d array; ``mocap_framerate`` or ``mocap_frame_rate``,
+non-integer; ``dmpls`` missing; 16 or 10 betas. Shape files (``shape.npz``,
+``*_stagei.npz``) are not sequences and are skipped silently.
+
+SMPL-H / SMPL-X -> SMPL pose: body joints 0-21 unchanged; SMPL's two hand joints
+(22, 23) take the first index-finger joint of each hand (SMPL-H 22 and 37, SMPL-X
+25 and 40), never ``poses[:, :72]`` (which puts finger rotations on the hands).
+"""
+import hashlib
+import json
+import os
+import re
+import zipfile
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from .geometry import Z_UP_TO_Y_UP
+from .motion import Motion, MotionSource, SequenceInfo, Skipped
+from smpl_layer.rotations import axis_angle_to_matrix, matrix_to_axis_angle
+
+# pose-vector width -> (layout, start of the left index1 joint, start of the right index1 joint)
+LAYOUTS = {
+    156: ("smplh", 66, 111),    # root, 21 body, 15 left-hand, 15 right-hand joints
+    165: ("smplx", 75, 120),    # root, 21 body, jaw, 2 eyes, 15 + 15 hand joints
+    72: ("smpl", 66, 69),       # already SMPL (some converted datasets)
+    66: ("body", None, None),   # body only: SMPL hands left at rest
+}
+
+# Official AMASS split (by subset). Folder names changed between releases: match on aliases.
+_ALIASES = {
+    "humaneva": "HumanEva", "mpihdm05": "MPI_HDM05", "hdm05": "MPI_HDM05", "sfu": "SFU",
+    "mpimosh": "MPI_mosh", "mosh": "MPI_mosh", "transitionsmocap": "Transitions_mocap",
+    "transitions": "Transitions_mocap", "ssmsynced": "SSM_synced", "ssm": "SSM_synced",
+    "biomotionlabntroje": "BMLrub", "bmlrub": "BMLrub", "mpilimits": "MPI_Limits", "poseprior": "MPI_Limits",
+    "dfaust67": "DFaust_67", "dfaust": "DFaust_67", "eyesjapandataset": "Eyes_Japan_Dataset",
+    "tcdhandmocap": "TCD_handMocap", "tcdhands": "TCD_handMocap",
+}
+SPLIT_SUBSETS = {"val": ("HumanEva", "MPI_HDM05", "SFU", "MPI_mosh"), "test": ("Transitions_mocap", "SSM_synced")}
+
+
+def canonical_subset(name):
+    """One name per AMASS subset across releases ("HDM05" and "MPI_HDM05" are one subset)."""
+    key = re.sub(r"[^a-z0-9]", "", name.lower())
+    return _ALIASES.get(key, name)
+
+
+def split_of(subset):
+    c = canonical_subset(subset)
+    for split, names in SPLIT_SUBSETS.items():
+        if c in names:
+            return split
+    return "train"
+
+
+def is_sequence_file(name):
+    if name == "shape.npz" or name.endswith("_stagei.npz"):
+        return False
+    return name.endswith("_poses.npz") or name.endswith("_stageii.npz")
+
+
+def find_files(root):
+    """Relative paths of the sequence files under ``root``, sorted (the plan's order)."""
+    root = Path(root)
+    out = []
+    for dirpath, dirnames, filenames in os.walk(root, followlinks=True):
+        dirnames.sort()
+        for f in filenames:
+            if is_sequence_file(f):
+                out.append(os.path.relpath(os.path.join(dirpath, f), root).replace(os.sep, "/"))
+    return sorted(out)
+
+
+class BadSequence(ValueError):
+    """A sequence file that cannot be used; the message is the one-line reason."""
+
+
+def _scalar(z, key):
+    v = np.asarray(z[key])
+    if v.dtype == object:
+        v = np.asarray(v.item() if v.shape == () else v.ravel()[0])
+    if v.size != 1:
+        raise BadSequence(f"{key!r} should be a scalar, found shape {v.shape}")
+    return v.reshape(()).item()
+
+
+def parse_gender(value):
+    """str, bytes, 0-d or 1-element array of either -> neutral | male | female."""
+    v = np.asarray(value)
+    if v.size == 1:
+        v = v.reshape(()).item()
+    if isinstance(v, bytes):
+        v = v.decode("utf-8", "replace")
+    g = str(v).strip().strip("\x00").lower()
+    if g in ("m", "male", "man"):
+        return "male"
+    if g in ("f", "female", "woman"):
+        return "female"
+    return "neutral"
+
+
+def _gender(z):
+    try:
+        return parse_gender(z["gender"])
+    except ValueError:  # an object array (pickled): never unpickle data files
+        return "neutral"
+
+
+def read_sequence(path):
+    """Read and check one AMASS file. Returns a dict of arrays; raises BadSequence with a reason."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            keys = set(z.files)
+            if "poses" in keys:
+                poses = z["poses"]
+            elif {"root_orient", "pose_body"} <= keys:  # split-key variant of the newer releases
+                parts = [z["root_orient"], z["pose_body"]]
+                if "pose_hand" in keys:
+                    parts.append(z["pose_hand"])
+                poses = np.concatenate(parts, axis=1)  # root, body[, left + right hand]: SMPL+H order
+            else:
+                raise BadSequence(f"no 'poses' array (keys: {sorted(keys)})")
+            trans = z["trans"] if "trans" in keys else None
+            rate_key = "mocap_framerate" if "mocap_framerate" in keys else (
+                "mocap_frame_rate" if "mocap_frame_rate" in keys else None)
+            if rate_key is None:
+                raise BadSequence("no frame rate ('mocap_framerate' or 'mocap_frame_rate')")
+            fps = float(_scalar(z, rate_key))
+            gender = _gender(z) if "gender" in keys else "neutral"
+            betas = np.asarray(z["betas"], np.float64).ravel() if "betas" in keys else None
+    except BadSequence:
+        raise
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError, KeyError, TypeError) as e:
+        raise BadSequence(f"unreadable ({type(e).__name__}: {str(e)[:120]})") from None
+    poses = np.asarray(poses)
+    if poses.ndim != 2 or poses.shape[1] not in LAYOUTS:
+        raise BadSequence(f"'poses' should be (N, 156|165|72|66), found {poses.shape}")
+    n = poses.shape[0]
+    if n == 0:
+        raise BadSequence("no frames")
+    if trans is None:
+        trans = np.zeros((n, 3))
+    trans = np.asarray(trans)
+    if trans.shape != (n, 3):
+        raise BadSequence(f"'trans' should be ({n}, 3) like 'poses', found {trans.shape}")
+    if not (np.isfinite(fps) and fps > 0):
+        raise BadSequence(f"frame rate should be a positive number, found {fps}")
+    if not np.issubdtype(poses.dtype, np.floating) or not np.issubdtype(trans.dtype, np.floating):
+        raise BadSequence(f"'poses'/'trans' should be floating point, found {poses.dtype}/{trans.dtype}")
+    if not (np.isfinite(poses).all() and np.isfinite(trans).all()):
+        raise BadSequence("'poses' or 'trans' contains NaN or inf")
+    if betas is not None and not np.isfinite(betas).all():
+        raise BadSequence("'betas' contains NaN or inf")
+    return {"poses": poses, "trans": trans, "fps": fps, "gender": gender, "betas": betas}
+
+
+def to_smpl_pose(poses):
+    """(N, 156|165|72|66) -> (N, 72): body 0-21 plus SMPL hands from each hand's index1 joint."""
+    layout, left, right = LAYOUTS[poses.shape[1]]
+    out = np.zeros((poses.shape[0], 72), np.float64)
+    out[:, :66] = poses[:, :66]
+    if left is not None:
+        out[:, 66:69] = poses[:, left:left + 3]
+        out[:, 69:72] = poses[:, right:right + 3]
+    return out
+
+
+def z_up_to_y_up(root_orient, trans, rest_pelvis=None):
+    """Rotate a z-up sequence to y-up about the origin, root orientation and translation together.
+
+    The body's pelvis sits at J0 + trans, so trans' = R (trans + J0) - J0 (FACTS.md
+    section 1); ``rest_pelvis`` is J0 (3,) of the body the sequence was fitted with,
+    zero when unknown (then only trans is off, by (R - I) J0; root orientation is exact).
+    """
+    j0 = np.zeros(3) if rest_pelvis is None else np.asarray(rest_pelvis, np.float64)
+    R = Z_UP_TO_Y_UP
+    root = matrix_to_axis_angle(R @ axis_angle_to_matrix(np.asarray(root_orient, np.float64)))
+    trans = (np.asarray(trans, np.float64) + j0) @ R.T - j0
+    return root, trans
+
+
+def _scan_one(args):
+    root, rel = args
+    path = os.path.join(root, rel)
+    try:
+        d = read_sequence(path)
+    except BadSequence as e:
+        return rel, None, str(e)
+    return rel, {"num_frames": int(d["poses"].shape[0]), "fps": d["fps"], "gender": d["gender"],
+                 "width": int(d["poses"].shape[1]),
+                 "num_betas": 0 if d["betas"] is None else int(d["betas"].size)}, None
+
+
+class AmassSource(MotionSource):
+    """AMASS sequences under ``root``, filtered by split and subsets."""
+
+    kind = "amass"
+
+    def __init__(self, root, split=None, subsets=(), exclude_subsets=(), cache_path=None, workers=1,
+                 rest_pelvis=None, log=None):
+        self.root = str(Path(root).resolve())
+        if not os.path.isdir(self.root):
+            raise FileNotFoundError(f"{root}: AMASS root is not a folder")
+        self.split = split
+        self.include = {canonical_subset(s) for s in subsets}
+        self.exclude = {canonical_subset(s) for s in exclude_subsets}
+        self.rest_pelvis = rest_pelvis  # callable(betas) -> J0, for an exact y-up translation
+        self._seqs, self._skipped = self._scan(cache_path, workers, log)
+
+    def _selected(self, rel):
+        subset = canonical_subset(rel.split("/")[0])
+        if self.include and subset not in self.include:
+            return False
+        if subset in self.exclude:
+            return False
+        return self.split is None or split_of(subset) == self.split
+
+    def _scan(self, cache_path, workers, log):
+        files = [f for f in find_files(self.root) if self._selected(f)]
+        stats = {f: os.stat(os.path.join(self.root, f)) for f in files}
+        cache = _read_cache(cache_path)
+        todo = [f for f in files if _stamp(stats[f]) != cache.get(f, {}).get("stamp")]
+        if todo:
+            if log:
+                log(f"checking {len(todo)} AMASS file(s) under {self.root} ({len(files) - len(todo)} cached)")
+            jobs = [(self.root, f) for f in todo]
+            if workers > 1 and len(todo) > 8:
+                with ProcessPoolExecutor(workers, mp_context=_spawn()) as ex:
+                    results = list(ex.map(_scan_one, jobs, chunksize=16))
+            else:
+                results = [_scan_one(j) for j in jobs]
+            for rel, info, reason in results:
+                cache[rel] = {"stamp": _stamp(stats[rel]), "info": info, "reason": reason}
+            _write_cache(cache_path, {f: cache[f] for f in files})
+        seqs, skipped = [], []
+        for f in files:
+            c = cache[f]
+            if c["info"] is None:
+                skipped.append(Skipped(f, c["reason"]))
+            else:
+                i = c["info"]
+                seqs.append(SequenceInfo(f, i["num_frames"], i["fps"], i["gender"],
+                                         {"subset": canonical_subset(f.split("/")[0]), "width": i["width"]}))
+        return seqs, skipped
+
+    def sequences(self):
+        return self._seqs
+
+    def skipped(self):
+        return self._skipped
+
+    def load(self, index, frames):
+        info = self._seqs[index]
+        d = read_sequence(os.path.join(self.root, info.name))
+        if d["poses"].shape[0] != info.num_frames:
+            raise BadSequence(f"{info.name}: changed since it was scanned ({d['poses'].shape[0]} frames, "
+                              f"expected {info.num_frames})")
+        frames = np.asarray(frames)
+        pose = to_smpl_pose(d["poses"][frames])
+        j0 = None
+        if self.rest_pelvis is not None and d["betas"] is not None:
+            j0 = self.rest_pelvis(d["betas"])
+        pose[:, :3], trans = z_up_to_y_up(pose[:, :3], d["trans"][frames], j0)
+        betas = None if d["betas"] is None else d["betas"].astype(np.float32)
+        return Motion(pose.astype(np.float32), trans.astype(np.float32), betas, info.gender)
+
+    def fingerprint(self):
+        return {"kind": self.kind, "root": self.root, "split": self.split,
+                "sequences": hashlib.sha256(json.dumps(
+                    [(s.name, s.num_frames, s.fps) for s in self._seqs]).encode()).hexdigest()}
+
+
+def _stamp(st):
+    return [st.st_size, st.st_mtime_ns]
+
+
+def _spawn():
+    import multiprocessing
+    return multiprocessing.get_context("spawn")
+
+
+def _read_cache(path):
+    if not path or not os.path.exists(path):
+        return {}
+    try:
+        with open(path) as f:
+            return json.load(f)
+    except (OSError, ValueError):
+        return {}  # a damaged cache is only a slower start
+
+
+def _write_cache(path, cache):
+    if not path:
+        return
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    tmp = f"{path}.tmp-{os.getpid()}"
+    with open(tmp, "w") as f:
+        json.dump(cache, f)
+    os.replace(tmp, path)

@@ -1,0 +1,8 @@
+"""Procedural motion: parametric primitives with randomised timing, amplitude and style.
+
+The built-in default source, so a dataset can be generated with nothing downloaded.
+See ``synth.procedural.source.ProceduralSource`` and docs/synth.md for its limits.
+"""
+from .source import ProceduralSource
+
+__all__ = ["ProceduralSource"]

@@ -1,0 +1,105 @@
+"""A reference SMPL skeleton for plausibility checks: forward kinematics and capsule collisions.
+
+The rest joints approximate the SMPL neutral template (metres, y up, facing +z,
+left at +x), rounded; they only serve to reject self-intersecting procedural
+poses, so a few millimetres do not matter. The body's volume is modelled by
+capsules around bones with conservative radii.
+"""
+import numpy as np
+
+from ..geometry import euler_xyz
+
+PARENTS = np.array([-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19, 20, 21])
+REST_JOINTS = np.array([
+    [0.000, -0.230, 0.025], [0.060, -0.320, 0.015], [-0.060, -0.320, 0.015], [0.000, -0.115, 0.000],
+    [0.105, -0.700, 0.012], [-0.105, -0.700, 0.012], [0.000, 0.020, 0.028], [0.087, -1.105, -0.033],
+    [-0.087, -1.105, -0.033], [0.000, 0.075, 0.031], [0.118, -1.162, 0.094], [-0.118, -1.162, 0.094],
+    [0.000, 0.293, -0.004], [0.076, 0.200, -0.008], [-0.076, 0.200, -0.008], [0.000, 0.360, 0.050],
+    [0.174, 0.231, -0.018], [-0.174, 0.231, -0.018], [0.432, 0.211, -0.042], [-0.432, 0.211, -0.042],
+    [0.681, 0.222, -0.045], [-0.681, 0.222, -0.045], [0.763, 0.215, -0.057], [-0.763, 0.215, -0.057],
+])
+
+# name -> (joint a, joint b, radius); the head capsule extends above the head joint.
+CAPSULES = {
+    "torso_low": (0, 6, 0.10), "torso_up": (6, 12, 0.11), "head": (15, 24, 0.09),
+    "l_uarm": (16, 18, 0.045), "l_farm": (18, 20, 0.04), "l_hand": (20, 22, 0.04),
+    "r_uarm": (17, 19, 0.045), "r_farm": (19, 21, 0.04), "r_hand": (21, 23, 0.04),
+    "l_thigh": (1, 4, 0.065), "l_shin": (4, 7, 0.05), "l_foot": (7, 10, 0.04),
+    "r_thigh": (2, 5, 0.065), "r_shin": (5, 8, 0.05), "r_foot": (8, 11, 0.04),
+}
+_PAIRS = []
+for s, o in (("l", "r"), ("r", "l")):
+    for a in (f"{s}_farm", f"{s}_hand"):
+        _PAIRS += [(a, "torso_low"), (a, "torso_up"), (a, "head"), (a, f"{o}_farm"), (a, f"{o}_hand"),
+                   (a, f"{s}_thigh"), (a, f"{o}_thigh"), (a, f"{s}_shin"), (a, f"{o}_shin")]
+    _PAIRS += [(f"{s}_uarm", f"{o}_uarm"), (f"{s}_uarm", "head")]
+    for a in (f"{s}_shin", f"{s}_foot"):
+        _PAIRS += [(a, f"{o}_thigh"), (a, f"{o}_shin"), (a, f"{o}_foot"), (a, "torso_low")]
+PAIRS = sorted({tuple(sorted(p)) for p in _PAIRS})
+CONTACT = 0.8  # capsules may touch (skin compresses): flag only below 80% of the radii sum
+
+
+def forward_kinematics(local_rot, rest=REST_JOINTS):
+    """local_rot (T, 24, 3, 3) -> posed joints (T, 25, 3), root at the origin; 24 = top of head."""
+    T = local_rot.shape[0]
+    rest = np.vstack([rest, rest[15] + [0.0, 0.16, 0.0]])
+    parents = np.append(PARENTS, 15)
+    G = np.empty((T, 25, 3, 3))
+    p = np.empty((T, 25, 3))
+    G[:, 0] = local_rot[:, 0]
+    p[:, 0] = 0.0
+    for j in range(1, 25):
+        par = parents[j]
+        G[:, j] = G[:, par] @ local_rot[:, j] if j < 24 else G[:, par]
+        p[:, j] = p[:, par] + (G[:, par] @ (rest[j] - rest[par]))
+    return p
+
+
+def segment_distance(p1, q1, p2, q2):
+    """Closest distance between segments [p1, q1] and [p2, q2]; (..., 3) arrays -> (...).
+
+    Ericson, Real-Time Collision Detection, 5.1.9 (no degenerate segments here: bones
+    have length).
+    """
+    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
+    a = np.einsum("...i,...i->...", d1, d1)
+    e = np.einsum("...i,...i->...", d2, d2)
+    f = np.einsum("...i,...i->...", d2, r)
+    c = np.einsum("...i,...i->...", d1, r)
+    b = np.einsum("...i,...i->...", d1, d2)
+    den = a * e - b * b
+    s = np.where(den > 1e-12, np.clip((b * f - c * e) / np.where(den > 1e-12, den, 1.0), 0.0, 1.0), 0.0)
+    t = (b * s + f) / e
+    t_c = np.clip(t, 0.0, 1.0)
+    s = np.where(t != t_c, np.clip((b * t_c - c) / a, 0.0, 1.0), s)
+    diff = (p1 + d1 * s[..., None]) - (p2 + d2 * t_c[..., None])
+    return np.sqrt(np.einsum("...i,...i->...", diff, diff))
+
+
+_IDX = np.array([[CAPSULES[a][0], CAPSULES[a][1], CAPSULES[b][0], CAPSULES[b][1]] for a, b in PAIRS])
+_MIN_DIST = np.array([CONTACT * (CAPSULES[a][2] + CAPSULES[b][2]) for a, b in PAIRS])
+
+
+def collisions(joints):
+    """(T, 25, 3) posed joints -> (T,) bool: some pair of capsules interpenetrates."""
+    d = segment_distance(joints[:, _IDX[:, 0]], joints[:, _IDX[:, 1]], joints[:, _IDX[:, 2]], joints[:, _IDX[:, 3]])
+    return np.any(d < _MIN_DIST, axis=1)
+
+
+def local_rotations(euler_deg, root_deg=None):
+    """(T, 24, 3) local xyz Euler angles in degrees (and (T, 3) root) -> (T, 24, 3, 3)."""
+    rot = euler_xyz(np.radians(euler_deg))
+    if root_deg is not None:
+        rot[:, 0] = root_matrix(root_deg)
+    return rot
+
+
+def root_matrix(root_deg):
+    """Root orientation Ry(heading) @ Rx(tilt) @ Rz(lean) from (T, 3) = (tilt, heading, lean) degrees.
+
+    Heading first (leftmost) so that it is exactly the twist the generator's
+    canonicalisation removes.
+    """
+    from ..geometry import rot_x, rot_y, rot_z
+    r = np.radians(root_deg)
+    return rot_y(r[:, 1]) @ rot_x(r[:, 0]) @ rot_z(r[:, 2])
