@@ -7,6 +7,9 @@ import sys
 SUBCOMMANDS = {
     "info": ("tools.cmd_info", "load a body model and print a summary"),
     "demo": ("tools.cmd_demo", "run the main job end to end on the built-in defaults"),
+    "generate": ("tools.cmd_generate", "motion -> augmented keypoint samples -> HDF5 shards"),
+    "verify": ("tools.cmd_verify", "re-check a generated dataset (hashes, schema, invariants)"),
+    "merge": ("tools.cmd_merge", "combine array jobs' manifests into one manifest.json"),
     "train": ("tools.cmd_train", "train XFormer or its keypoint branch from a config"),
     "eval": ("tools.cmd_eval", "MPJPE / PA-MPJPE / PVE of a checkpoint on a data set"),
     "export": ("tools.cmd_export", "export a checkpoint to ONNX, checked against PyTorch"),

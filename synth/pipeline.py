@@ -1,0 +1,103 @@
+"""One chunk of samples: body parameters in, every stored array out (the recipe of issue 4).
+
+1. canonical orientation: the root's heading is removed and the y-up body is turned
+   to face the camera (``geometry.canonical_transform``); the random rotation
+   R = Rz(roll) Rx(pitch) Ry(yaw) about the camera axes follows, both applied about
+   the pelvis with ``smpl_layer.rotate_about_pelvis`` so pose and mesh agree;
+2. forward the body: joints + keypoints (only the regressor's vertices are skinned)
+   or the full mesh when vertices are stored or rendered; everything root-relative
+   (``trans = -J0`` puts the pelvis at the origin exactly);
+3. orthographic crop camera fitted to the keypoints' box, then the crop-level
+   similarity jitter applied to the camera, so targets follow exactly;
+4. detector noise and dropout on the input keypoints only.
+"""
+import numpy as np
+
+from . import recipe
+from . import rng as R
+from .geometry import camera_rotation, canonical_transform
+from smpl_layer import rotate_about_pelvis
+from smpl_layer.rotations import axis_angle_to_matrix
+
+NUM_BETAS = 10  # stored betas per sample (zero-padded when a model has fewer)
+_TAG_BETAS = 0xBE7A
+
+
+def sequence_betas(seed, seq_index, std, clip, n=NUM_BETAS):
+    """Shape of one sampled 'person' per sequence: N(0, std) clipped to +-clip."""
+    g = np.random.default_rng(np.random.SeedSequence([int(seed), _TAG_BETAS, int(seq_index)]))
+    return np.clip(g.normal(0.0, std, n), -clip, clip).astype(np.float32)
+
+
+def _forward(model, kset_name, pose, betas, trans, with_vertices):
+    """(keypoints (B,K,3), joints (B,J,3), vertices (B,V,3) or None), float32, root-relative."""
+    if with_vertices:
+        out = model(pose, betas, trans, return_vertices=True)
+        verts, joints = out.vertices, out.joints
+        kset = model.keypoint_set(kset_name)
+        kp = joints[:, kset.joint_ids] if kset.regressor is None else np.matmul(kset.regressor, verts)
+    else:
+        kp, joints = model.keypoints(pose, betas, trans, kset_name, return_joints=True)
+        verts = None
+    pelvis = joints[:, :1].copy()  # ~0 already (trans = -J0); subtracting makes it exact
+    kp = kp - pelvis
+    joints = joints - pelvis
+    if verts is not None:
+        verts -= pelvis
+    return kp, joints, verts
+
+
+def make_samples(bodies, pose_world, trans_world, betas, genders, keys, cfg):
+    """Samples of a chunk.
+
+    bodies: synth.bodies.Bodies; pose_world (B, 72) y-up world axis-angle, trans_world
+    (B, 3), betas (B, NUM_BETAS) float32, genders (B,) str, keys (B,) int64 sample keys,
+    cfg: GenerateConfig. Returns a dict of arrays named as the shard datasets, plus
+    ``vertices`` float32 when the config needs the mesh.
+    """
+    B = pose_world.shape[0]
+    rc, cc, jc, nc = cfg.rotation, cfg.crop, cfg.jitter, cfg.noise
+    angles = recipe.sample_angles(keys, rc.roll_deg, rc.pitch_deg, rc.yaw_deg)
+    R_aug = camera_rotation(angles[:, 0], angles[:, 1], angles[:, 2])
+    G = R_aug @ canonical_transform(axis_angle_to_matrix(pose_world[:, :3].astype(np.float64)))
+    K = len(bodies.neutral.keypoint_set(bodies.keypoints).names)
+    kp = np.empty((B, K, 3), np.float32)
+    joints = np.empty((B, 24, 3), np.float32)
+    verts = None
+    pose = pose_world.astype(np.float32).copy()
+    trans = np.empty((B, 3), np.float32)
+    genders = np.asarray(genders)
+    for g in np.unique(genders):
+        m = np.nonzero(genders == g)[0]
+        model = bodies.for_gender(g)
+        nb = min(NUM_BETAS, model.num_betas)
+        b = betas[m, :nb]
+        root, _ = rotate_about_pelvis(model, pose_world[m, :3], trans_world[m], G[m], b)
+        pose[m, :3] = root
+        # the pelvis of a posed body sits at J0 + trans whatever the pose: trans = -J0 centres it
+        trans[m] = -model.rest_joints(b)[:, 0].astype(np.float32)
+        k_, j_, v_ = _forward(model, bodies.keypoints, pose[m], b, trans[m], cfg.needs_vertices)
+        kp[m], joints[m] = k_, j_
+        if v_ is not None:
+            if verts is None:
+                verts = np.empty((B,) + v_.shape[1:], np.float32)
+            verts[m] = v_
+    cam = recipe.fit_camera(kp, cc.size, cc.margin)
+    a, d = recipe.sample_similarity(keys, jc.scale, jc.shift_px)
+    camera = recipe.apply_similarity_to_camera(cam, a, d, cc.size).astype(np.float32)
+    target = recipe.project(kp, camera).astype(np.float32)
+    inputs = recipe.detector_noise(keys, target, nc.std_px, nc.per_keypoint, nc.outlier_prob, nc.outlier_px,
+                                   nc.dropout_prob)
+    out = {
+        "keypoints_2d": inputs, "keypoints_2d_target": target, "keypoints_3d": kp, "joints_3d": joints,
+        "camera": camera, "pose": pose, "betas": betas.astype(np.float32), "global_rotation": angles.astype(np.float32),
+        "trans": trans, "seed": keys.astype(np.int64),
+    }
+    if verts is not None:
+        out["vertices"] = verts
+    return out
+
+
+def render_seed(keys):
+    """A seed for the renderer's Generator, from the chunk's first sample key."""
+    return int(R.bits(np.asarray(keys[:1]), [R.SLOT_RENDER])[0, 0])

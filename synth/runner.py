@@ -1,0 +1,350 @@
+"""Run a generation: scan the source, plan, resume, generate shards in worker processes, write the manifest.
+
+Workers are always separate ``spawn`` processes with one BLAS thread (even for
+``--workers 1``): every shard is then computed by the same code under the same
+numerics, so the bytes cannot depend on the worker count, and no process forks
+after a GL context or BLAS thread pool exists.
+"""
+import json
+import multiprocessing
+import os
+import re
+import socket
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import List
+
+import numpy as np
+
+from . import __version__, manifest as man
+from . import rng as R
+from .bodies import GENDER_CODES, load_bodies
+from .config import GenerateConfig
+from .plan import Plan
+from .pipeline import NUM_BETAS, make_samples, render_seed, sequence_betas
+from .shards import FORMAT, SCHEMA_VERSION, ShardWriter, read_attrs, sha256_file, shard_name
+from smpl_layer import SMPL_JOINTS
+
+CHUNK = 256  # samples per body forward: large enough for BLAS, small enough for the cache
+_TMP_RE = re.compile(r"^(shard-\d{5}\.h5)\.tmp-(.+)-(\d+)$")
+
+
+class GenerateError(RuntimeError):
+    """A run cannot go on; the message says why (exit code 1)."""
+
+
+@dataclass
+class RunResult:
+    out: str
+    shards_written: List[int] = field(default_factory=list)
+    shards_kept: List[int] = field(default_factory=list)
+    samples_written: int = 0
+    bytes_written: int = 0
+    worker_seconds: float = 0.0     # summed time inside workers on the shards written
+    wall_seconds: float = 0.0
+    manifest: str = ""
+    skipped: list = field(default_factory=list)
+
+
+# ---- sources ---------------------------------------------------------------
+
+def build_source(cfg, out_dir=None, workers=1, log=None):
+    s = cfg.source
+    if s.kind == "procedural":
+        from .procedural import ProceduralSource
+        seed = cfg.seed if s.procedural_seed is None else s.procedural_seed
+        return ProceduralSource(seed, s.procedural_sequences, s.primitives, s.fps, s.duration_s, s.perturbation_deg)
+    from .amass import AmassSource
+    cache = os.path.join(out_dir, ".amass-scan.json") if out_dir else None
+    return AmassSource(s.amass_root, s.split, s.subsets, s.exclude_subsets, cache_path=cache, workers=workers,
+                       log=log)
+
+
+def betas_mode(cfg, bodies):
+    mode = cfg.body.betas
+    if mode == "auto":
+        return "sample" if bodies.is_open else "keep"
+    return mode
+
+
+# ---- the worker side --------------------------------------------------------
+
+_STATE = {}
+
+
+def _init_worker(cfg_dict, source, plan, out_dir, counter):
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"  # already set for the child; kept for clarity
+    cfg = GenerateConfig.from_dict(cfg_dict)
+    bodies = load_bodies(cfg.body.model, cfg.body.gendered, cfg.body.keypoints, cfg.body.keypoint_regressor)
+    if hasattr(source, "rest_pelvis"):
+        model = bodies.neutral
+        source.rest_pelvis = lambda b: model.rest_joints(np.asarray(b)[None, :min(len(b), model.num_betas)])[0, 0]
+    _STATE.update(cfg=cfg, bodies=bodies, source=source, plan=plan, out=out_dir, counter=counter,
+                  attrs=shard_attrs(cfg, bodies, plan, source))
+
+
+def shard_attrs(cfg, bodies, plan, source):
+    m = bodies.neutral
+    kset = m.keypoint_set(bodies.keypoints)
+    return {
+        "schema_version": SCHEMA_VERSION, "format": FORMAT, "package_version": __version__,
+        "body_model": m.name, "body_model_sha256": m.sha256, "body_models": json.dumps(bodies.describe(), sort_keys=True),
+        "keypoint_set": bodies.keypoints, "keypoint_names": list(kset.names), "joint_names": list(SMPL_JOINTS),
+        "crop_size": int(cfg.crop.size), "config": cfg.to_json(), "config_hash": cfg.hash, "plan_hash": plan.hash,
+        "seed": int(cfg.seed), "num_shards": plan.num_shards, "total_samples": plan.num_samples,
+        "source_kind": source.kind, "vertices_dtype": cfg.vertices, "silhouettes": bool(cfg.silhouettes),
+        "images": cfg.images,
+        "camera_model": "u = s * (X + tx), v = s * (Y + ty); camera = (s, tx, ty), s in pixels per metre, "
+                        "X, Y root-relative camera frame (x right, y down, z forward), metres",
+        "rotation_convention": "global_rotation = (roll, pitch, yaw) radians; R = Rz(roll) Rx(pitch) Ry(yaw) "
+                               "about the camera axes, applied after the canonical upright camera-facing orientation",
+    }
+
+
+def _motions(state, seq, frames):
+    """Pose, trans, betas, genders for a shard's samples, loading each sequence once."""
+    cfg, source, bodies = state["cfg"], state["source"], state["bodies"]
+    n = len(seq)
+    pose = np.empty((n, 72), np.float32)
+    trans = np.empty((n, 3), np.float32)
+    betas = np.zeros((n, NUM_BETAS), np.float32)
+    genders = np.empty(n, object)
+    mode = betas_mode(cfg, bodies)
+    uniq = np.unique(seq)
+    rows = [np.nonzero(seq == s)[0] for s in uniq]
+    motions = source.load_many([(int(s), frames[m]) for s, m in zip(uniq, rows)])
+    for s, m, mo in zip(uniq, rows, motions):
+        pose[m], trans[m] = mo.pose, mo.trans
+        g = mo.gender if cfg.body.gendered else "neutral"
+        genders[m] = g
+        if mode == "keep" and mo.betas is not None:
+            b = mo.betas[:NUM_BETAS]
+            betas[m, :len(b)] = b
+        else:  # sampled: one 'person' per sequence
+            betas[m] = sequence_betas(cfg.seed, s, cfg.body.betas_std, cfg.body.betas_clip)
+    return pose, trans, betas, genders
+
+
+def generate_shard(shard):
+    """Write shard ``shard`` (in a worker). Returns its manifest record plus timing."""
+    st = _STATE
+    cfg, plan, bodies = st["cfg"], st["plan"], st["bodies"]
+    t0 = time.perf_counter()
+    start, stop = plan.shard_range(shard)
+    g = np.arange(start, stop, dtype=np.int64)
+    seq, frames = plan.locate(g)
+    keys = R.sample_key(cfg.seed, g)
+    used = np.unique(seq)
+    local = np.searchsorted(used, seq).astype(np.int32)
+    pose, trans, betas, genders = _motions(st, seq, frames)
+    attrs = dict(st["attrs"], shard_index=int(shard), first_sample=int(start), num_samples=int(stop - start))
+    m = bodies.neutral
+    K = len(m.keypoint_set(bodies.keypoints).names)
+    path = os.path.join(st["out"], shard_name(shard))
+    render = _renderer(cfg)
+    size = cfg.crop.size
+    w = ShardWriter(path, attrs, stop - start, K, [plan.names[i] for i in used],
+                    vertices=None if cfg.vertices == "none" else (cfg.vertices, m.num_vertices),
+                    silhouette=(size, size) if cfg.silhouettes else None, images=cfg.images != "none")
+    try:
+        for c0 in range(0, stop - start, CHUNK):
+            c1 = min(c0 + CHUNK, stop - start)
+            sl = slice(c0, c1)
+            out = make_samples(bodies, pose[sl], trans[sl], betas[sl], genders[sl], keys[sl], cfg)
+            out["source_id"] = local[sl]
+            out["frame_index"] = frames[sl].astype(np.int32)
+            out["gender"] = np.array([GENDER_CODES[x] for x in genders[sl]], np.int8)
+            verts = out.pop("vertices", None)
+            if cfg.vertices != "none":
+                out["vertices"] = verts.astype(cfg.vertices)
+            if render is not None:
+                out.update(_render(render, cfg, verts, bodies, genders[sl], out["camera"], keys[sl]))
+            w.write(c0, out)
+            if st["counter"] is not None:
+                with st["counter"].get_lock():
+                    st["counter"].value += c1 - c0
+        w.close()
+    except BaseException:
+        w.abort()
+        raise
+    return {"file": shard_name(shard), "index": int(shard), "first_sample": int(start),
+            "num_samples": int(stop - start), "sha256": sha256_file(path), "bytes": os.path.getsize(path),
+            "seconds": time.perf_counter() - t0}
+
+
+def _renderer(cfg):
+    if not (cfg.silhouettes or cfg.images != "none"):
+        return None
+    from . import render  # issue 5: imported only when asked for
+    return render
+
+
+def _render(render, cfg, verts, bodies, genders, camera, keys):
+    out = {}
+    size = cfg.crop.size
+    faces = bodies.neutral.faces
+    if any(bodies.for_gender(g) is not bodies.neutral for g in set(genders)):
+        faces = bodies.for_gender(genders[0]).faces  # gendered files share the topology
+    if cfg.silhouettes:
+        masks = np.asarray(render.render_silhouettes(verts, faces, camera, size), bool)
+        out["silhouette"] = np.packbits(masks, axis=2)
+    if cfg.images != "none":
+        rgb = render.render_rgb(verts, faces, camera, size, np.random.default_rng(render_seed(keys)))
+        out["images"] = [_jpeg(im) for im in rgb]
+    return out
+
+
+def _jpeg(image):
+    import cv2
+    ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(image[..., ::-1]), [cv2.IMWRITE_JPEG_QUALITY, 92])
+    if not ok:
+        raise GenerateError("JPEG encoding failed")
+    return buf.tobytes()
+
+
+# ---- the main side -----------------------------------------------------------
+
+def render_available():
+    import importlib.util
+    return importlib.util.find_spec("synth.render") is not None
+
+
+def check_render(cfg):
+    if not (cfg.silhouettes or cfg.images != "none"):
+        return
+    if not render_available():
+        raise GenerateError("--silhouettes / --images need synth/render.py (the offscreen renderer of issue 5), "
+                            "which is not installed yet")
+    from . import render
+    for fn, wanted in (("render_silhouettes", cfg.silhouettes), ("render_rgb", cfg.images != "none")):
+        if wanted and not hasattr(render, fn):
+            raise GenerateError(f"synth.render has no {fn}(); the renderer does not support this option yet")
+
+
+def _pid_alive(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def clean_stale(out_dir, log=None):
+    """Remove temporary shards left by killed runs on this host (another host's are left alone)."""
+    host = socket.gethostname()
+    for n in os.listdir(out_dir):
+        m = _TMP_RE.match(n)
+        if m and m.group(2) == host and not _pid_alive(int(m.group(3))):
+            os.remove(os.path.join(out_dir, n))
+            if log:
+                log(f"removed {n} (left by an interrupted run)")
+
+
+def existing_shards(out_dir, cfg, plan):
+    """Complete shards already in ``out_dir`` for this config; refuse a folder holding another dataset."""
+    found = {}
+    for n in sorted(os.listdir(out_dir)):
+        if not re.fullmatch(r"shard-\d{5}\.h5", n):
+            continue
+        p = os.path.join(out_dir, n)
+        try:
+            a = read_attrs(p)
+        except OSError as e:
+            raise GenerateError(f"{p}: cannot read an existing shard ({e}); remove it to regenerate") from None
+        if a.get("config_hash") != cfg.hash or a.get("plan_hash") != plan.hash:
+            raise GenerateError(f"{out_dir} already holds shards of a different dataset ({n}: other config or "
+                                f"inputs); use a new --out folder or --overwrite")
+        found[int(a["shard_index"])] = p
+    return found
+
+
+def run(cfg, out, workers=1, job_index=0, job_count=1, strict=False, progress=True, overwrite=False, log=None):
+    """Generate (or finish) this job's shards of the dataset and write its manifest."""
+    log = log or (lambda msg: print(msg, file=sys.stderr))
+    t0 = time.perf_counter()
+    if not (0 <= job_index < job_count):
+        raise GenerateError(f"--job-index must be in [0, {job_count}), got {job_index}")
+    check_render(cfg)
+    # the model is loaded here too: a bad model or keypoint set fails before any work
+    bodies = load_bodies(cfg.body.model, cfg.body.gendered, cfg.body.keypoints, cfg.body.keypoint_regressor)
+    os.makedirs(out, exist_ok=True)
+    if overwrite:
+        for n in os.listdir(out):
+            if n.startswith("shard-") or n.startswith("manifest"):
+                os.remove(os.path.join(out, n))
+    clean_stale(out, log)
+    source = build_source(cfg, out, workers, log)
+    skipped = [{"path": s.path, "reason": s.reason} for s in source.skipped()]
+    for s in skipped:
+        log(f"skipped {s['path']}: {s['reason']}")
+    if skipped and strict:
+        raise GenerateError(f"{len(skipped)} input file(s) unusable and --strict is set (first: "
+                            f"{skipped[0]['path']}: {skipped[0]['reason']})")
+    try:
+        plan = Plan.build(source.sequences(), cfg.source.fps, cfg.num_samples, cfg.samples_per_shard)
+    except ValueError as e:
+        raise GenerateError(str(e)) from None
+    mine = plan.shards_for_job(job_index, job_count)
+    have = existing_shards(out, cfg, plan)
+    todo = [s for s in mine if s not in have]
+    res = RunResult(out=out, skipped=skipped, shards_kept=[s for s in mine if s in have])
+    if res.shards_kept:
+        log(f"resuming: {len(res.shards_kept)} of this job's {len(mine)} shard(s) already complete")
+    records = {}
+    if todo:
+        records = _run_pool(cfg, source, plan, out, todo, workers, progress, res)
+    for s in res.shards_kept:
+        p = have[s]
+        a, b = plan.shard_range(s)
+        records[s] = {"file": os.path.basename(p), "index": s, "first_sample": a, "num_samples": b - a,
+                      "sha256": sha256_file(p), "bytes": os.path.getsize(p)}
+    shards = [{k: v for k, v in records[s].items() if k != "seconds"} for s in mine]
+    res.manifest = man.write_job_manifest(out, cfg, plan, source, bodies, shards, skipped, job_index, job_count)
+    res.wall_seconds = time.perf_counter() - t0
+    return res
+
+
+def _run_pool(cfg, source, plan, out, todo, workers, progress, res):
+    ctx = multiprocessing.get_context("spawn")
+    counter = ctx.Value("q", 0)
+    total = sum(plan.shard_range(s)[1] - plan.shard_range(s)[0] for s in todo)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=total, unit="sample", unit_scale=True, desc="generate", file=sys.stderr, smoothing=0.1)
+    env = {k: os.environ.get(k) for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+    for k in env:
+        os.environ[k] = "1"  # inherited by the spawned workers before they import numpy
+    records = {}
+    try:
+        with ctx.Pool(max(1, min(workers, len(todo))), initializer=_init_worker,
+                      initargs=(cfg.to_dict(), source, plan, out, counter)) as pool:
+            it = pool.imap_unordered(generate_shard, todo)
+            done = 0
+            while done < len(todo):
+                try:
+                    rec = it.next(timeout=0.25)
+                except multiprocessing.TimeoutError:
+                    rec = None
+                if bar is not None:
+                    bar.n = counter.value
+                    bar.refresh()
+                if rec is not None:
+                    done += 1
+                    records[rec["index"]] = rec
+                    res.shards_written.append(rec["index"])
+                    res.samples_written += rec["num_samples"]
+                    res.bytes_written += rec["bytes"]
+                    res.worker_seconds += rec["seconds"]
+    finally:
+        for k, v in env.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+        if bar is not None:
+            bar.close()
+    return records

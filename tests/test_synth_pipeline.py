@@ -1,0 +1,74 @@
+"""One chunk of samples from the body model: orientation, consistency of parameters and arrays."""
+import numpy as np
+import pytest
+
+from synth import geometry
+from synth import rng as R
+from synth.bodies import load_bodies
+from synth.config import GenerateConfig
+from synth.pipeline import make_samples
+from synth.recipe import project
+from synth_helpers import write_model
+from smpl_layer.rotations import axis_angle_to_matrix
+
+
+@pytest.fixture(scope="module")
+def bodies(tmp_path_factory):
+    path = write_model(tmp_path_factory.mktemp("m") / "SMPL_NEUTRAL.npz")
+    return load_bodies(path, keypoints="coco17")
+
+
+def _batch(n=64, seed=0):
+    rng = np.random.default_rng(seed)
+    pose = rng.normal(0, 0.2, (n, 72)).astype(np.float32)
+    # world root: random heading, some lean, y-up
+    world = geometry.rot_y(rng.uniform(-np.pi, np.pi, n)) @ geometry.rot_x(rng.uniform(-0.3, 0.3, n))
+    from smpl_layer.rotations import matrix_to_axis_angle
+    pose[:, :3] = matrix_to_axis_angle(world)
+    trans = rng.normal(0, 1, (n, 3)).astype(np.float32)
+    betas = rng.normal(0, 1, (n, 10)).astype(np.float32)
+    return pose, trans, betas, np.array(["neutral"] * n, object), R.sample_key(11, np.arange(n))
+
+
+def test_sample_is_the_rotated_world_mesh(bodies):
+    cfg = GenerateConfig()
+    cfg.vertices = "float32"
+    pose, trans, betas, genders, keys = _batch()
+    out = make_samples(bodies, pose, trans, betas, genders, keys, cfg)
+    m = bodies.neutral
+    # the world mesh rotated about the origin by G = R_aug R0 Ry(-heading), then root-centred
+    ang = out["global_rotation"].astype(np.float64)
+    G = geometry.camera_rotation(ang[:, 0], ang[:, 1], ang[:, 2]) @ geometry.canonical_transform(
+        axis_angle_to_matrix(pose[:, :3].astype(np.float64)))
+    world = m(pose, betas, trans)
+    v = np.einsum("bij,bvj->bvi", G, world.vertices)
+    j = np.einsum("bij,bvj->bvi", G, world.joints)
+    v -= j[:, :1]
+    np.testing.assert_allclose(out["vertices"], v, atol=2e-5)
+    # stored parameters reproduce the stored arrays, pelvis at the origin
+    again = m(out["pose"], out["betas"], out["trans"])
+    np.testing.assert_allclose(again.joints, out["joints_3d"], atol=1e-5)
+    assert np.abs(out["joints_3d"][:, 0]).max() < 1e-6
+    kp = m.keypoints(out["pose"], out["betas"], out["trans"], "coco17")
+    np.testing.assert_allclose(kp, out["keypoints_3d"], atol=1e-5)
+    np.testing.assert_allclose(project(out["keypoints_3d"], out["camera"]), out["keypoints_2d_target"], atol=1e-4)
+
+
+def test_zero_rotation_is_upright_and_facing_the_camera(bodies):
+    cfg = GenerateConfig()
+    cfg.rotation.roll_deg = cfg.rotation.pitch_deg = cfg.rotation.yaw_deg = (0.0, 0.0)
+    cfg.vertices = "none"
+    pose, trans, betas, genders, keys = _batch()
+    pose[:, 3:] = 0  # rest pose, only the heading varies (no lean)
+    pose[:, :3] = 0
+    pose[:, 1] = np.linspace(-3, 3, len(pose))
+    betas[:] = betas[0]
+    out = make_samples(bodies, pose, trans, betas, genders, keys, cfg)
+    k = out["keypoints_3d"]
+    # head above the feet in the image (y down), the body's left (L_shoulder) on the image right,
+    # and the face (nose) nearer the camera than the ears
+    assert (k[:, 0, 1] < k[:, 15, 1]).all()
+    assert (k[:, 5, 0] > k[:, 6, 0]).all()
+    assert (k[:, 0, 2] < k[:, 3, 2]).all()
+    # every sample looks the same: the heading was removed
+    np.testing.assert_allclose(k - k.mean(0), 0, atol=1e-4)

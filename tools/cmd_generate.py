@@ -1,0 +1,141 @@
+"""`xformer generate`: motion (procedural or AMASS) -> augmented keypoint samples -> HDF5 shards.
+
+Defaults are the paper's recipe; a YAML file (--config) and then flags override them.
+"""
+import sys
+
+from smpl_layer import BodyModelError
+from synth.config import KEYPOINT_SETS, PRIMITIVES, SPLITS, ConfigError, GenerateConfig, load_yaml, validate
+
+# flag dest -> config key; only flags given on the command line override the config
+OVERRIDES = {
+    "source": "source.kind", "amass_root": "source.amass_root", "fps": "source.fps", "split": "source.split",
+    "subsets": "source.subsets", "exclude_subsets": "source.exclude_subsets", "primitives": "source.primitives",
+    "procedural_sequences": "source.procedural_sequences", "procedural_seed": "source.procedural_seed",
+    "duration": "source.duration_s", "perturbation": "source.perturbation_deg",
+    "model": "body.model", "gendered": "body.gendered", "betas": "body.betas", "betas_std": "body.betas_std",
+    "keypoints": "body.keypoints", "keypoint_regressor": "body.keypoint_regressor",
+    "roll": "rotation.roll_deg", "pitch": "rotation.pitch_deg", "yaw": "rotation.yaw_deg",
+    "crop_size": "crop.size", "margin": "crop.margin", "shift_px": "jitter.shift_px", "scale": "jitter.scale",
+    "noise_px": "noise.std_px", "noise_per_keypoint": "noise.per_keypoint", "outlier_prob": "noise.outlier_prob",
+    "outlier_px": "noise.outlier_px", "dropout": "noise.dropout_prob",
+    "vertices": "vertices", "silhouettes": "silhouettes", "images": "images", "num_samples": "num_samples",
+    "samples_per_shard": "samples_per_shard", "seed": "seed",
+}
+
+
+def _positive_int(text):
+    import argparse
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {v}")
+    return v
+
+
+def _nonneg_int(text):
+    import argparse
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {v}")
+    return v
+
+
+def add_arguments(p):
+    S = None  # "not given": keeps the YAML / default value
+    g = p.add_argument_group("run (not part of the dataset's identity)")
+    g.add_argument("--out", required=True, help="output folder for shards and manifest")
+    g.add_argument("--config", help="YAML file with generation settings (same keys as the shards' config)")
+    g.add_argument("--workers", type=_positive_int, default=1, help="worker processes (default 1)")
+    g.add_argument("--job-index", type=_nonneg_int, default=0, help="this array job's index (default 0)")
+    g.add_argument("--job-count", type=_positive_int, default=1, help="number of array jobs (default 1)")
+    g.add_argument("--strict", action="store_true", help="stop on the first unusable input file")
+    g.add_argument("--overwrite", action="store_true", help="delete shards and manifests already in --out")
+    g.add_argument("--quiet", action="store_true", help="no progress bar")
+    g = p.add_argument_group("dataset size and seed")
+    g.add_argument("--num-samples", type=_positive_int, default=S, help="default: every subsampled frame once")
+    g.add_argument("--samples-per-shard", type=_positive_int, default=S, help="default 4096")
+    g.add_argument("--seed", type=_nonneg_int, default=S, help="default 0")
+    g = p.add_argument_group("motion source")
+    g.add_argument("--source", choices=["procedural", "amass"], default=S, help="default procedural")
+    g.add_argument("--amass-root", default=S, metavar="DIR")
+    g.add_argument("--fps", type=float, default=S, help="samples per second of motion (default 10)")
+    g.add_argument("--split", choices=SPLITS, default=S, help="official AMASS split")
+    g.add_argument("--subsets", default=S, help="comma-separated AMASS subsets to include")
+    g.add_argument("--exclude-subsets", default=S, help="comma-separated AMASS subsets to leave out")
+    g.add_argument("--primitives", default=S, help=f"comma-separated, from {','.join(PRIMITIVES)}")
+    g.add_argument("--procedural-sequences", type=_positive_int, default=S, help="default 1000")
+    g.add_argument("--procedural-seed", type=_nonneg_int, default=S, help="default: --seed")
+    g.add_argument("--duration", type=float, nargs=2, default=S, metavar=("MIN", "MAX"),
+                   help="procedural sequence length in seconds (default 2 6)")
+    g.add_argument("--perturbation", type=float, default=S, help="procedural joint perturbation std, degrees")
+    g = p.add_argument_group("body")
+    g.add_argument("--model", default=S, help="open (default) | model file | model folder")
+    g.add_argument("--no-gendered", dest="gendered", action="store_const", const=False, default=S,
+                   help="use the neutral model for every sequence")
+    b = g.add_mutually_exclusive_group()
+    b.add_argument("--keep-betas", dest="betas", action="store_const", const="keep", default=S,
+                   help="use the sequences' own betas (default for user models)")
+    b.add_argument("--sample-betas", dest="betas", action="store_const", const="sample",
+                   help="sample a shape per sequence (default for the open model)")
+    g.add_argument("--betas-std", type=float, default=S)
+    g.add_argument("--keypoints", choices=KEYPOINT_SETS, default=S, help="2D input keypoint set (default coco17)")
+    g.add_argument("--keypoint-regressor", default=S, metavar="NPY", help="(K, V) regressor for --keypoints")
+    g = p.add_argument_group("augmentation (degrees, pixels)")
+    for name, d in (("roll", "-30 30"), ("pitch", "-30 30"), ("yaw", "-60 60")):
+        g.add_argument(f"--{name}", type=float, nargs=2, default=S, metavar=("LO", "HI"), help=f"default {d}")
+    g.add_argument("--crop-size", type=_positive_int, default=S, help="default 224")
+    g.add_argument("--margin", type=float, default=S, help="crop margin per side, fraction (default 0.1)")
+    g.add_argument("--shift-px", type=float, default=S, help="jitter shift range +- (default 20)")
+    g.add_argument("--scale", type=float, nargs=2, default=S, metavar=("LO", "HI"), help="default 0.9 1.1")
+    g.add_argument("--noise-px", type=float, default=S, help="input keypoint noise std (default 0)")
+    g.add_argument("--noise-per-keypoint", choices=["uniform", "coco_oks"], default=S)
+    g.add_argument("--outlier-prob", type=float, default=S)
+    g.add_argument("--outlier-px", type=float, default=S)
+    g.add_argument("--dropout", type=float, default=S, help="input keypoint dropout probability (default 0)")
+    g = p.add_argument_group("stored arrays")
+    g.add_argument("--vertices", choices=["none", "float16", "float32"], default=S, help="default float16")
+    g.add_argument("--silhouettes", action="store_const", const=True, default=S,
+                   help="store bit-packed silhouettes (needs synth.render)")
+    g.add_argument("--images", choices=["none", "rgb"], default=S, help="store JPEG RGB renders (needs synth.render)")
+
+
+def build_config(args):
+    cfg = load_yaml(args.config) if args.config else GenerateConfig()
+    for dest, key in OVERRIDES.items():
+        v = getattr(args, dest, None)
+        if v is not None:
+            cfg.replace(key, v)
+    if args.source is None and args.amass_root is not None and cfg.source.kind == "procedural":
+        cfg.replace("source.kind", "amass")  # --amass-root alone means the AMASS source
+    validate(cfg)
+    return cfg
+
+
+def run(args):
+    from synth.runner import GenerateError, run as run_generate
+    prog = "xformer generate"
+    try:
+        cfg = build_config(args)
+    except ConfigError as e:
+        print(f"{prog}: error: {e}", file=sys.stderr)
+        return 2
+    try:
+        res = run_generate(cfg, args.out, workers=args.workers, job_index=args.job_index, job_count=args.job_count,
+                           strict=args.strict, progress=not args.quiet, overwrite=args.overwrite)
+    except (BodyModelError, FileNotFoundError) as e:
+        print(f"{prog}: error: {e}", file=sys.stderr)
+        return 2
+    except GenerateError as e:
+        print(f"{prog}: error: {e}", file=sys.stderr)
+        return 1
+    rate = res.samples_written / res.wall_seconds if res.wall_seconds else 0.0
+    print(f"{prog}: {len(res.shards_written)} shard(s) written, {len(res.shards_kept)} already complete, "
+          f"{res.samples_written} samples in {res.wall_seconds:.1f} s ({rate:.0f} samples/s), "
+          f"{res.bytes_written / 1e6:.1f} MB; {len(res.skipped)} input(s) skipped; manifest {res.manifest}")
+    return 0
