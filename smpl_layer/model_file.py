@@ -185,6 +185,7 @@ def _parse(raw, p, gender):
         except (ValueError, TypeError) as e:
             raise BodyModelError(f"{p}: key 'metadata' is not a JSON string ({e})") from e
     name = metadata.get("name") or p.stem
+    gender = gender or metadata.get("gender")
     return ModelFile(str(p), name, model_type, gender, v_template, shapedirs, posedirs, J_regressor, weights,
                      parents, faces, regressors, names, metadata)
 
