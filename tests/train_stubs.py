@@ -48,3 +48,43 @@ def stub_config(tmp_path, **train):
          "train": dict(dict(max_steps=10, out_dir=str(tmp_path), ckpt_every=5, val_every=0,
                             log_every=1, progress=False, num_visualize=0), **train)}
     return config_from_dict(d)
+
+
+class OracleNet(nn.Module):
+    """Looks the input keypoints up in a table of a data set and returns that sample's ground truth."""
+
+    def __init__(self, inputs, joints, vertices):
+        super().__init__()
+        self.register_buffer("inputs", inputs)
+        self.register_buffer("joints", joints)
+        self.register_buffer("vertices", vertices)
+        self.fudge = nn.Parameter(torch.zeros(()))
+
+    def forward(self, keypoints):
+        d = torch.cdist(keypoints.flatten(1), self.inputs.flatten(1))
+        i = d.argmin(1)
+        return self.joints[i] + self.fudge, self.vertices[i] + self.fudge
+
+
+class OracleTask(Task):
+    def __init__(self, path, clean_input=False):
+        from train.data.shard_source import MocapSource
+
+        src = MocapSource(path, clean_input=clean_input)
+        s = [src.get(i) for i in range(len(src))]
+        stack = lambda k: torch.from_numpy(__import__("numpy").stack([x[k] for x in s]))  # noqa: E731
+        self.model = OracleNet(stack("keypoints_2d"), stack("joints_3d"), stack("vertices"))
+
+    def forward(self, model, batch):
+        return model(batch["keypoints_2d"])
+
+    def loss(self, out, batch):  # pragma: no cover - not trained
+        return out[0].sum() * 0, {}
+
+    def predictions(self, out):
+        p = {"joints": out[0], "vertices": out[1]}
+        return {"kp": p, "fused": p}
+
+
+def oracle_task(path, clean_input=False):
+    return OracleTask(path, clean_input)

@@ -51,6 +51,7 @@ class _ShardSource:
         self.crop_size = float(attrs["crop_size"])
         self.keypoint_names = list(attrs.get("keypoint_names", []))
         self._check(attrs, expect or {})
+        self.ds.close()  # the check read one sample: workers must start with no handle open
 
     def _check(self, attrs, expect):
         k = expect.get("num_keypoints")
