@@ -49,6 +49,11 @@ def canonical_subset(name):
     return _ALIASES.get(key, name)
 
 
+def subset_key(name):
+    """Case- and punctuation-insensitive identity of a subset ("cmu" is "CMU", "HDM05" is "MPI_HDM05")."""
+    return re.sub(r"[^a-z0-9]", "", canonical_subset(name).lower())
+
+
 def split_of(subset):
     c = canonical_subset(subset)
     for split, names in SPLIT_SUBSETS.items():
@@ -206,16 +211,15 @@ class AmassSource(MotionSource):
         if not os.path.isdir(self.root):
             raise FileNotFoundError(f"{root}: AMASS root is not a folder")
         self.split = split
-        self.include = {canonical_subset(s) for s in subsets}
-        self.exclude = {canonical_subset(s) for s in exclude_subsets}
+        self.include = {subset_key(s) for s in subsets}
+        self.exclude = {subset_key(s) for s in exclude_subsets}
         self.rest_pelvis = rest_pelvis  # callable(betas) -> J0, for an exact y-up translation
         self._seqs, self._skipped = self._scan(cache_path, workers, log)
 
     def _selected(self, rel):
-        subset = canonical_subset(rel.split("/")[0])
-        if self.include and subset not in self.include:
-            return False
-        if subset in self.exclude:
+        subset = rel.split("/")[0]
+        key = subset_key(subset)
+        if (self.include and key not in self.include) or key in self.exclude:
             return False
         return self.split is None or split_of(subset) == self.split
 

@@ -120,6 +120,10 @@ def build_config(args):
 def run(args):
     from synth.runner import GenerateError, run as run_generate
     prog = "xformer generate"
+    if args.job_index >= args.job_count:
+        print(f"{prog}: error: --job-index must be in [0, --job-count = {args.job_count}), got {args.job_index}",
+              file=sys.stderr)
+        return 2
     try:
         cfg = build_config(args)
     except ConfigError as e:

@@ -1,0 +1,298 @@
+"""`xformer generate / verify / merge` run as a user would (subprocesses), on real files."""
+import filecmp
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import h5py
+import numpy as np
+import pytest
+
+from synth.recipe import fit_camera, project
+from synth.shards import ShardDataset
+from synth_helpers import (REPO, cli, expected_count, write_corrupt, write_model, write_shape_files, write_smplh,
+                           write_smplx)
+
+
+@pytest.fixture(scope="module")
+def model(tmp_path_factory):
+    return write_model(tmp_path_factory.mktemp("model") / "test_body.npz")
+
+
+@pytest.fixture(scope="module")
+def amass_root(tmp_path_factory):
+    root = tmp_path_factory.mktemp("amass")
+    write_smplh(root / "CMU/01/01_01_poses.npz", n=241, fps=120.00004577636719, gender="female")
+    write_smplh(root / "CMU/01/01_02_poses.npz", n=100, fps=30.0, gender="male", as_bytes=True, dmpls=False,
+                num_betas=10, rate_key="mocap_frame_rate")
+    write_smplx(root / "HDM05/bk/walk_stageii.npz", n=150, fps=59.94005994005994, gender="male", as_bytes=True)
+    write_shape_files(root / "CMU/01")
+    write_corrupt(root / "CMU/02/02_01_poses.npz")
+    write_corrupt(root / "CMU/02/02_02_poses.npz", "nan")
+    return root
+
+
+def _ok(r):
+    assert r.returncode == 0, f"exit {r.returncode}\nstdout:\n{r.stdout}\nstderr:\n{r.stderr}"
+    return r
+
+
+def _read_all(d):
+    ds = ShardDataset(d)
+    out = {}
+    for p in ds.shards:
+        with h5py.File(p, "r") as f:
+            for k in f:
+                if k != "sources":
+                    out.setdefault(k, []).append(f[k][()])
+    return {k: np.concatenate(v) for k, v in out.items()}
+
+
+# ---- AMASS: counts, skipped files, genders, verify, errors ----------------------------
+
+def test_amass_counts_skips_genders_and_verify(tmp_path, model, amass_root):
+    out = tmp_path / "amass_out"
+    r = _ok(cli("generate", "--amass-root", amass_root, "--model", model, "--out", out, "--fps", 10, "--quiet",
+                "--vertices", "float32", "--samples-per-shard", 30))
+    assert "02_01_poses.npz" in r.stderr and "02_02_poses.npz" in r.stderr  # one line per skipped file
+    man = json.loads((out / "manifest.json").read_text())
+    skipped = {s["path"]: s["reason"] for s in man["skipped"]}
+    assert set(skipped) == {"CMU/02/02_01_poses.npz", "CMU/02/02_02_poses.npz"}
+    assert "NaN" in skipped["CMU/02/02_02_poses.npz"]
+    counts = {s["name"]: s["samples"] for s in man["sources"]}
+    want = {"CMU/01/01_01_poses.npz": expected_count(241, 120.00004577636719, 10),
+            "CMU/01/01_02_poses.npz": expected_count(100, 30.0, 10),
+            "HDM05/bk/walk_stageii.npz": expected_count(150, 59.94005994005994, 10)}
+    assert counts == want and want["CMU/01/01_01_poses.npz"] == 21
+    assert man["num_samples"] == sum(want.values()) and man["num_shards"] == 3
+    d = _read_all(out)
+    assert len(d["seed"]) == sum(want.values())
+    ds = ShardDataset(out)
+    by_source = {}
+    for i in range(len(ds)):
+        s = ds[i]
+        by_source.setdefault(s["source"], []).append((int(s["frame_index"]), int(s["gender"])))
+    # nearest frames in time; the file's gender (str or bytes); a single model file: not gendered
+    frames = [f for f, _ in by_source["CMU/01/01_01_poses.npz"]]
+    assert frames == [int(np.floor(k * 12.0000045776 + 0.5)) for k in range(21)]
+    assert [f for f, _ in by_source["CMU/01/01_02_poses.npz"]] == list(range(0, 100, 3))
+    assert {g for _, g in by_source["CMU/01/01_01_poses.npz"]} == {2}
+    assert {g for _, g in by_source["CMU/01/01_02_poses.npz"]} == {1}
+    v = _ok(cli("verify", out))
+    assert "OK" in v.stdout and "model forward max error" in v.stdout
+    # --strict turns a skipped file into a failure that names it
+    s = cli("generate", "--amass-root", amass_root, "--model", model, "--out", tmp_path / "strict", "--quiet",
+            "--strict", "--vertices", "none")
+    assert s.returncode == 1 and "02_01_poses.npz" in s.stderr
+
+
+def test_gendered_model_folder(tmp_path, amass_root):
+    folder = tmp_path / "models"
+    folder.mkdir()
+    for i, g in enumerate(("NEUTRAL", "MALE", "FEMALE")):
+        write_model(folder / f"SMPL_{g}.npz", seed=i)
+    out = tmp_path / "g"
+    _ok(cli("generate", "--amass-root", amass_root, "--model", folder, "--out", out, "--quiet", "--vertices", "none"))
+    man = json.loads((out / "manifest.json").read_text())
+    assert set(man["body_models"]) == {"neutral", "male", "female"}
+    assert "OK" in _ok(cli("verify", out)).stdout  # each sample re-posed with its own gender's model
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--fps", "-1"], "source.fps"),
+    (["--yaw", "30", "-30"], "rotation.yaw_deg"),
+    (["--num-samples", "0"], "--num-samples"),
+    (["--vertices", "float8"], "--vertices"),
+    (["--job-index", "2", "--job-count", "2"], "--job-index"),
+    (["--keypoints", "h36m17"], "h36m17"),
+    (["--model", "/nonexistent/model.npz"], "no such file"),
+    (["--source", "amass"], "amass_root"),
+    (["--amass-root", "/nonexistent/amass"], "not a folder"),
+    (["--frobnicate"], "unrecognized"),
+])
+def test_bad_arguments_exit_2(tmp_path, model, args, needle):
+    r = cli("generate", "--model", model, "--out", tmp_path / "x", "--quiet", *args)
+    assert r.returncode == 2, r.stderr
+    assert needle in r.stderr
+
+
+# ---- procedural: the recipe's statistics ---------------------------------------------
+
+def test_recipe_statistics(tmp_path, model):
+    out = tmp_path / "stats"
+    _ok(cli("generate", "--model", model, "--out", out, "--quiet", "--num-samples", 3000, "--vertices", "none",
+            "--procedural-sequences", 60, "--noise-px", 2, "--dropout", 0.1, "--samples-per-shard", 1000,
+            "--workers", 2))
+    d = _read_all(out)
+    n = len(d["seed"])
+    assert n == 3000
+    # rotation angles: in range and uniform (Kolmogorov-Smirnov distance to U[lo, hi])
+    for col, (lo, hi) in enumerate([(-30, 30), (-30, 30), (-60, 60)]):
+        a = np.sort(np.degrees(d["global_rotation"][:, col]))
+        assert lo <= a[0] and a[-1] <= hi
+        ks = np.abs(np.arange(1, n + 1) / n - (a - lo) / (hi - lo)).max()
+        assert ks < 0.04, (col, ks)
+    # re-projection of keypoints_3d through the camera is the target, exactly
+    err = np.abs(project(d["keypoints_3d"], d["camera"]) - d["keypoints_2d_target"]).max()
+    assert err < 1e-3
+    # the crop-level jitter, recovered from the stored camera against a fresh fit: U[0.9, 1.1], U[-20, 20]
+    cam0 = fit_camera(d["keypoints_3d"], 224, 0.1)
+    cam = d["camera"].astype(np.float64)
+    a = cam[:, 0] / cam0[:, 0]
+    shift = cam[:, :1] * cam[:, 1:] - a[:, None] * (cam0[:, :1] * cam0[:, 1:] - 112) - 112
+    assert 0.9 - 1e-4 <= a.min() and a.max() <= 1.1 + 1e-4
+    assert abs(a.mean() - 1) < 0.005 and abs(a.std() - 0.2 / np.sqrt(12)) < 0.004
+    assert np.abs(shift).max() <= 20 + 1e-3
+    assert np.abs(shift.mean(0)).max() < 0.8 and np.abs(shift.std(0) - 40 / np.sqrt(12)).max() < 0.5
+    # detector noise and dropout touch the input only
+    vis = d["keypoints_2d"][..., 2]
+    assert abs((vis == 0).mean() - 0.1) < 0.01
+    diff = (d["keypoints_2d"][..., :2] - d["keypoints_2d_target"])[vis == 1]
+    assert abs(diff.std() - 2.0) < 0.05
+    # upright on average: the head above the ankles in the image
+    assert (d["keypoints_3d"][:, 0, 1] < d["keypoints_3d"][:, 15, 1]).mean() > 0.97
+    assert "OK" in _ok(cli("verify", out)).stdout
+
+
+def test_yaml_config_with_flag_overrides(tmp_path, model):
+    cfg = tmp_path / "gen.yaml"
+    cfg.write_text("seed: 42\nrotation:\n  yaw_deg: [-90, 90]\n  roll_deg: [0, 0]\nsamples_per_shard: 25\n"
+                   "vertices: none\nsource:\n  procedural_sequences: 8\n")
+    out = tmp_path / "y"
+    _ok(cli("generate", "--config", cfg, "--yaw", -10, 10, "--model", model, "--out", out, "--quiet",
+            "--num-samples", 50))
+    with h5py.File(out / "shard-00000.h5", "r") as f:
+        c = json.loads(f.attrs["config"])
+        assert c["seed"] == 42 and c["rotation"]["yaw_deg"] == [-10, 10] and c["rotation"]["roll_deg"] == [0, 0]
+        assert f["seed"].shape == (25,) and "vertices" not in f
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("rotation:\n  yew_deg: [0, 1]\n")
+    r = cli("generate", "--config", bad, "--model", model, "--out", tmp_path / "z", "--quiet")
+    assert r.returncode == 2 and "yew_deg" in r.stderr
+
+
+# ---- determinism, job partitions, crash and resume -----------------------------------
+
+GEN = ["--num-samples", 2400, "--samples-per-shard", 60, "--procedural-sequences", 40, "--seed", 7, "--quiet"]
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory, model):
+    out = tmp_path_factory.mktemp("ref") / "ref"
+    _ok(cli("generate", "--model", model, "--out", out, "--workers", 1, *GEN))
+    return out
+
+
+def _same_dataset(a, b):
+    names = sorted(n for n in os.listdir(a) if n.startswith("shard-") or n == "manifest.json")
+    assert names == sorted(n for n in os.listdir(b) if n.startswith("shard-") or n == "manifest.json")
+    assert len(names) == 41
+    for n in names:
+        assert filecmp.cmp(os.path.join(a, n), os.path.join(b, n), shallow=False), n
+
+
+def test_identical_bytes_whatever_the_workers(tmp_path, model, reference):
+    out = tmp_path / "w2"
+    _ok(cli("generate", "--model", model, "--out", out, "--workers", 2, *GEN))
+    _same_dataset(reference, out)
+
+
+def test_array_jobs_then_merge(tmp_path, model, reference):
+    out = tmp_path / "jobs"
+    for i in range(3):
+        _ok(cli("generate", "--model", model, "--out", out, "--job-index", i, "--job-count", 3, *GEN))
+        if i < 2:  # not mergeable while a job is missing
+            r = cli("merge", out)
+            assert r.returncode == 1 and "no manifest" in r.stderr
+    _ok(cli("merge", out))
+    os.makedirs(tmp_path / "cmp")
+    for n in os.listdir(out):
+        if n.startswith("shard-") or n == "manifest.json":
+            os.link(out / n, tmp_path / "cmp" / n)
+    _same_dataset(reference, tmp_path / "cmp")
+
+
+def test_kill_9_then_resume_gives_the_same_dataset(tmp_path, model, reference):
+    out = tmp_path / "killed"
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONPATH=REPO)
+    p = subprocess.Popen([sys.executable, "-m", "tools.cli", "generate", "--model", model, "--out", str(out),
+                          "--workers", "2", *map(str, GEN)], cwd=REPO, env=env, start_new_session=True,
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    t0 = time.time()
+    while time.time() - t0 < 120:
+        if out.exists() and len([n for n in os.listdir(out) if n.endswith(".h5")]) >= 3:
+            break
+        time.sleep(0.005)
+    os.killpg(p.pid, signal.SIGKILL)  # the CLI and its workers, mid-run
+    p.wait()
+    time.sleep(0.2)
+    done = [n for n in os.listdir(out) if n.endswith(".h5")]
+    assert not (out / "manifest.json").exists() and 3 <= len(done) < 40, done
+    r = _ok(cli("generate", "--model", model, "--out", out, "--workers", 2, *GEN[:-1]))
+    assert "resuming" in r.stderr
+    assert not [n for n in os.listdir(out) if ".tmp-" in n]
+    _same_dataset(reference, out)
+
+
+def test_refuses_to_mix_datasets(tmp_path, model, reference):
+    r = cli("generate", "--model", model, "--out", reference, *GEN[:-3], "--seed", 8, "--quiet")
+    assert r.returncode == 1 and "different dataset" in r.stderr
+
+
+def test_verify_catches_tampering(tmp_path, reference):
+    import shutil
+    bad = tmp_path / "bad"
+    shutil.copytree(reference, bad)
+    with h5py.File(bad / "shard-00003.h5", "r+") as f:
+        f["keypoints_2d_target"][5, 3, 0] += 0.5
+    r = cli("verify", bad)
+    assert r.returncode == 1 and "sha256" in r.stdout
+    man = json.loads((bad / "manifest.json").read_text())
+    from synth.shards import sha256_file
+    man["shards"][3]["sha256"] = sha256_file(bad / "shard-00003.h5")
+    (bad / "manifest.json").write_text(json.dumps(man))
+    r = cli("verify", bad)
+    assert r.returncode == 1 and "re-projected" in r.stdout
+    assert cli("verify", tmp_path / "missing").returncode == 2
+
+
+# ---- the reader ---------------------------------------------------------------------
+
+def test_shard_dataset_in_dataloader_workers(reference):
+    import pickle
+    torch = pytest.importorskip("torch")
+    ds = ShardDataset(reference)
+    assert len(ds) == 2400 and ds.keypoint_names[0] == "nose" and ds.crop_size == 224
+    first = ds[61]
+    assert first["index"] == 61 and first["source"].startswith("procedural/")
+    assert first["vertices"].dtype == np.float16 and first["keypoints_2d"].shape == (17, 3)
+    ds2 = pickle.loads(pickle.dumps(ds))  # after files were opened: handles are not pickled
+    np.testing.assert_array_equal(ds2[61]["joints_3d"], first["joints_3d"])
+    sub = torch.utils.data.Subset(ds, list(range(0, 2400, 97)))
+    dl = torch.utils.data.DataLoader(sub, batch_size=5, num_workers=2,
+                                     collate_fn=lambda b: [x["index"] for x in b])
+    seen = [i for batch in dl for i in batch]
+    assert seen == list(range(0, 2400, 97))
+
+
+def test_render_hooks(tmp_path, model):
+    """--silhouettes / --images call synth.render; skipped where it or offscreen GL is unavailable."""
+    try:
+        import synth.render  # noqa: F401
+    except Exception as e:  # noqa: BLE001
+        pytest.skip(f"synth.render not importable: {e}")
+    out = tmp_path / "sil"
+    r = cli("generate", "--model", model, "--out", out, "--quiet", "--num-samples", 12, "--vertices", "none",
+            "--silhouettes", "--images", "rgb", "--procedural-sequences", 4)
+    if r.returncode != 0 and ("EGL" in r.stderr or "GL" in r.stderr or "RenderError" in r.stderr):
+        pytest.skip(f"offscreen GL unavailable: {r.stderr.strip().splitlines()[-1]}")
+    _ok(r)
+    with h5py.File(out / "shard-00000.h5", "r") as f:
+        assert f["silhouette"].shape == (12, 224, 28) and f["silhouette"].chunks == (1, 224, 28)
+        assert "vertices" not in f and f["images"].shape == (12,)
+    s = ShardDataset(out)[3]
+    assert s["silhouette"].shape == (224, 224) and s["silhouette"].dtype == bool and s["silhouette"].any()
+    assert bytes(s["images"][:2]) == b"\xff\xd8"  # JPEG

@@ -1,0 +1,65 @@
+"""Procedural motion: every primitive, limits respected, no self-intersection, determinism."""
+import numpy as np
+import pytest
+
+from synth.config import PRIMITIVES
+from synth.procedural import ProceduralSource, limits, skeleton
+from smpl_layer.rotations import axis_angle_to_matrix
+
+
+@pytest.fixture(scope="module")
+def src():
+    return ProceduralSource(seed=5, num_sequences=64, fps=10.0)
+
+
+def test_all_primitives_balanced(src):
+    prims = [s.meta["primitive"] for s in src.sequences()]
+    assert set(prims) == set(PRIMITIVES) and all(prims.count(p) == 8 for p in PRIMITIVES)
+    assert all(21 <= s.num_frames <= 61 for s in src.sequences())  # 2-6 s at 10 fps
+
+
+def test_limits_and_no_self_intersection(src):
+    reqs = [(k, np.arange(s.num_frames) / 10.0) for k, s in enumerate(src.sequences())]
+    E, root, trans, rot = src._euler_many(reqs)
+    assert limits.within(E).all()
+    assert not skeleton.collisions(skeleton.forward_kinematics(rot)).any()
+    # the perturbations are really there (not all frames fell back to the clean primitive)
+    E0 = np.concatenate([src.euler(k, t)[0] for k, t in reqs[:4]])
+    assert np.abs(E0).max() > 30
+
+
+def test_collision_check_catches_crossing_legs_and_arm_in_torso():
+    E = np.zeros((3, 24, 3))
+    E[0, 1, 2] = -45  # left thigh swung across the right one
+    E[1, 16, 2] = -60
+    E[1, 16, 1] = -80  # arm swung in front of the body...
+    E[1, 18, 1] = -150  # ...and the forearm folded into the chest
+    J = skeleton.forward_kinematics(skeleton.local_rotations(E))
+    assert skeleton.collisions(J)[0]
+    assert not skeleton.collisions(J)[2]  # the T-pose
+
+
+def test_segment_distance_against_brute_force():
+    rng = np.random.default_rng(0)
+    p1, q1, p2, q2 = rng.normal(0, 1, (4, 200, 3))
+    d = skeleton.segment_distance(p1, q1, p2, q2)
+    s = np.linspace(0, 1, 201)
+    a = p1[:, None] + s[None, :, None] * (q1 - p1)[:, None]
+    b = p2[:, None] + s[None, :, None] * (q2 - p2)[:, None]
+    brute = np.linalg.norm(a[:, :, None] - b[:, None], axis=-1).min(axis=(1, 2))
+    assert (d <= brute + 1e-9).all() and (brute - d < 2e-2).all()
+
+
+def test_deterministic_and_any_frame_on_its_own(src):
+    other = ProceduralSource(seed=5, num_sequences=64, fps=10.0)
+    a = src.load(9, np.arange(20))
+    b = other.load(9, np.array([7, 3]))
+    np.testing.assert_array_equal(a.pose[[7, 3]], b.pose)
+    c = ProceduralSource(seed=6, num_sequences=64, fps=10.0).load(9, np.arange(20))
+    assert not np.allclose(a.pose, c.pose)
+
+
+def test_root_upright_in_y_up(src):
+    mo = src.load_many([(k, np.arange(5)) for k in range(16)])
+    R = axis_angle_to_matrix(np.concatenate([m.pose[:, :3] for m in mo]).astype(np.float64))
+    assert (R[:, 1, 1] > 0.7).all()  # leans at most ~45 degrees (squats, sitting down)
