@@ -1,0 +1,58 @@
+"""Transformer pieces: multi-head attention with separate query / key-value inputs,
+feed-forward, and a post-norm self-attention encoder layer (the paper writes
+the residual as LN(F^MHA + F), i.e. post-norm)."""
+from __future__ import annotations
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+__all__ = ["MultiHeadAttention", "FeedForward", "SelfAttentionLayer"]
+
+
+class MultiHeadAttention(nn.Module):
+    """softmax(Q K^T / sqrt(C_t)) V with Q from ``query`` and K, V from ``context``."""
+
+    def __init__(self, d_model: int, num_heads: int, dropout: float = 0.0):
+        super().__init__()
+        if d_model % num_heads:
+            raise ValueError("d_model must be divisible by num_heads")
+        self.num_heads = num_heads
+        self.q_proj = nn.Linear(d_model, d_model)
+        self.k_proj = nn.Linear(d_model, d_model)
+        self.v_proj = nn.Linear(d_model, d_model)
+        self.out_proj = nn.Linear(d_model, d_model)
+        self.dropout = dropout
+
+    def _split(self, x: torch.Tensor) -> torch.Tensor:
+        b, n, d = x.shape
+        return x.reshape(b, n, self.num_heads, d // self.num_heads).transpose(1, 2)
+
+    def forward(self, query: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
+        b, n, d = query.shape
+        q = self._split(self.q_proj(query))
+        k = self._split(self.k_proj(context))
+        v = self._split(self.v_proj(context))
+        o = F.scaled_dot_product_attention(q, k, v, dropout_p=self.dropout if self.training else 0.0)
+        return self.out_proj(o.transpose(1, 2).reshape(b, n, d))
+
+
+class FeedForward(nn.Sequential):
+    def __init__(self, d_model: int, hidden: int, dropout: float = 0.0):
+        super().__init__(nn.Linear(d_model, hidden), nn.GELU(), nn.Dropout(dropout), nn.Linear(hidden, d_model))
+
+
+class SelfAttentionLayer(nn.Module):
+    """Vanilla (post-norm) transformer encoder layer."""
+
+    def __init__(self, d_model: int, num_heads: int, ffn_dim: int, dropout: float = 0.0):
+        super().__init__()
+        self.attn = MultiHeadAttention(d_model, num_heads, dropout)
+        self.norm1 = nn.LayerNorm(d_model)
+        self.ffn = FeedForward(d_model, ffn_dim, dropout)
+        self.norm2 = nn.LayerNorm(d_model)
+        self.drop = nn.Dropout(dropout)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        x = self.norm1(x + self.drop(self.attn(x, x)))
+        return self.norm2(x + self.drop(self.ffn(x)))

@@ -1,0 +1,77 @@
+"""SemGCN-style graph convolution over the keypoint skeleton (Zhao et al. 2019).
+
+Each layer has separate weights for a node itself and for its neighbours, and
+learnable edge weights softmax-normalised over the adjacency (self-loops
+included).  Deviation from SemGCN: LayerNorm instead of BatchNorm (batches mix
+MoCap and image keypoints; see docs/model.md).
+"""
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+__all__ = ["SemGraphConv", "SemGCN", "adjacency_from_edges"]
+
+
+def adjacency_from_edges(num_nodes: int, edges: torch.Tensor) -> torch.Tensor:
+    """Symmetric boolean adjacency with self-loops."""
+    adj = torch.eye(num_nodes, dtype=torch.bool)
+    if edges.numel():
+        e = edges.long()
+        adj[e[:, 0], e[:, 1]] = True
+        adj[e[:, 1], e[:, 0]] = True
+    return adj
+
+
+class SemGraphConv(nn.Module):
+    def __init__(self, in_features: int, out_features: int, adjacency: torch.Tensor):
+        super().__init__()
+        k = adjacency.shape[0]
+        self.weight = nn.Parameter(torch.empty(2, in_features, out_features))
+        nn.init.xavier_uniform_(self.weight, gain=math.sqrt(2.0))
+        # one logit per (i, j); only entries of the adjacency are used
+        self.edge_logits = nn.Parameter(torch.ones(k, k))
+        self.bias = nn.Parameter(torch.zeros(out_features))
+        self.register_buffer("mask", adjacency.clone().bool(), persistent=False)
+        self.register_buffer("eye", torch.eye(k), persistent=False)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:  # (B, K, C_in) -> (B, K, C_out)
+        h_self = x @ self.weight[0]
+        h_nb = x @ self.weight[1]
+        a = F.softmax(self.edge_logits.masked_fill(~self.mask, float("-inf")), dim=1)
+        return (a * self.eye) @ h_self + (a * (1.0 - self.eye)) @ h_nb + self.bias
+
+
+class _GConvBlock(nn.Module):
+    def __init__(self, cin: int, cout: int, adjacency: torch.Tensor):
+        super().__init__()
+        self.conv = SemGraphConv(cin, cout, adjacency)
+        self.norm = nn.LayerNorm(cout)
+
+    def forward(self, x):
+        return F.relu(self.norm(self.conv(x)))
+
+
+class _ResBlock(nn.Module):
+    def __init__(self, c: int, adjacency: torch.Tensor):
+        super().__init__()
+        self.block1 = _GConvBlock(c, c, adjacency)
+        self.block2 = _GConvBlock(c, c, adjacency)
+
+    def forward(self, x):
+        return x + self.block2(self.block1(x))
+
+
+class SemGCN(nn.Module):
+    """Input graph conv + ``num_blocks`` residual blocks -> (B, K, hidden) keypoint features."""
+
+    def __init__(self, in_features: int, hidden: int, num_blocks: int, adjacency: torch.Tensor):
+        super().__init__()
+        self.input = _GConvBlock(in_features, hidden, adjacency)
+        self.blocks = nn.Sequential(*[_ResBlock(hidden, adjacency) for _ in range(num_blocks)])
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.blocks(self.input(x))

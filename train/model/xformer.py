@@ -1,0 +1,246 @@
+"""The XFormer network (two branches, XFormer blocks, modality switch, fusion)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import List, Optional, Tuple
+
+import torch
+from torch import nn
+
+from .assets import BodyAssets
+from .backbones import build_backbone
+from .config import XFormerConfig
+from .heads import BranchHead, MeshUpsampler
+from .heatmaps import decode_heatmaps
+from .keypoint_decoder import KeypointDecoder
+from .tokens import ImageTokenizer, KeypointTokenizer
+from .xformer_block import ConsistencyPair, XFormerBlock
+
+__all__ = ["XFormer", "XFormerOutput", "BranchOutput"]
+
+
+@dataclass
+class BranchOutput:
+    joints: torch.Tensor                    # (B, J, 3)
+    vertices: Tuple[torch.Tensor, ...]      # per mesh level, finest first: (B, V, 3), (B, ~V/4, 3), (B, ~V/16, 3)
+    camera: torch.Tensor                    # (B, 3) = (s > 0, tx, ty)
+
+    @property
+    def full_vertices(self) -> torch.Tensor:
+        return self.vertices[0]
+
+
+@dataclass
+class XFormerOutput:
+    joints: torch.Tensor                    # fused (B, J, 3)
+    vertices: torch.Tensor                  # fused full mesh (B, V, 3)
+    camera: torch.Tensor                    # fused (B, 3)
+    kp: BranchOutput                        # keypoint branch
+    img: Optional[BranchOutput]             # image branch; rows without an image are zero
+    has_image: torch.Tensor                 # (B,) bool
+    keypoints: torch.Tensor                 # (B, K, 2) 2D input of the keypoint branch
+    keypoint_confidence: torch.Tensor       # (B, K)
+    heatmaps: Optional[torch.Tensor] = None  # (B, K, H/4, W/4); zero rows without an image
+    offsets: Optional[torch.Tensor] = None   # (B, K, 2, H/4, W/4)
+    #: (F_kp^MHA, F_kp^MLP) per cross-modal layer, rows = samples with images
+    consistency: List[ConsistencyPair] = field(default_factory=list)
+
+
+def _scatter_rows(sub: torch.Tensor, index: torch.Tensor, batch: int) -> torch.Tensor:
+    out = sub.new_zeros((batch,) + tuple(sub.shape[1:]))
+    return out.index_copy(0, index, sub)
+
+
+class XFormer(nn.Module):
+    """XFormer (``cfg.use_image``) or its keypoint-only model (``not cfg.use_image``).
+
+    Built from tensors only: ``assets`` (template mesh, regressors, skeleton) and
+    the mesh hierarchy arrays (``up_index`` / ``up_weight`` / ``select_full``,
+    e.g. from :func:`train.mesh_hierarchy.build_mesh_hierarchy`).
+    """
+
+    def __init__(self, cfg: XFormerConfig, assets: BodyAssets, hierarchy):
+        super().__init__()
+        self.cfg = cfg
+        self.num_joints = assets.num_joints
+        self.num_keypoints = assets.num_keypoints
+        coarse_idx = torch.as_tensor(hierarchy.select_full[-1], dtype=torch.long)
+        self.num_coarse = int(coarse_idx.numel())
+        self.num_vertices = assets.num_vertices
+        self.mesh_sizes = tuple(int(s) for s in hierarchy.sizes)
+        template = torch.cat([assets.template_joints, assets.template_vertices[coarse_idx]], dim=0)
+        # joint tokens first, then coarse-vertex tokens
+        self.register_buffer("template", template.float(), persistent=False)
+
+        d = cfg.d_model
+        self.keypoint_branch = KeypointTokenizer(
+            assets.num_keypoints, assets.skeleton_edges, d, cfg.gcn_hidden, cfg.gcn_blocks,
+            cfg.use_keypoint_confidence, cfg.template_octaves,
+        )
+        self.blocks = nn.ModuleList([XFormerBlock(cfg, with_image=cfg.use_image) for _ in range(cfg.n_blocks)])
+        self.kp_head = BranchHead(d, self.num_joints, self.num_coarse, cfg.cam_scale_init, cfg.template_residual)
+        self.upsampler = MeshUpsampler(
+            [torch.as_tensor(i) for i in hierarchy.up_index],
+            [torch.as_tensor(w) for w in hierarchy.up_weight],
+            learnable=cfg.learn_upsampling,
+        )
+        if cfg.use_image:
+            self.backbone = build_backbone(cfg.backbone)
+            chans = tuple(self.backbone.out_channels)
+            self.keypoint_decoder = KeypointDecoder(chans, assets.num_keypoints, cfg.decoder_channels)
+            self.image_branch = ImageTokenizer(chans[-1], d, cfg.grid_tokens, cfg.template_octaves)
+            self.img_head = BranchHead(d, self.num_joints, self.num_coarse, cfg.cam_scale_init,
+                                       cfg.template_residual)
+        else:
+            self.backbone = self.keypoint_decoder = self.image_branch = self.img_head = None
+
+    # ------------------------------------------------------------------------------
+    def _branch(self, head: BranchHead, tokens: torch.Tensor) -> BranchOutput:
+        joints, coarse, cam = head(tokens, self.template)
+        return BranchOutput(joints, self.upsampler(coarse), cam)
+
+    def forward(
+        self,
+        images: Optional[torch.Tensor] = None,
+        keypoints: Optional[torch.Tensor] = None,
+        keypoint_confidence: Optional[torch.Tensor] = None,
+        has_image: Optional[torch.Tensor] = None,
+        use_decoded_keypoints: Optional[torch.Tensor] = None,
+        need_consistency: Optional[bool] = None,
+    ) -> XFormerOutput:
+        """Run the network on a (possibly mixed) batch.
+
+        images: (B, 3, H, W) or only the rows with images (n_img, 3, H, W); ImageNet-normalised.
+        keypoints: (B, K, 2) normalised 2D keypoints for the keypoint branch; if
+            None they are decoded from the heatmaps (every sample needs an image).
+        keypoint_confidence: (B, K), default ones.
+        has_image: (B,) bool; default: all True when ``images`` is given, else all False.
+            The image side is computed only for rows with an image.
+        use_decoded_keypoints: (B,) bool; rows (with an image) whose keypoint-branch
+            input is replaced by the decoded keypoints.  Decoded keypoints are
+            detached: the decoder learns from L_map only.
+        need_consistency: return (F_kp^MHA, F_kp^MLP) pairs for L_cons; default: in training mode.
+        """
+        cfg = self.cfg
+        if need_consistency is None:
+            need_consistency = self.training
+        if images is not None and not cfg.use_image:
+            raise ValueError("the keypoint-only model takes no images")
+        if keypoints is not None:
+            batch = keypoints.shape[0]
+        elif images is not None:
+            batch = images.shape[0] if has_image is None else has_image.shape[0]
+        else:
+            raise ValueError("give images and/or keypoints")
+
+        # --- which rows have an image ---------------------------------------------------
+        device = (keypoints if keypoints is not None else images).device
+        if has_image is None:  # static case (tracing / export): all rows or none
+            all_img = any_img = images is not None
+            n_img = batch if all_img else 0
+            has_image = (torch.ones if all_img else torch.zeros)(batch, dtype=torch.bool, device=device)
+        else:
+            has_image = has_image.to(torch.bool)
+            if images is None and bool(has_image.any()):
+                raise ValueError("has_image marks rows with images but no images were given")
+            n_img = int(has_image.sum()) if images is not None else 0
+            all_img, any_img = n_img == batch, n_img > 0
+        img_index = None if all_img else torch.nonzero(has_image).flatten()
+
+        # --- image side ------------------------------------------------------------------
+        feats = heat = off = None
+        if any_img:
+            if images.shape[0] == batch and not all_img:
+                images = images.index_select(0, img_index)
+            elif images.shape[0] != n_img:
+                raise ValueError(f"images has {images.shape[0]} rows; expected {batch} or {n_img}")
+            feats = self.backbone(images)
+            heat, off = self.keypoint_decoder(feats)
+
+        # --- keypoint-branch input ---------------------------------------------------------
+        if keypoints is None:
+            if not all_img:
+                raise ValueError("without keypoints every sample needs an image")
+            dec, dec_conf = decode_heatmaps(heat.detach(), off.detach())
+            keypoints, keypoint_confidence = dec, dec_conf
+        else:
+            if keypoint_confidence is None:
+                keypoint_confidence = keypoints.new_ones(keypoints.shape[:2])
+            if use_decoded_keypoints is not None and any_img:
+                dec, dec_conf = decode_heatmaps(heat.detach(), off.detach())
+                if not all_img:
+                    dec, dec_conf = _scatter_rows(dec, img_index, batch), _scatter_rows(dec_conf, img_index, batch)
+                sel = (use_decoded_keypoints.to(torch.bool) & has_image)
+                keypoints = torch.where(sel[:, None, None], dec, keypoints)
+                keypoint_confidence = torch.where(sel[:, None], dec_conf, keypoint_confidence)
+
+        # --- tokens and XFormer blocks ---------------------------------------------------
+        f_kp = self.keypoint_branch(keypoints, keypoint_confidence, self.template)
+        f_img = self.image_branch(feats[-1], self.template) if any_img else None
+        consistency: List[ConsistencyPair] = []
+        for block in self.blocks:
+            f_kp, f_img, cons = block(f_kp, f_img, img_index, need_consistency)
+            consistency.extend(cons)
+
+        # --- heads, up-sampling and fusion ------------------------------------------------
+        kp_out = self._branch(self.kp_head, f_kp)
+        img_out = None
+        lam = cfg.fusion_lambda
+        joints, vertices, camera = kp_out.joints, kp_out.full_vertices, kp_out.camera
+        if any_img:
+            img_out = self._branch(self.img_head, f_img)
+            if not all_img:
+                img_out = BranchOutput(
+                    _scatter_rows(img_out.joints, img_index, batch),
+                    tuple(_scatter_rows(v, img_index, batch) for v in img_out.vertices),
+                    _scatter_rows(img_out.camera, img_index, batch),
+                )
+                heat = _scatter_rows(heat, img_index, batch)
+                off = _scatter_rows(off, img_index, batch)
+            if all_img:
+                w, w3 = lam, lam
+            else:  # rows without an image keep the keypoint branch alone
+                w = torch.where(has_image, lam, 1.0).to(joints.dtype)[:, None]
+                w3 = w[:, :, None]
+            joints = w3 * kp_out.joints + (1 - w3) * img_out.joints
+            vertices = w3 * kp_out.full_vertices + (1 - w3) * img_out.full_vertices
+            camera = w * kp_out.camera + (1 - w) * img_out.camera
+        return XFormerOutput(
+            joints=joints,
+            vertices=vertices,
+            camera=camera,
+            kp=kp_out,
+            img=img_out,
+            has_image=has_image,
+            keypoints=keypoints,
+            keypoint_confidence=keypoint_confidence,
+            heatmaps=heat,
+            offsets=off,
+            consistency=consistency,
+        )
+
+
+class XFormerInference(nn.Module):
+    """Image -> (joints, vertices, camera, keypoints) tensors, for tracing / ONNX export."""
+
+    def __init__(self, model: XFormer):
+        super().__init__()
+        self.model = model
+        self.train(model.training)
+
+    def forward(self, images: torch.Tensor):
+        out = self.model(images, need_consistency=False)
+        return out.joints, out.vertices, out.camera, out.keypoints
+
+
+class KeypointInference(nn.Module):
+    """(keypoints, confidence) -> (joints, vertices, camera), for tracing / ONNX export."""
+
+    def __init__(self, model: XFormer):
+        super().__init__()
+        self.model = model
+        self.train(model.training)
+
+    def forward(self, keypoints: torch.Tensor, confidence: torch.Tensor):
+        out = self.model(keypoints=keypoints, keypoint_confidence=confidence, need_consistency=False)
+        return out.joints, out.vertices, out.camera
