@@ -1,0 +1,115 @@
+"""Evaluation metrics: MPJPE, PA-MPJPE, PVE (inputs in metres, results in mm).
+
+Conventions
+-----------
+* **MPJPE**: both skeletons are root-aligned first (the root joint, or the mean
+  of several joints such as the two hips for 14-joint H36M/LSP sets, is moved
+  to the origin), then the mean Euclidean joint error.
+* **PA-MPJPE**: per-sample Procrustes alignment of the prediction onto the
+  ground truth (translation, rotation, isotropic scale; the rotation is kept
+  proper, i.e. reflections are not allowed: the "reflection fix"), then MPJPE
+  without further alignment.
+* **PVE**: mean per-vertex Euclidean error after subtracting the given
+  per-sample root of each mesh (METRO practice: the pelvis regressed from
+  that mesh, e.g. ``out.joints[:, 0]`` / the ground-truth pelvis); without
+  roots the meshes are compared as they are.
+
+All functions accept (B, N, 3) tensors and an optional (B, N) mask of valid
+joints, and return the per-sample values (B,) with ``reduction="none"`` or
+their mean (default).
+"""
+from __future__ import annotations
+
+from typing import Optional, Sequence, Union
+
+import torch
+
+__all__ = ["root_center", "procrustes_align", "mpjpe", "pa_mpjpe", "pve", "MM"]
+
+MM = 1000.0  # metres -> millimetres
+Root = Union[int, Sequence[int], None]
+
+
+def root_center(x: torch.Tensor, root: Root) -> torch.Tensor:
+    """Subtract the root joint (int) or the mean of several joints (sequence); None: unchanged."""
+    if root is None:
+        return x
+    if isinstance(root, int):
+        return x - x[:, root:root + 1]
+    idx = torch.as_tensor(list(root), dtype=torch.long, device=x.device)
+    return x - x.index_select(1, idx).mean(dim=1, keepdim=True)
+
+
+def _reduce(per_sample: torch.Tensor, reduction: str) -> torch.Tensor:
+    if reduction == "none":
+        return per_sample
+    if reduction == "mean":
+        return per_sample.mean()
+    raise ValueError(f"reduction must be 'mean' or 'none', got {reduction!r}")
+
+
+def _per_sample_error(pred, gt, mask) -> torch.Tensor:
+    err = torch.linalg.norm(pred - gt, dim=-1)  # (B, N)
+    if mask is None:
+        return err.mean(dim=1)
+    m = mask.to(err.dtype)
+    return (err * m).sum(1) / m.sum(1).clamp_min(1e-12)
+
+
+def procrustes_align(pred: torch.Tensor, gt: torch.Tensor, mask: Optional[torch.Tensor] = None) -> torch.Tensor:
+    """Similarity transform (s, R, t) of each ``pred`` onto ``gt``, applied to ``pred``.
+
+    Batched Umeyama/Kabsch: R = V Z U^T from the SVD of the 3x3 covariance with
+    Z = diag(1, 1, sign det(V U^T)) (no reflections), s = tr(R K) / var(pred).
+    Computed in float64; masked joints take no part in the fit.
+    """
+    dtype = pred.dtype
+    x, y = pred.double(), gt.double()
+    if mask is None:
+        w = torch.ones(x.shape[:2], dtype=torch.float64, device=x.device)
+    else:
+        w = mask.to(torch.float64)
+    wsum = w.sum(1, keepdim=True).clamp_min(1e-12)[..., None]   # (B, 1, 1)
+    mu_x = (w[..., None] * x).sum(1, keepdim=True) / wsum
+    mu_y = (w[..., None] * y).sum(1, keepdim=True) / wsum
+    x0, y0 = x - mu_x, y - mu_y
+    var_x = (w[..., None] * x0 ** 2).sum(dim=(1, 2))            # (B,)
+    k = torch.einsum("bn,bni,bnj->bij", w, x0, y0)               # (B, 3, 3) = X0^T W Y0
+    u, s, vh = torch.linalg.svd(k)
+    v = vh.transpose(1, 2)
+    d = torch.sign(torch.linalg.det(v @ u.transpose(1, 2)))
+    d = torch.where(d == 0, torch.ones_like(d), d)
+    z = torch.diag_embed(torch.stack([torch.ones_like(d), torch.ones_like(d), d], dim=-1))
+    r = v @ z @ u.transpose(1, 2)                                # rotates pred onto gt: y ~ s R x
+    scale = torch.einsum("bii->b", r @ k) / var_x.clamp_min(1e-12)
+    aligned = scale[:, None, None] * (x0 @ r.transpose(1, 2)) + mu_y
+    return aligned.to(dtype)
+
+
+def mpjpe(pred, gt, root: Root = 0, mask=None, reduction: str = "mean", unit: float = MM) -> torch.Tensor:
+    """Root-aligned mean per-joint position error (mm for inputs in metres)."""
+    e = _per_sample_error(root_center(pred, root), root_center(gt, root), mask)
+    return _reduce(e * unit, reduction)
+
+
+def pa_mpjpe(pred, gt, mask=None, reduction: str = "mean", unit: float = MM) -> torch.Tensor:
+    """MPJPE after per-sample Procrustes alignment (scale + proper rotation + translation)."""
+    e = _per_sample_error(procrustes_align(pred, gt, mask), gt, mask)
+    return _reduce(e * unit, reduction)
+
+
+def pve(
+    pred_vertices: torch.Tensor,
+    gt_vertices: torch.Tensor,
+    pred_root: Optional[torch.Tensor] = None,
+    gt_root: Optional[torch.Tensor] = None,
+    reduction: str = "mean",
+    unit: float = MM,
+) -> torch.Tensor:
+    """Per-vertex error; ``pred_root`` / ``gt_root`` (B, 3) are subtracted when given."""
+    p, g = pred_vertices, gt_vertices
+    if pred_root is not None:
+        p = p - pred_root[:, None, :]
+    if gt_root is not None:
+        g = g - gt_root[:, None, :]
+    return _reduce(_per_sample_error(p, g, None) * unit, reduction)
