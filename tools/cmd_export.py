@@ -23,6 +23,39 @@ def add_arguments(p):
     p.add_argument("--no-check", action="store_true", help="skip the onnxruntime comparison")
 
 
+def _wrappers():
+    import torch
+    from torch import nn
+
+    class Keypoints(nn.Module):
+        """(keypoints, confidence) -> (joints, vertices, camera); ``has_image`` is passed as a
+        batch-shaped tensor so that neither exporter meets a data-dependent ``torch.full``."""
+
+        def __init__(self, model):
+            super().__init__()
+            self.model = model
+
+        def forward(self, keypoints, confidence):
+            no_image = keypoints[:, 0, 0] != keypoints[:, 0, 0]  # all False (NaN-free input), traced
+            out = self.model(keypoints=keypoints, keypoint_confidence=confidence, has_image=no_image,
+                             need_consistency=False)
+            return out.joints, out.vertices, out.camera
+
+    class Full(nn.Module):
+        """images -> (joints, vertices, camera, keypoints): keypoints decoded from the heatmaps."""
+
+        def __init__(self, model):
+            super().__init__()
+            self.model = model
+
+        def forward(self, images):
+            with_image = images[:, 0, 0, 0] == images[:, 0, 0, 0]  # all True
+            out = self.model(images, has_image=with_image, need_consistency=False)
+            return out.joints, out.vertices, out.camera, out.keypoints
+
+    return Keypoints, Full
+
+
 def _missing(name):
     try:
         __import__(name)
@@ -33,8 +66,12 @@ def _missing(name):
 
 def _export(module, inputs, path, input_names, output_names, opset):
     """Try the TorchScript exporter, then the dynamo exporter; return the error text of both on failure."""
+    import warnings
+
     import torch
 
+    # the network's Python branches on batch composition are constant for a fixed input kind
+    warnings.filterwarnings("ignore", category=torch.jit.TracerWarning)
     dyn = {n: {0: "batch"} for n in input_names}
     errors = []
     try:
@@ -69,7 +106,7 @@ def run(args):
     from train.build import build_task
     from train.checkpoint import CheckpointError, load_checkpoint
     from train.config import ConfigError
-    from train.model import KeypointInference, XFormerInference
+    KeypointInference, XFormerInference = _wrappers()
 
     ck_path = _resolve_checkpoint(args.checkpoint)
     try:
