@@ -88,3 +88,8 @@ class OracleTask(Task):
 
 def oracle_task(path, clean_input=False):
     return OracleTask(path, clean_input)
+
+
+def stub_task(k=17, j=24, dropout=0.0):
+    """Factory for ``model.name=python`` (e.g. a torchrun smoke test with kind: memory data)."""
+    return StubTask(k, j, dropout)

@@ -75,6 +75,10 @@ def run(args):
     except (ConfigError, CheckpointError) as e:
         print(f"xformer train: {e}", file=sys.stderr)
         return 2
+    import os
+
+    if int(os.environ.get("RANK", "0")) != 0:  # torchrun: rank 0 reports
+        return 0
     best = result["best"]
     m = result["metrics"]
     print(f"stopped at step {result['step']} ({result['stopped']}, {result['elapsed_s'] / 60:.1f} min, "

@@ -1,0 +1,112 @@
+"""Plots for reports: validation metrics against training time, loss terms against steps.
+
+    python -m train.report curves RUN [RUN ...] --out curves.png [--labels a b]
+    python -m train.report losses RUN --out losses.png [--terms kp/joints cons ...]
+
+Reads the runs' ``val.csv`` / ``train.csv`` (written by the trainer).
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+from pathlib import Path
+from typing import List, Optional, Sequence
+
+__all__ = ["read_csv", "plot_curves", "plot_losses"]
+
+
+def read_csv(path) -> List[dict]:
+    with open(path, newline="") as f:
+        return [{k: _num(v) for k, v in row.items()} for row in csv.DictReader(f)]
+
+
+def _num(v):
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return v
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_curves(runs: Sequence[str], out, labels: Optional[Sequence[str]] = None,
+                metrics=("mpjpe", "pa_mpjpe")) -> Path:
+    """Validation metrics (mm) against training wall time (minutes), one line per run."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, len(metrics), figsize=(5 * len(metrics), 3.6), squeeze=False)
+    for i, run in enumerate(runs):
+        rows = read_csv(Path(run) / "val.csv")
+        t = [r["elapsed_s"] / 60 for r in rows]
+        for ax, m in zip(axes[0], metrics):
+            ax.plot(t, [r[m] for r in rows], marker="o", ms=3, label=(labels[i] if labels else Path(run).name))
+    for ax, m in zip(axes[0], metrics):
+        ax.set_xlabel("training time (min, CPU)")
+        ax.set_ylabel(f"{m.upper().replace('_', '-')} (mm)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out
+
+
+def plot_losses(run: str, out, terms: Optional[Sequence[str]] = None) -> Path:
+    """Every loss term of ``train.csv`` against the step (log scale), normalised to its first value."""
+    plt = _plt()
+    rows = read_csv(Path(run) / "train.csv")
+    skip = {"step", "samples", "lr", "samples_per_s", "elapsed_s", "grad_norm"}
+    keys = list(terms) if terms else [k for k in rows[0] if k not in skip and any(r.get(k) for r in rows)]
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
+    steps = [r["step"] for r in rows]
+    for k in keys:
+        vals = [r.get(k) for r in rows]
+        if not any(isinstance(v, float) and v > 0 for v in vals):
+            continue
+        axes[0].plot(steps, vals, label=k)
+        first = next(v for v in vals if isinstance(v, float) and v > 0)
+        axes[1].plot(steps, [v / first for v in vals], label=k)
+    axes[0].set_title("loss terms")
+    axes[1].set_title("relative to the first logged value")
+    for ax in axes:
+        ax.set_yscale("log")
+        ax.set_xlabel("step")
+        ax.grid(alpha=0.3)
+    axes[1].legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(prog="python -m train.report")
+    sub = p.add_subparsers(dest="cmd", required=True)
+    c = sub.add_parser("curves")
+    c.add_argument("runs", nargs="+")
+    c.add_argument("--out", required=True)
+    c.add_argument("--labels", nargs="+")
+    c = sub.add_parser("losses")
+    c.add_argument("run")
+    c.add_argument("--out", required=True)
+    c.add_argument("--terms", nargs="+")
+    a = p.parse_args(argv)
+    if a.cmd == "curves":
+        print(plot_curves(a.runs, a.out, a.labels))
+    else:
+        print(plot_losses(a.run, a.out, a.terms))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
