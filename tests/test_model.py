@@ -432,3 +432,21 @@ def test_overfits_a_tiny_mixed_batch(assets, hier):
         first = float(total) if first is None else first
         last = float(total)
     assert last < first / 10, (first, last)
+
+
+@pytest.mark.filterwarnings("ignore")
+def test_onnx_export_matches_pytorch(assets, hier, tmp_path):
+    pytest.importorskip("onnx")
+    ort = pytest.importorskip("onnxruntime")
+    m = make(small(), assets, hier).eval()
+    wrapper = XFormerInference(m)
+    path = str(tmp_path / "small.onnx")
+    with torch.no_grad():
+        torch.onnx.export(wrapper, (torch.randn(1, 3, IMG, IMG),), path, input_names=["images"],
+                          output_names=["joints", "vertices", "camera", "keypoints"],
+                          dynamic_axes={"images": {0: "batch"}}, opset_version=17, dynamo=False)
+        x = torch.randn(3, 3, IMG, IMG)  # another batch size than the export's
+        ref = wrapper(x)
+    got = ort.InferenceSession(path, providers=["CPUExecutionProvider"]).run(None, {"images": x.numpy()})
+    for r, g in zip(ref, got):
+        assert r.shape == g.shape and float((r - torch.as_tensor(g)).abs().max()) < 1e-4

@@ -36,6 +36,8 @@ class _UpBlock(nn.Module):
 class KeypointDecoder(nn.Module):
     """Stride-32 features -> 16 -> 8 -> 4, with skips from the backbone at 16, 8 and 4.
 
+    A 1x1 convolution first reduces the stride-32 map (576 / 960 channels) to
+    ``channels[0]``, so the first transposed convolution costs 4.5x less.
     Returns heatmaps (B, K, H/4, W/4) and offsets (B, K, 2, H/4, W/4) in cells,
     bounded to [-2, 2] by ``2 tanh``.
     """
@@ -46,7 +48,12 @@ class KeypointDecoder(nn.Module):
             raise ValueError("expected 4 backbone levels (strides 4..32) and 3 decoder widths")
         c4, c8, c16, c32 = in_channels
         self.num_keypoints = num_keypoints
-        self.up1 = _UpBlock(c32, channels[0], c16)
+        self.reduce = nn.Sequential(
+            nn.Conv2d(c32, channels[0], kernel_size=1, bias=False),
+            nn.BatchNorm2d(channels[0]),
+            nn.ReLU(inplace=True),
+        )
+        self.up1 = _UpBlock(channels[0], channels[0], c16)
         self.up2 = _UpBlock(channels[0], channels[1], c8)
         self.up3 = _UpBlock(channels[1], channels[2], c4)
         self.head = nn.Conv2d(channels[2], 3 * num_keypoints, kernel_size=1)
@@ -55,7 +62,7 @@ class KeypointDecoder(nn.Module):
 
     def forward(self, feats: List[torch.Tensor]) -> Tuple[torch.Tensor, torch.Tensor]:
         s4, s8, s16, s32 = feats
-        x = self.up1(s32, s16)
+        x = self.up1(self.reduce(s32), s16)
         x = self.up2(x, s8)
         x = self.up3(x, s4)
         out = self.head(x)
