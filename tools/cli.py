@@ -10,6 +10,8 @@ SUBCOMMANDS = {
     "generate": ("tools.cmd_generate", "motion -> augmented keypoint samples -> HDF5 shards"),
     "verify": ("tools.cmd_verify", "re-check a generated dataset (hashes, schema, invariants)"),
     "merge": ("tools.cmd_merge", "combine array jobs' manifests into one manifest.json"),
+    "inspect": ("tools.cmd_inspect", "contact sheet (PNG) or GIF of a dataset's samples"),
+    "stats": ("tools.cmd_stats", "histograms and numbers of a dataset (rotation, crop, camera, betas, ...)"),
     "train": ("tools.cmd_train", "train XFormer or its keypoint branch from a config"),
     "eval": ("tools.cmd_eval", "MPJPE / PA-MPJPE / PVE of a checkpoint on a data set"),
     "export": ("tools.cmd_export", "export a checkpoint to ONNX, checked against PyTorch"),

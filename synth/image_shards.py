@@ -1,0 +1,77 @@
+"""Image-shard pieces shared by the writer and readers (docs/image_shards.md).
+
+An image shard is a keypoint shard plus ``images`` (JPEG bytes per sample, a
+variable-length uint8 dataset) and ``keypoint_visibility`` (COCO-style 0/1/2 per
+target keypoint, for heatmap targets). No GL here: the images come from
+``synth.render.render_rgb`` and the occlusion test takes a depth map from
+``synth.render.render_depth``.
+"""
+import numpy as np
+
+IMAGES = "images"
+VISIBILITY = "keypoint_visibility"
+FORMAT = "jpeg"
+DEFAULT_QUALITY = 90
+OCCLUSION_M = 0.15  # a surface this much nearer than a keypoint hides it
+
+# COCO visibility codes
+NOT_IN_CROP, OCCLUDED, VISIBLE = 0, 1, 2
+
+
+def vlen_uint8():
+    import h5py
+    return h5py.vlen_dtype(np.dtype("uint8"))
+
+
+def encode_jpeg(rgb, quality=DEFAULT_QUALITY):
+    """(H, W, 3) uint8 RGB -> (n,) uint8 JPEG bytes (baseline, 4:2:0, libjpeg via OpenCV)."""
+    import cv2
+    rgb = np.asarray(rgb)
+    if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
+        raise ValueError(f"expected an (H, W, 3) uint8 RGB image, got {rgb.dtype} {rgb.shape}")
+    ok, buf = cv2.imencode(".jpg", rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:
+        raise ValueError("JPEG encoding failed")
+    return buf.reshape(-1)
+
+
+def encode_jpegs(images, quality=DEFAULT_QUALITY):
+    """(N, H, W, 3) uint8 -> object array (N,) of uint8 JPEG byte arrays (h5py vlen-ready)."""
+    out = np.empty(len(images), dtype=object)
+    for i, img in enumerate(images):
+        out[i] = encode_jpeg(img, quality)
+    return out
+
+
+def decode_jpeg(buf):
+    """JPEG bytes (uint8 array or bytes) -> (H, W, 3) uint8 RGB."""
+    import cv2
+    arr = np.frombuffer(buf, np.uint8) if isinstance(buf, (bytes, bytearray, memoryview)) else np.asarray(buf, np.uint8)
+    img = cv2.imdecode(arr, cv2.IMREAD_COLOR)
+    if img is None:
+        raise ValueError("cannot decode JPEG bytes")
+    return img[..., ::-1].copy()
+
+
+def keypoint_visibility(keypoints_3d, target, depth, occlusion_m=OCCLUSION_M):
+    """(N, K) uint8 COCO codes for the target keypoints of rendered crops.
+
+    keypoints_3d (N, K, 3) root-relative camera frame; target (N, K, 2) their crop pixels;
+    depth (N, H, W) camera-frame Z of the front surface (+inf off the body). A keypoint is
+    0 outside the crop, 1 when the surface at its pixel is more than ``occlusion_m`` nearer
+    the camera than the keypoint (another body part in front of it), else 2. Keypoints sit
+    inside the body up to ~0.12 m under their own surface (hips, shoulders), hence the
+    margin: the test is a rough one, fit for heatmap weighting, not for evaluation.
+    """
+    kp = np.asarray(keypoints_3d, np.float64)
+    tgt = np.asarray(target, np.float64)
+    depth = np.asarray(depth)
+    n, h, w = depth.shape
+    cols, rows = np.floor(tgt[..., 0]).astype(np.int64), np.floor(tgt[..., 1]).astype(np.int64)
+    inside = (cols >= 0) & (cols < w) & (rows >= 0) & (rows < h)
+    surface = np.full(cols.shape, np.inf)
+    idx = np.nonzero(inside)
+    surface[idx] = depth[idx[0], rows[idx], cols[idx]]
+    occluded = surface < kp[..., 2] - occlusion_m
+    vis = np.where(inside, np.where(occluded, OCCLUDED, VISIBLE), NOT_IN_CROP)
+    return vis.astype(np.uint8)
