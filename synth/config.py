@@ -87,6 +87,7 @@ class GenerateConfig:
     vertices: str = "float16"           # none | float16 | float32
     silhouettes: bool = False           # needs synth.render (issue 5)
     images: str = "none"                # none | rgb (needs synth.render)
+    background_dir: Optional[str] = None  # images: folder of background photos (else synthetic only)
     source: SourceConfig = field(default_factory=SourceConfig)
     body: BodyConfig = field(default_factory=BodyConfig)
     rotation: RotationConfig = field(default_factory=RotationConfig)

@@ -22,7 +22,7 @@ from . import rng as R
 from .bodies import GENDER_CODES, load_bodies
 from .config import GenerateConfig
 from .plan import Plan
-from .pipeline import NUM_BETAS, make_samples, render_seed, sequence_betas
+from .pipeline import NUM_BETAS, make_samples, sequence_betas
 from .shards import FORMAT, SCHEMA_VERSION, ShardWriter, read_attrs, sha256_file, shard_name
 from smpl_layer import SMPL_JOINTS
 
@@ -159,7 +159,7 @@ def generate_shard(shard):
             if cfg.vertices != "none":
                 out["vertices"] = verts.astype(cfg.vertices)
             if render is not None:
-                out.update(_render(render, cfg, verts, bodies, genders[sl], out["camera"], keys[sl]))
+                out.update(_render(render, cfg, verts, bodies, genders[sl], out, keys[sl]))
             w.write(c0, out)
             if st["counter"] is not None:
                 with st["counter"].get_lock():
@@ -180,19 +180,38 @@ def _renderer(cfg):
     return render
 
 
-def _render(render, cfg, verts, bodies, genders, camera, keys):
+def _render(render, cfg, verts, bodies, genders, samples, keys):
+    """Silhouettes and/or RGB crops (with the keypoints' visibility codes) of a chunk."""
+    from . import image_shards
     out = {}
     size = cfg.crop.size
-    faces = bodies.neutral.faces
+    camera = samples["camera"]
+    model = bodies.neutral
     if any(bodies.for_gender(g) is not bodies.neutral for g in set(genders)):
-        faces = bodies.for_gender(genders[0]).faces  # gendered files share the topology
+        model = bodies.for_gender(genders[0])  # gendered files share the topology
+    faces = model.faces
     if cfg.silhouettes:
-        masks = np.asarray(render.render_silhouettes(verts, faces, camera, size), bool)
-        out["silhouette"] = np.packbits(masks, axis=2)
+        out["silhouette"] = render.pack_masks(render.render_silhouettes(verts, faces, camera, size))
     if cfg.images != "none":
-        rgb = render.render_rgb(verts, faces, camera, size, np.random.default_rng(render_seed(keys)))
+        # one seed per sample: a sample's image does not depend on chunk or shard boundaries
+        seeds = R.bits(np.asarray(keys), [R.SLOT_RENDER])[:, 0]
+        rgb = render.render_rgb(verts, faces, camera, size, seeds, background_dir=cfg.background_dir,
+                                vertex_labels=_vertex_labels(model))
         out["images"] = [_jpeg(im) for im in rgb]
+        depth = render.render_depth(verts, faces, camera, size)
+        out[image_shards.VISIBILITY] = image_shards.keypoint_visibility(
+            samples["keypoints_3d"], samples["keypoints_2d_target"], depth)
     return out
+
+
+_LABELS = {}
+
+
+def _vertex_labels(model):
+    """Each vertex's dominant joint: where the renderer puts skin, shirt, trousers, shoes."""
+    if id(model) not in _LABELS:
+        _LABELS[id(model)] = np.asarray(model.weights).argmax(axis=1)
+    return _LABELS[id(model)]
 
 
 def _jpeg(image):
@@ -211,6 +230,8 @@ def render_available():
 
 
 def check_render(cfg):
+    if cfg.background_dir is not None and cfg.images == "none":
+        raise GenerateError("--background-dir is for RGB images: add --images rgb")
     if not (cfg.silhouettes or cfg.images != "none"):
         return
     if not render_available():
@@ -220,6 +241,12 @@ def check_render(cfg):
     for fn, wanted in (("render_silhouettes", cfg.silhouettes), ("render_rgb", cfg.images != "none")):
         if wanted and not hasattr(render, fn):
             raise GenerateError(f"synth.render has no {fn}(); the renderer does not support this option yet")
+    if cfg.background_dir is not None:
+        from .appearance import background_images
+        try:
+            background_images(cfg.background_dir)
+        except ValueError as e:
+            raise GenerateError(str(e)) from None
 
 
 def _pid_alive(pid):

@@ -43,6 +43,7 @@ OPTIONAL = {
     "vertices": ("float16|float32", ("V", 3)),
     "silhouette": ("uint8", ("H", "W8")),
     "images": ("vlen uint8", ()),
+    "keypoint_visibility": ("uint8", ("K",)),   # image shards: COCO codes 0/1/2 (docs/image_shards.md)
 }
 REQUIRED_ATTRS = ("schema_version", "format", "package_version", "body_model", "body_model_sha256", "keypoint_set",
                   "keypoint_names", "joint_names", "crop_size", "config", "config_hash", "plan_hash", "seed",
@@ -106,6 +107,7 @@ class ShardWriter:
             self._create("silhouette", "uint8", (H, -(-W // 8)), compression="gzip")
         if images:
             self.f.create_dataset("images", (self.n,), dtype=h5py.vlen_dtype(np.uint8), chunks=(1,), track_times=False)
+            self._create("keypoint_visibility", "uint8", (num_keypoints,))
         self.f.create_dataset("sources", data=np.array(sources, dtype=object), dtype=h5py.string_dtype(),
                               track_times=False)
 

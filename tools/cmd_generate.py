@@ -20,7 +20,7 @@ OVERRIDES = {
     "noise_px": "noise.std_px", "noise_per_keypoint": "noise.per_keypoint", "outlier_prob": "noise.outlier_prob",
     "outlier_px": "noise.outlier_px", "dropout": "noise.dropout_prob",
     "vertices": "vertices", "silhouettes": "silhouettes", "images": "images", "num_samples": "num_samples",
-    "samples_per_shard": "samples_per_shard", "seed": "seed",
+    "samples_per_shard": "samples_per_shard", "seed": "seed", "background_dir": "background_dir",
 }
 
 
@@ -103,6 +103,9 @@ def add_arguments(p):
     g.add_argument("--silhouettes", action="store_const", const=True, default=S,
                    help="store bit-packed silhouettes (needs synth.render)")
     g.add_argument("--images", choices=["none", "rgb"], default=S, help="store JPEG RGB renders (needs synth.render)")
+    g.add_argument("--background-dir", default=S, metavar="DIR",
+                   help="with --images rgb: photos (jpg/png/...) to crop backgrounds from, 75%% of the time; "
+                        "the rest are solid, gradient or noise (default: synthetic only)")
 
 
 def build_config(args):
