@@ -11,7 +11,7 @@ import numpy as np
 IMAGES = "images"
 VISIBILITY = "keypoint_visibility"
 FORMAT = "jpeg"
-DEFAULT_QUALITY = 90
+DEFAULT_QUALITY = 92  # as xformer generate writes them
 OCCLUSION_M = 0.15  # a surface this much nearer than a keypoint hides it
 
 # COCO visibility codes
