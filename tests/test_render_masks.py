@@ -65,3 +65,15 @@ def test_reference_rasteriser_samples_pixel_centres():
     expected[2:4, 1:5] = True
     assert np.array_equal(mask, expected)
     assert edge[2, 1:5].all() and not edge[3].any()
+
+
+def test_keypoint_visibility_codes():
+    from synth.image_shards import NOT_IN_CROP, OCCLUDED, VISIBLE, keypoint_visibility
+    depth = np.full((1, 10, 10), np.inf, np.float32)
+    depth[0, :, :5] = 0.0          # a surface at Z = 0 over the left half
+    kp3 = np.array([[[0, 0, 0.1], [0, 0, 0.5], [0, 0, 0.5], [0, 0, 0.0]]], np.float32)
+    tgt = np.array([[[2.5, 2.5], [2.5, 2.5], [7.5, 2.5], [-0.5, 3.0]]], np.float32)
+    vis = keypoint_visibility(kp3, tgt, depth)
+    assert vis.dtype == np.uint8
+    # under its own surface (0.1 m) / 0.5 m behind it / no surface there / outside the crop
+    assert vis.tolist() == [[VISIBLE, OCCLUDED, VISIBLE, NOT_IN_CROP]]
