@@ -77,3 +77,43 @@ def canonical_transform(world_root):
     frame; the body's own lean (the swing part) is kept.
     """
     return CANONICAL @ rot_y(-heading_angle(world_root))
+
+
+def quat_mul(p, q):
+    """Hamilton product of (..., 4) quaternions (w, x, y, z)."""
+    pw, px, py, pz = np.moveaxis(p, -1, 0)
+    qw, qx, qy, qz = np.moveaxis(q, -1, 0)
+    return np.stack([pw * qw - px * qx - py * qy - pz * qz, pw * qx + px * qw + py * qz - pz * qy,
+                     pw * qy - px * qz + py * qw + pz * qx, pw * qz + px * qy - py * qx + pz * qw], -1)
+
+
+def quat_axis(axis, angle):
+    """Quaternions (..., 4) of rotations by ``angle`` about coordinate axis 0, 1 or 2."""
+    h = 0.5 * np.asarray(angle, np.float64)
+    q = np.zeros(h.shape + (4,))
+    q[..., 0] = np.cos(h)
+    q[..., 1 + axis] = np.sin(h)
+    return q
+
+
+def euler_xyz_quat(angles):
+    """Quaternion of ``euler_xyz(angles)``, in closed form (no matrices)."""
+    h = 0.5 * np.asarray(angles, np.float64)
+    ca, cb, cc = np.cos(h[..., 0]), np.cos(h[..., 1]), np.cos(h[..., 2])
+    sa, sb, sc = np.sin(h[..., 0]), np.sin(h[..., 1]), np.sin(h[..., 2])
+    return np.stack([ca * cb * cc - sa * sb * sc, sa * cb * cc + ca * sb * sc,
+                     ca * sb * cc - sa * cb * sc, ca * cb * sc + sa * sb * cc], -1)
+
+
+def quat_to_axis_angle(q):
+    """(..., 4) unit quaternions -> (..., 3) axis-angle with angle in [0, pi].
+
+    Cheaper than going through matrices: the procedural source converts every joint
+    of every frame this way.
+    """
+    q = np.where(q[..., :1] < 0, -q, q)  # w >= 0: the short way round
+    v = q[..., 1:]
+    n = np.sqrt(np.sum(v * v, axis=-1, keepdims=True))
+    angle = 2.0 * np.arctan2(n, q[..., :1])
+    scale = np.where(n > 1e-12, angle / np.where(n > 1e-12, n, 1.0), 2.0 / np.maximum(q[..., :1], 1e-12))
+    return v * scale

@@ -29,21 +29,41 @@ def sequence_betas(seed, seq_index, std, clip, n=NUM_BETAS):
     return np.clip(g.normal(0.0, std, n), -clip, clip).astype(np.float32)
 
 
+_SPARSE = {}
+
+
+def _sparse_regressor(model, name):
+    """(vertex ids, (K, n) weights) of a keypoint regressor: it touches ~200 of the vertices."""
+    key = (id(model), name)
+    if key not in _SPARSE:
+        reg = model.keypoint_set(name).regressor
+        vids = np.nonzero(np.any(reg != 0, axis=0))[0]
+        _SPARSE[key] = (vids, np.ascontiguousarray(reg[:, vids]))
+    return _SPARSE[key]
+
+
 def _forward(model, kset_name, pose, betas, trans, with_vertices):
     """(keypoints (B,K,3), joints (B,J,3), vertices (B,V,3) or None), float32, root-relative."""
     if with_vertices:
         out = model(pose, betas, trans, return_vertices=True)
         verts, joints = out.vertices, out.joints
         kset = model.keypoint_set(kset_name)
-        kp = joints[:, kset.joint_ids] if kset.regressor is None else np.matmul(kset.regressor, verts)
+        if kset.regressor is None:
+            kp = joints[:, kset.joint_ids]
+        else:
+            vids, w = _sparse_regressor(model, kset_name)
+            kp = np.matmul(w, verts[:, vids])
     else:
         kp, joints = model.keypoints(pose, betas, trans, kset_name, return_joints=True)
         verts = None
-    pelvis = joints[:, :1].copy()  # ~0 already (trans = -J0); subtracting makes it exact
-    kp = kp - pelvis
-    joints = joints - pelvis
-    if verts is not None:
-        verts -= pelvis
+    # trans = -J0 puts the pelvis at the origin, in float32 exactly: f32(J0) + -f32(J0) = 0.
+    # Subtract it anyway should a model round differently (a no-op pass skipped otherwise).
+    pelvis = joints[:, :1].copy()
+    if np.any(pelvis != 0):
+        kp = kp - pelvis
+        joints = joints - pelvis
+        if verts is not None:
+            verts -= pelvis
     return kp, joints, verts
 
 
@@ -79,9 +99,12 @@ def make_samples(bodies, pose_world, trans_world, betas, genders, keys, cfg):
         k_, j_, v_ = _forward(model, bodies.keypoints, pose[m], b, trans[m], cfg.needs_vertices)
         kp[m], joints[m] = k_, j_
         if v_ is not None:
-            if verts is None:
-                verts = np.empty((B,) + v_.shape[1:], np.float32)
-            verts[m] = v_
+            if len(m) == B:
+                verts = v_  # one model for the chunk (the usual case): no copy of the mesh
+            else:
+                if verts is None:
+                    verts = np.empty((B,) + v_.shape[1:], np.float32)
+                verts[m] = v_
     cam = recipe.fit_camera(kp, cc.size, cc.margin)
     a, d = recipe.sample_similarity(keys, jc.scale, jc.shift_px)
     camera = recipe.apply_similarity_to_camera(cam, a, d, cc.size).astype(np.float32)

@@ -42,6 +42,7 @@ class RunResult:
     samples_written: int = 0
     bytes_written: int = 0
     worker_seconds: float = 0.0     # summed time inside workers on the shards written
+    shard_times: list = field(default_factory=list)  # (samples, seconds) per shard written
     wall_seconds: float = 0.0
     manifest: str = ""
     skipped: list = field(default_factory=list)
@@ -157,7 +158,7 @@ def generate_shard(shard):
             out["gender"] = np.array([GENDER_CODES[x] for x in genders[sl]], np.int8)
             verts = out.pop("vertices", None)
             if cfg.vertices != "none":
-                out["vertices"] = verts.astype(cfg.vertices)
+                out["vertices"] = verts.astype(cfg.vertices, copy=False)
             if render is not None:
                 out.update(_render(render, cfg, verts, bodies, genders[sl], out, keys[sl]))
             w.write(c0, out)
@@ -371,6 +372,7 @@ def _run_pool(cfg, source, plan, out, todo, workers, progress, res):
                     res.samples_written += rec["num_samples"]
                     res.bytes_written += rec["bytes"]
                     res.worker_seconds += rec["seconds"]
+                    res.shard_times.append((rec["num_samples"], rec["seconds"]))
     finally:
         for k, v in env.items():
             if v is None:

@@ -7,10 +7,15 @@ at +x, as the loader's side check expects). The AMASS writers reproduce the layo
 and quirks of the real releases (FACTS.md section 2).
 """
 import os
+import re
+import shutil
 import subprocess
 import sys
+import tempfile
+from pathlib import Path
 
 import numpy as np
+import pytest
 
 from synth.procedural.skeleton import PARENTS, REST_JOINTS
 from smpl_layer.keypoints import COCO17
@@ -142,3 +147,22 @@ def cli(*args, timeout=240, **kw):
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONPATH=REPO)
     return subprocess.run([sys.executable, "-m", "tools.cli", *map(str, args)], cwd=REPO, env=env,
                           capture_output=True, text=True, timeout=timeout, **kw)
+
+
+# pytest keeps only the last 3 numbered base temp folders of a user and prunes older ones when
+# a session starts: concurrent sessions of the same user (several engineers on one machine)
+# can delete each other's tmp_path mid-run. These tests use folders of their own instead;
+# import ``scratch`` and ``tmp_path`` into a test module to use them.
+
+@pytest.fixture(scope="module")
+def scratch():
+    d = Path(tempfile.mkdtemp(prefix="synth_tests_"))
+    yield d
+    shutil.rmtree(d, ignore_errors=True)
+
+
+@pytest.fixture
+def tmp_path(scratch, request):
+    d = scratch / re.sub(r"[^A-Za-z0-9_.-]", "_", request.node.name)[:80]
+    d.mkdir(parents=True, exist_ok=False)
+    return d

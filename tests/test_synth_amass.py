@@ -4,7 +4,7 @@ import pytest
 
 from synth import amass
 from synth.geometry import Z_UP_TO_Y_UP
-from synth_helpers import write_corrupt, write_shape_files, write_smplh, write_smplx
+from synth_helpers import scratch, tmp_path, write_corrupt, write_model, write_shape_files, write_smplh, write_smplx  # noqa: F401
 from smpl_layer import BodyModel, rotate_about_pelvis
 from smpl_layer.rotations import axis_angle_to_matrix
 
@@ -67,8 +67,8 @@ def test_smplh_and_smplx_to_smpl_pose_mapping():
     np.testing.assert_array_equal(b[0, 66:], 0)
 
 
-def test_z_up_to_y_up_matches_rotating_the_mesh(smpl_files):
-    m = BodyModel.load(smpl_files["npz"])
+def test_z_up_to_y_up_matches_rotating_the_mesh(scratch):
+    m = BodyModel.load(write_model(scratch / "with_posedirs.npz", posedirs=True))
     rng = np.random.default_rng(0)
     pose = rng.normal(0, 0.3, (5, 72)).astype(np.float32)
     trans = rng.normal(0, 1, (5, 3)).astype(np.float32)
@@ -102,8 +102,8 @@ def test_gender_variants():
     assert amass.parse_gender(np.array("unknown")) == "neutral"
 
 
-def test_scan_cache_reused_and_invalidated(tree, tmp_path_factory):
-    cache = tmp_path_factory.mktemp("c") / "scan.json"
+def test_scan_cache_reused_and_invalidated(tree, scratch):
+    cache = scratch / "scan.json"
     a = amass.AmassSource(tree, cache_path=cache)
     msgs = []
     b = amass.AmassSource(tree, cache_path=cache, log=msgs.append)

@@ -13,18 +13,18 @@ import pytest
 
 from synth.recipe import fit_camera, project
 from synth.shards import ShardDataset
-from synth_helpers import (REPO, cli, expected_count, write_corrupt, write_model, write_shape_files, write_smplh,
-                           write_smplx)
+from synth_helpers import (REPO, cli, expected_count, scratch, tmp_path, write_corrupt, write_model,  # noqa: F401
+                           write_shape_files, write_smplh, write_smplx)
 
 
 @pytest.fixture(scope="module")
-def model(tmp_path_factory):
-    return write_model(tmp_path_factory.mktemp("model") / "test_body.npz")
+def model(scratch):
+    return write_model(scratch / "test_body.npz")
 
 
 @pytest.fixture(scope="module")
-def amass_root(tmp_path_factory):
-    root = tmp_path_factory.mktemp("amass")
+def amass_root(scratch):
+    root = scratch / "amass"
     write_smplh(root / "CMU/01/01_01_poses.npz", n=241, fps=120.00004577636719, gender="female")
     write_smplh(root / "CMU/01/01_02_poses.npz", n=100, fps=30.0, gender="male", as_bytes=True, dmpls=False,
                 num_betas=10, rate_key="mocap_frame_rate")
@@ -180,8 +180,8 @@ GEN = ["--num-samples", 2400, "--samples-per-shard", 60, "--procedural-sequences
 
 
 @pytest.fixture(scope="module")
-def reference(tmp_path_factory, model):
-    out = tmp_path_factory.mktemp("ref") / "ref"
+def reference(scratch, model):
+    out = scratch / "ref"
     _ok(cli("generate", "--model", model, "--out", out, "--workers", 1, *GEN))
     return out
 

@@ -33,6 +33,16 @@ def test_camera_rotation_axes():
     np.testing.assert_allclose(geometry.euler_xyz(e), ref, atol=1e-12)
 
 
+def test_quaternion_path_matches_matrices():
+    rng = np.random.default_rng(4)
+    e = rng.uniform(-3, 3, (500, 3))
+    e[:3] = 0
+    e[3] = [np.pi, 0, 0]
+    a = geometry.quat_to_axis_angle(geometry.euler_xyz_quat(e))
+    np.testing.assert_allclose(axis_angle_to_matrix(a), geometry.euler_xyz(e), atol=1e-12)
+    assert (np.linalg.norm(a, axis=1) <= np.pi + 1e-12).all()
+
+
 def test_canonical_transform_removes_heading_keeps_lean():
     rng = np.random.default_rng(0)
     h = rng.uniform(-np.pi, np.pi, 50)

@@ -8,13 +8,13 @@ from synth.bodies import load_bodies
 from synth.config import GenerateConfig
 from synth.pipeline import make_samples
 from synth.recipe import project
-from synth_helpers import write_model
+from synth_helpers import scratch, write_model  # noqa: F401
 from smpl_layer.rotations import axis_angle_to_matrix
 
 
 @pytest.fixture(scope="module")
-def bodies(tmp_path_factory):
-    path = write_model(tmp_path_factory.mktemp("m") / "SMPL_NEUTRAL.npz")
+def bodies(scratch):
+    path = write_model(scratch / "SMPL_NEUTRAL.npz")
     return load_bodies(path, keypoints="coco17")
 
 

@@ -7,7 +7,7 @@ capsules around bones with conservative radii.
 """
 import numpy as np
 
-from ..geometry import euler_xyz
+from ..geometry import euler_xyz, quat_axis, quat_mul, rot_x, rot_y, rot_z
 
 PARENTS = np.array([-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19, 20, 21])
 REST_JOINTS = np.array([
@@ -39,19 +39,24 @@ PAIRS = sorted({tuple(sorted(p)) for p in _PAIRS})
 CONTACT = 0.8  # capsules may touch (skin compresses): flag only below 80% of the radii sum
 
 
-def forward_kinematics(local_rot, rest=REST_JOINTS):
-    """local_rot (T, 24, 3, 3) -> posed joints (T, 25, 3), root at the origin; 24 = top of head."""
+_REST25 = np.vstack([REST_JOINTS, REST_JOINTS[15] + [0.0, 0.16, 0.0]])
+_PARENTS25 = np.append(PARENTS, 15)
+_OFFSETS = _REST25[1:] - _REST25[_PARENTS25[1:]]
+
+
+def forward_kinematics(local_rot):
+    """local_rot (T, 24, 3, 3) -> posed joints (T, 25, 3), root at the origin; 24 = top of head.
+
+    Global rotations are kept as separate contiguous (T, 3, 3) arrays: gathering them
+    from one (T, 25, 3, 3) array costs more than the products themselves.
+    """
     T = local_rot.shape[0]
-    rest = np.vstack([rest, rest[15] + [0.0, 0.16, 0.0]])
-    parents = np.append(PARENTS, 15)
-    G = np.empty((T, 25, 3, 3))
-    p = np.empty((T, 25, 3))
-    G[:, 0] = local_rot[:, 0]
-    p[:, 0] = 0.0
+    G = [np.ascontiguousarray(local_rot[:, 0])]
+    p = np.zeros((T, 25, 3))
     for j in range(1, 25):
-        par = parents[j]
-        G[:, j] = G[:, par] @ local_rot[:, j] if j < 24 else G[:, par]
-        p[:, j] = p[:, par] + (G[:, par] @ (rest[j] - rest[par]))
+        par = _PARENTS25[j]
+        G.append(G[par] @ np.ascontiguousarray(local_rot[:, j]) if j < 24 else G[par])
+        p[:, j] = p[:, par] + G[par] @ _OFFSETS[j - 1]
     return p
 
 
@@ -59,21 +64,27 @@ def segment_distance(p1, q1, p2, q2):
     """Closest distance between segments [p1, q1] and [p2, q2]; (..., 3) arrays -> (...).
 
     Ericson, Real-Time Collision Detection, 5.1.9 (no degenerate segments here: bones
-    have length).
+    have length). Written on coordinate planes: every step is a flat elementwise pass.
     """
-    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
-    a = np.einsum("...i,...i->...", d1, d1)
-    e = np.einsum("...i,...i->...", d2, d2)
-    f = np.einsum("...i,...i->...", d2, r)
-    c = np.einsum("...i,...i->...", d1, r)
-    b = np.einsum("...i,...i->...", d1, d2)
+    return _segment_distance_planes(*(np.moveaxis(np.asarray(x, np.float64), -1, 0) for x in (p1, q1, p2, q2)))
+
+
+def _segment_distance_planes(P1, Q1, P2, Q2):
+    """segment_distance on (3, ...) coordinate planes."""
+    d1, d2, r = Q1 - P1, Q2 - P2, P1 - P2
+
+    def dot(u, v):
+        return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+
+    a, e, f, c, b = dot(d1, d1), dot(d2, d2), dot(d2, r), dot(d1, r), dot(d1, d2)
     den = a * e - b * b
-    s = np.where(den > 1e-12, np.clip((b * f - c * e) / np.where(den > 1e-12, den, 1.0), 0.0, 1.0), 0.0)
+    ok = den > 1e-12
+    s = np.where(ok, np.clip((b * f - c * e) / np.where(ok, den, 1.0), 0.0, 1.0), 0.0)
     t = (b * s + f) / e
     t_c = np.clip(t, 0.0, 1.0)
     s = np.where(t != t_c, np.clip((b * t_c - c) / a, 0.0, 1.0), s)
-    diff = (p1 + d1 * s[..., None]) - (p2 + d2 * t_c[..., None])
-    return np.sqrt(np.einsum("...i,...i->...", diff, diff))
+    diff = r + d1 * s - d2 * t_c
+    return np.sqrt(dot(diff, diff))
 
 
 _IDX = np.array([[CAPSULES[a][0], CAPSULES[a][1], CAPSULES[b][0], CAPSULES[b][1]] for a, b in PAIRS])
@@ -82,7 +93,8 @@ _MIN_DIST = np.array([CONTACT * (CAPSULES[a][2] + CAPSULES[b][2]) for a, b in PA
 
 def collisions(joints):
     """(T, 25, 3) posed joints -> (T,) bool: some pair of capsules interpenetrates."""
-    d = segment_distance(joints[:, _IDX[:, 0]], joints[:, _IDX[:, 1]], joints[:, _IDX[:, 2]], joints[:, _IDX[:, 3]])
+    planes = np.ascontiguousarray(np.moveaxis(joints, -1, 0))  # (3, T, 25)
+    d = _segment_distance_planes(*(planes[:, :, _IDX[:, i]] for i in range(4)))
     return np.any(d < _MIN_DIST, axis=1)
 
 
@@ -100,6 +112,11 @@ def root_matrix(root_deg):
     Heading first (leftmost) so that it is exactly the twist the generator's
     canonicalisation removes.
     """
-    from ..geometry import rot_x, rot_y, rot_z
     r = np.radians(root_deg)
     return rot_y(r[:, 1]) @ rot_x(r[:, 0]) @ rot_z(r[:, 2])
+
+
+def root_quat(root_deg):
+    """Quaternion of ``root_matrix``."""
+    r = np.radians(root_deg)
+    return quat_mul(quat_mul(quat_axis(1, r[:, 1]), quat_axis(0, r[:, 0])), quat_axis(2, r[:, 2]))

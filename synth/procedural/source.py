@@ -13,11 +13,10 @@ import json
 
 import numpy as np
 
-from ..geometry import euler_xyz
+from ..geometry import euler_xyz, euler_xyz_quat, quat_to_axis_angle
 from ..motion import Motion, MotionSource, SequenceInfo
 from . import limits, skeleton
 from .primitives import PRIMITIVES, sample_style
-from smpl_layer.rotations import matrix_to_axis_angle
 
 _TAG_SEQUENCE = 0x5EC
 
@@ -101,9 +100,10 @@ class ProceduralSource(MotionSource):
 
     def load_many(self, requests):
         times = [np.asarray(f, np.float64) / self.fps for _, f in requests]
-        E, root, trans, rot = self._euler_many([(k, t) for (k, _), t in zip(requests, times)])
-        rot[:, 0] = skeleton.root_matrix(root)
-        pose = matrix_to_axis_angle(rot).reshape(len(E), 72).astype(np.float32)
+        E, root, trans, _ = self._euler_many([(k, t) for (k, _), t in zip(requests, times)])
+        q = euler_xyz_quat(np.radians(E))
+        q[:, 0] = skeleton.root_quat(root)
+        pose = quat_to_axis_angle(q).reshape(len(E), 72).astype(np.float32)
         trans = trans.astype(np.float32)
         out, i = [], 0
         for t in times:
