@@ -1,0 +1,157 @@
+"""Generation throughput next to the body layer's own, in the same run:
+`python benchmarks/bench_generate.py [--model open] [--samples 8192] [--workers 1,2]`.
+
+Rows: samples/s end to end for vertices float16 and joints-only (no vertices), from the
+procedural source and from AMASS-format files written for the run; per worker (samples
+over the time spent inside the worker on its shards) and wall clock (including process
+start-up and the manifest); MB/s written; the ratio to the layer's single-core
+throughput on the path generation uses (full mesh for float16, keypoint-subset skinning
+for joints-only). Then worker scaling (wall clock). Timings are best of --rounds.
+"""
+import os
+
+for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_v] = "1"  # before numpy is imported
+
+import argparse  # noqa: E402
+import shutil  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))
+
+from synth import runner  # noqa: E402
+from synth.bodies import load_bodies  # noqa: E402
+from synth.config import GenerateConfig  # noqa: E402
+from synth.procedural import ProceduralSource  # noqa: E402
+
+
+def best_rate(fn, batch, rounds=5, min_time=0.5):
+    """Best-of-rounds items/s of fn (each round runs it for at least min_time)."""
+    fn()
+    best = 0.0
+    for _ in range(rounds):
+        n, t0 = 0, time.perf_counter()
+        while time.perf_counter() - t0 < min_time:
+            fn()
+            n += 1
+        best = max(best, batch * n / (time.perf_counter() - t0))
+    return best
+
+
+def layer_setup(model_spec, chunk):
+    bodies = load_bodies(model_spec, False, "coco17")
+    m = bodies.neutral
+    mo = ProceduralSource(0, 64).load_many([(k, np.arange(4)) for k in range(64)])
+    pose = np.concatenate([x.pose for x in mo])[:chunk]
+    betas = np.random.default_rng(0).normal(0, 1, (len(pose), min(10, m.num_betas))).astype(np.float32)
+    trans = np.zeros((len(pose), 3), np.float32)
+    return m, {
+        "full": lambda: best_rate(lambda: m(pose, betas, trans), len(pose), rounds=2, min_time=0.4),
+        "keypoints": lambda: best_rate(lambda: m.keypoints(pose, betas, trans, "coco17", return_joints=True),
+                                       len(pose), rounds=2, min_time=0.4),
+    }
+
+
+def write_amass(folder, files, frames, fps=120.0):
+    from synth_helpers import write_smplh
+    for i in range(files):
+        write_smplh(Path(folder) / "CMU" / f"{i:02d}" / f"{i:02d}_01_poses.npz", n=frames, fps=fps, seed=i,
+                    gender=("male", "female")[i % 2])
+
+
+def run_once(cfg, workers):
+    out = tempfile.mkdtemp(prefix="bench_gen_")
+    try:
+        return runner.run(cfg, out, workers=workers, progress=False, log=lambda m: None)
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+
+
+def measure(cfg, layer, rounds):
+    """Interleaved rounds of (layer rate, generation run), so both see the same machine load.
+
+    Per-worker rate: the median over shards of samples / seconds inside the worker (the first
+    shard of a worker pays its warm-up). Returns the best round by ratio.
+    """
+    best = None
+    for _ in range(rounds):
+        ref = layer()
+        res = run_once(cfg, 1)
+        per_worker = float(np.median([n / s for n, s in res.shard_times]))
+        row = {"ref": ref, "worker": per_worker, "wall": res.samples_written / res.wall_seconds,
+               "mbs_worker": res.bytes_written / res.worker_seconds / 1e6,
+               "mbs_wall": res.bytes_written / res.wall_seconds / 1e6,
+               "bytes": res.bytes_written / res.samples_written, "n": res.samples_written}
+        if best is None or row["worker"] / row["ref"] > best["worker"] / best["ref"]:
+            best = row
+    return best
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--model", default="open", help="body model (default: the shipped open model)")
+    ap.add_argument("--samples", type=int, default=8192, help="joints-only samples per run (default 8192)")
+    ap.add_argument("--vertex-samples", type=int, default=1024, help="vertices-float16 samples per run")
+    ap.add_argument("--workers", default="1,2", help="worker counts for the scaling rows")
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--no-amass", action="store_true")
+    args = ap.parse_args()
+
+    m, layer = layer_setup(args.model, runner.CHUNK)
+    print(f"model {m.name}: V={m.num_vertices}, betas={m.num_betas}, posedirs={'yes' if m.posedirs is not None else 'no'}; "
+          f"{os.cpu_count()} CPUs; os.getloadavg() at start {os.getloadavg()[0]:.1f}; chunk {runner.CHUNK}")
+    print()
+    print("| source | stored | samples | layer bodies/s (1 thread) | per-worker samples/s | % of layer "
+          "| wall samples/s | MB/s per worker | MB/s wall | bytes/sample |")
+    print("|" + "---|" * 10)
+    tmp = tempfile.mkdtemp(prefix="bench_amass_")
+    sources = ["procedural"] + ([] if args.no_amass else ["amass"])
+    try:
+        if "amass" in sources:
+            write_amass(tmp, files=32, frames=2400)  # 20 s at 120 fps each: 201 samples at 10 fps
+        for src in sources:
+            for stored in ("float16", "none"):
+                cfg = GenerateConfig()
+                cfg.body.model = args.model
+                cfg.vertices = stored
+                n = args.vertex_samples if stored != "none" else args.samples
+                cfg.num_samples = n
+                cfg.samples_per_shard = max(64, n // 4)
+                if src == "amass":
+                    cfg.source.kind, cfg.source.amass_root = "amass", tmp
+                path = "full mesh" if stored != "none" else "coco17 keypoints + joints"
+                r = measure(cfg, layer["full" if stored != "none" else "keypoints"], args.rounds)
+                what = "vertices " + stored if stored != "none" else "joints only"
+                print(f"| {src} | {what} | {r['n']} | {r['ref']:,.0f} ({path}) | {r['worker']:,.0f} | "
+                      f"{100 * r['worker'] / r['ref']:.0f}% | {r['wall']:,.0f} | {r['mbs_worker']:.1f} | "
+                      f"{r['mbs_wall']:.1f} | {r['bytes']:,.0f} |")
+        print()
+        print("| workers | source | stored | samples | wall samples/s | speed-up |")
+        print("|---|---|---|---|---|---|")
+        base = None
+        for w in [int(x) for x in args.workers.split(",")]:
+            cfg = GenerateConfig()
+            cfg.body.model = args.model
+            cfg.vertices = "none"
+            cfg.num_samples = args.samples * max(1, w)
+            cfg.samples_per_shard = max(512, cfg.num_samples // (4 * w))  # 4 shards per worker
+            wall = max(r.samples_written / r.wall_seconds for r in (run_once(cfg, w) for _ in range(args.rounds)))
+            base = base or wall
+            print(f"| {w} | procedural | joints only | {cfg.num_samples} | {wall:,.0f} | {wall / base:.2f}x |")
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    print()
+    print("per-worker: median over shards of samples / time inside the worker on the shard (motion source, sample "
+          "math, body forward, HDF5 writes, fsync, sha256); wall: the whole `run` (spawning workers, AMASS scan, "
+          "manifest); each row is the best of --rounds interleaved (layer, generation) rounds.")
+
+
+if __name__ == "__main__":
+    main()
