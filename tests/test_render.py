@@ -95,6 +95,21 @@ def test_body_masks_match_independent_rasterisation(size):
         np.testing.assert_allclose(depth[i][inner], ref_depth[inner], atol=5e-3)
 
 
+def _silhouettes_by_winding(v, f, cam, size):
+    from synth.render import _is_closed_and_consistent
+    return (_is_closed_and_consistent(f), render.render_silhouettes(v, f, cam, size),
+            render.render_silhouettes(v, f[:, ::-1].copy(), cam, size),
+            render.render_silhouettes(v, np.concatenate([f, f[:7]]), cam, size))  # not closed any more
+
+
+def test_closed_meshes_drawn_once_whatever_their_winding():
+    size = (64, 80)
+    v, f, _, cam = _bodies(2, size, seed=4)
+    closed, outward, inward, doubled = gl_call(_silhouettes_by_winding, v, f, cam, size)
+    assert closed and outward.any()
+    assert np.array_equal(outward, inward) and np.array_equal(outward, doubled)
+
+
 def test_projected_keypoints_lie_inside_the_silhouette():
     """Every joint lies on a capsule's axis: its projection u = s (X + tx), v = s (Y + ty)
     is inside the mask, at least (inscribed radius - 1) px from its edge."""
