@@ -105,7 +105,8 @@ def main():
     args = ap.parse_args()
 
     m, layer = layer_setup(args.model, runner.CHUNK)
-    print(f"model {m.name}: V={m.num_vertices}, betas={m.num_betas}, posedirs={'yes' if m.posedirs is not None else 'no'}; "
+    posedirs = "yes" if m.posedirs is not None else "no"
+    print(f"model {m.name}: V={m.num_vertices}, betas={m.num_betas}, posedirs={posedirs}; "
           f"{os.cpu_count()} CPUs; os.getloadavg() at start {os.getloadavg()[0]:.1f}; chunk {runner.CHUNK}")
     print()
     print("| source | stored | samples | layer bodies/s (1 thread) | per-worker samples/s | % of layer "

@@ -13,7 +13,6 @@ import hashlib
 import json
 import os
 import re
-import zipfile
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -139,7 +138,7 @@ def read_sequence(path):
             betas = np.asarray(z["betas"], np.float64).ravel() if "betas" in keys else None
     except BadSequence:
         raise
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError, KeyError, TypeError) as e:
+    except Exception as e:  # noqa: BLE001 - any failure to parse a file makes it unusable, not the run
         raise BadSequence(f"unreadable ({type(e).__name__}: {str(e)[:120]})") from None
     poses = np.asarray(poses)
     if poses.ndim != 2 or poses.shape[1] not in LAYOUTS:
@@ -259,10 +258,14 @@ class AmassSource(MotionSource):
 
     def load(self, index, frames):
         info = self._seqs[index]
-        d = read_sequence(os.path.join(self.root, info.name))
+        path = os.path.join(self.root, info.name)
+        try:
+            d = read_sequence(path)
+        except BadSequence as e:  # it was fine when scanned: the plan cannot skip it any more
+            raise BadSequence(f"{path}: {e} (the file changed since it was scanned; rerun to rescan)") from None
         if d["poses"].shape[0] != info.num_frames:
-            raise BadSequence(f"{info.name}: changed since it was scanned ({d['poses'].shape[0]} frames, "
-                              f"expected {info.num_frames})")
+            raise BadSequence(f"{path}: changed since it was scanned ({d['poses'].shape[0]} frames, "
+                              f"expected {info.num_frames}); rerun to rescan")
         frames = np.asarray(frames)
         pose = to_smpl_pose(d["poses"][frames])
         j0 = None

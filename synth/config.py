@@ -161,7 +161,8 @@ def _coerce(tp, value, key):
             return value.lower() in ("true", "yes", "1")
         raise ConfigError(f"{key}: expected true or false, got {value!r}")
     if tp is int:
-        if isinstance(value, bool) or not (isinstance(value, int) or (isinstance(value, str) and value.lstrip("-").isdigit())):
+        digits = isinstance(value, str) and value.lstrip("-").isdigit()
+        if isinstance(value, bool) or not (isinstance(value, int) or digits):
             raise ConfigError(f"{key}: expected an integer, got {value!r}")
         return int(value)
     if tp is float:
@@ -216,7 +217,8 @@ def validate(cfg):
     s, b = cfg.source, cfg.body
     need(cfg.samples_per_shard >= 1, f"samples_per_shard must be >= 1, got {cfg.samples_per_shard}")
     need(cfg.num_samples is None or cfg.num_samples >= 1, f"num_samples must be >= 1, got {cfg.num_samples}")
-    need(cfg.vertices in ("none", "float16", "float32"), f"vertices must be none, float16 or float32, got {cfg.vertices!r}")
+    need(cfg.vertices in ("none", "float16", "float32"),
+         f"vertices must be none, float16 or float32, got {cfg.vertices!r}")
     need(cfg.images in ("none", "rgb"), f"images must be none or rgb, got {cfg.images!r}")
     need(0 <= cfg.seed < 2 ** 63, f"seed must be in [0, 2^63), got {cfg.seed}")
     need(s.kind in ("procedural", "amass"), f"source.kind must be procedural or amass, got {s.kind!r}")
@@ -243,7 +245,8 @@ def validate(cfg):
     _range("jitter.scale", cfg.jitter.scale, 1e-3)
     n = cfg.noise
     need(n.std_px >= 0 and n.outlier_px >= 0, "noise.std_px and noise.outlier_px must be >= 0")
-    need(n.per_keypoint in ("uniform", "coco_oks"), f"noise.per_keypoint must be uniform or coco_oks, got {n.per_keypoint!r}")
+    need(n.per_keypoint in ("uniform", "coco_oks"),
+         f"noise.per_keypoint must be uniform or coco_oks, got {n.per_keypoint!r}")
     for k in ("outlier_prob", "dropout_prob"):
         need(0 <= getattr(n, k) <= 1, f"noise.{k} must be in [0, 1], got {getattr(n, k)}")
     return cfg

@@ -90,7 +90,8 @@ def shard_attrs(cfg, bodies, plan, source):
     kset = m.keypoint_set(bodies.keypoints)
     return {
         "schema_version": SCHEMA_VERSION, "format": FORMAT, "package_version": __version__,
-        "body_model": m.name, "body_model_sha256": m.sha256, "body_models": json.dumps(bodies.describe(), sort_keys=True),
+        "body_model": m.name, "body_model_sha256": m.sha256,
+        "body_models": json.dumps(bodies.describe(), sort_keys=True),
         "keypoint_set": bodies.keypoints, "keypoint_names": list(kset.names), "joint_names": list(SMPL_JOINTS),
         "crop_size": int(cfg.crop.size), "config": cfg.to_json(), "config_hash": cfg.hash, "plan_hash": plan.hash,
         "seed": int(cfg.seed), "num_shards": plan.num_shards, "total_samples": plan.num_samples,
@@ -311,8 +312,9 @@ def run(cfg, out, workers=1, job_index=0, job_count=1, strict=False, progress=Tr
     clean_stale(out, log)
     source = build_source(cfg, out, workers, log)
     skipped = [{"path": s.path, "reason": s.reason} for s in source.skipped()]
+    root = getattr(source, "root", "")
     for s in skipped:
-        log(f"skipped {s['path']}: {s['reason']}")
+        log(f"skipped {os.path.join(root, s['path'])}: {s['reason']}")
     if skipped and strict:
         raise GenerateError(f"{len(skipped)} input file(s) unusable and --strict is set (first: "
                             f"{skipped[0]['path']}: {skipped[0]['reason']})")
@@ -362,7 +364,9 @@ def _run_pool(cfg, source, plan, out, todo, workers, progress, res):
                     rec = it.next(timeout=0.25)
                 except multiprocessing.TimeoutError:
                     rec = None
-                if bar is not None:
+                except Exception as e:  # a worker failed: say what and where, then stop
+                    raise GenerateError(f"a worker failed: {type(e).__name__}: {e}") from e
+                if bar is not None and bar.n != counter.value:
                     bar.n = counter.value
                     bar.refresh()
                 if rec is not None:

@@ -123,7 +123,8 @@ def _check_attrs(path, a, man, rep):
         rep.problems.append(f"{path}: missing attributes {missing}")
         return
     if a["schema_version"] != SCHEMA_VERSION or a["format"] != FORMAT:
-        rep.problems.append(f"{path}: format {a['format']!r} v{a['schema_version']}, expected {FORMAT!r} v{SCHEMA_VERSION}")
+        rep.problems.append(f"{path}: format {a['format']!r} v{a['schema_version']}, "
+                            f"expected {FORMAT!r} v{SCHEMA_VERSION}")
     if GenerateConfig.from_dict(a["config"]).hash != a["config_hash"]:
         rep.problems.append(f"{path}: config_hash does not match the stored config")
     if man is not None:
@@ -170,7 +171,8 @@ def _check_invariants(path, d, a, cfg, num_sources, rep):
     err = np.abs(project(d["keypoints_3d"], d["camera"]) - d["keypoints_2d_target"]).max()
     rep.max_reprojection_px = max(rep.max_reprojection_px, float(err))
     if err > REPROJECTION_TOL_PX:
-        rep.problems.append(f"{path}: keypoints_3d re-projected through camera miss keypoints_2d_target by {err:.2e} px")
+        rep.problems.append(f"{path}: keypoints_3d re-projected through camera miss keypoints_2d_target "
+                            f"by {err:.2e} px")
     if np.abs(d["joints_3d"][:, 0]).max() > 1e-5:
         rep.problems.append(f"{path}: joints_3d are not root-relative (pelvis off the origin)")
     if (d["camera"][:, 0] <= 0).any():

@@ -101,6 +101,23 @@ def test_gendered_model_folder(tmp_path, amass_root):
     assert "OK" in _ok(cli("verify", out)).stdout  # each sample re-posed with its own gender's model
 
 
+def test_file_broken_after_the_scan_fails_naming_it(tmp_path, model):
+    root = tmp_path / "am"
+    f = write_smplh(root / "CMU/01/01_01_poses.npz", n=60)
+    out = tmp_path / "o"
+    _ok(cli("generate", "--amass-root", root, "--model", model, "--out", out, "--quiet", "--vertices", "none"))
+    st = os.stat(f)
+    data = bytearray(open(f, "rb").read())
+    data[60:120] = b"x" * 60  # same size, same mtime: the scan cache still trusts it
+    open(f, "wb").write(data)
+    os.utime(f, ns=(st.st_atime_ns, st.st_mtime_ns))
+    for n in os.listdir(out):
+        if n.startswith("shard-"):
+            os.remove(out / n)
+    r = cli("generate", "--amass-root", root, "--model", model, "--out", out, "--quiet", "--vertices", "none")
+    assert r.returncode == 1 and "01_01_poses.npz" in r.stderr and "rescan" in r.stderr
+
+
 @pytest.mark.parametrize("args,needle", [
     (["--fps", "-1"], "source.fps"),
     (["--yaw", "30", "-30"], "rotation.yaw_deg"),

@@ -114,4 +114,5 @@ class ProceduralSource(MotionSource):
 
     def fingerprint(self):
         return {"kind": self.kind, "seed": self.seed,
-                "sequences": hashlib.sha256(json.dumps([(s.name, s.num_frames) for s in self._seqs]).encode()).hexdigest()}
+                "sequences": hashlib.sha256(json.dumps([(s.name, s.num_frames) for s in self._seqs]).encode())
+                .hexdigest()}
