@@ -218,13 +218,18 @@ def sample_background(rng, h, w, background_dir=None):
     return img / max(float(img.max()), 1e-6)
 
 
-def composite(fg, bg, rng=None):
-    """Premultiplied sRGB RGBA (H, W, 4) uint8 (the antialiased render) over an sRGB
-    background (H, W, 3) in [0, 1] -> (H, W, 3) uint8, with a little sensor noise when
-    ``rng`` is given."""
+def composite(fg, bg, rng=None, blur=False):
+    """Premultiplied sRGB RGBA (H, W, 4) uint8 (the render) over an sRGB background
+    (H, W, 3) in [0, 1] -> (H, W, 3) uint8. With ``rng``: a little sensor noise, and with
+    ``blur`` first a slight Gaussian lens blur (sigma 0.35-0.8 px; it also antialiases
+    the edges of a render sampled at pixel centres)."""
     fg = np.asarray(fg, dtype=np.float32) / 255.0
     out = fg[..., :3] + (1.0 - fg[..., 3:]) * np.asarray(bg, dtype=np.float32)
     if rng is not None:
+        if blur:
+            import cv2
+            sigma = rng.uniform(0.35, 0.8)
+            out = cv2.GaussianBlur(out, (0, 0), sigmaX=sigma, borderType=cv2.BORDER_REFLECT)
         sigma = rng.uniform(0.0, 0.02)
         out += rng.standard_normal(out.shape, dtype=np.float32) * np.float32(sigma)
     return np.clip(255.0 * out + 0.5, 0, 255).astype(np.uint8)

@@ -142,32 +142,55 @@ def render_depth(vertices, faces, camera, size):
     out = np.full((len(vertices), h, w), np.inf, dtype=np.float32)
     for i in range(len(vertices)):
         eye, xmag, ymag, n, f, z_offset = crop_to_gl(vertices[i], camera[i], (h, w))
-        d = _render_depth_buffer((eye, faces2, (xmag, ymag, n, f)), h, w).astype(np.float64)
-        hit = d > 0
-        z_ndc = (f + n - 2.0 * n * f / d[hit]) / (f - n)
-        distance = n + 0.5 * (z_ndc + 1.0) * (f - n)
-        out[i][hit] = distance / camera[i, 0] - z_offset
+        d = _render_depth_buffer((eye, faces2, (xmag, ymag, n, f)), h, w)
+        out[i] = _camera_depth(d, n, f, camera[i, 0], z_offset)
     return out
+
+
+def _camera_depth(d, n, f, s, z_offset):
+    """pyrender's depth image of our orthographic camera -> camera-frame Z (+inf off the mesh)."""
+    d = np.asarray(d, np.float64)
+    out = np.full(d.shape, np.inf, dtype=np.float32)
+    hit = d > 0
+    z_ndc = (f + n - 2.0 * n * f / d[hit]) / (f - n)
+    distance = n + 0.5 * (z_ndc + 1.0) * (f - n)
+    out[hit] = distance / s - z_offset
+    return out
+
+
+_INCIDENCE = {}
+
+
+def _incidence(faces, num_vertices):
+    """Sparse (V, F) vertex-face incidence, cached per faces array content."""
+    import hashlib
+    import scipy.sparse
+    key = (hashlib.blake2b(np.ascontiguousarray(faces).tobytes(), digest_size=16).digest(), num_vertices)
+    if key not in _INCIDENCE:
+        f = np.asarray(faces, np.int64)
+        rows = f.reshape(-1)
+        cols = np.repeat(np.arange(len(f)), 3)
+        _INCIDENCE[key] = scipy.sparse.csr_matrix((np.ones(len(rows)), (rows, cols)),
+                                                  shape=(num_vertices, len(f)))
+    return _INCIDENCE[key]
 
 
 def vertex_normals(positions, faces):
     """Area-weighted unit vertex normals (V, 3) for counter-clockwise faces."""
     p = np.asarray(positions, dtype=np.float64)
     fn = np.cross(p[faces[:, 1]] - p[faces[:, 0]], p[faces[:, 2]] - p[faces[:, 0]])
-    n = np.zeros_like(p)
-    idx = faces.reshape(-1)
-    for k in range(3):
-        n[:, k] = np.bincount(idx, weights=np.repeat(fn[:, k], 3), minlength=len(p))
+    n = _incidence(faces, len(p)) @ fn
     norm = np.linalg.norm(n, axis=1, keepdims=True)
     return (n / np.maximum(norm, 1e-12)).astype(np.float32)
 
 
-def _render_colored(eye, faces, colors, cam, h, w):
-    """One antialiased (4x MSAA) unlit pass of per-vertex sRGB colours -> premultiplied
-    RGBA (H, W, 4) uint8; alpha is the pixel's coverage."""
+def _render_colored(eye, faces, colors, cam, h, w, samples):
+    """One unlit pass of per-vertex sRGB colours -> (premultiplied RGBA (H, W, 4) uint8,
+    pyrender depth). samples=4: antialiased, alpha is the coverage (the depth is then
+    one sample's, half a pixel off at edges); samples=0: pixel-centre sampling, exact depth."""
     pyrender = import_pyrender()
     xmag, ymag, znear, zfar = cam
-    renderer = get_renderer(w, h, samples=4)
+    renderer = get_renderer(w, h, samples=samples)
     rgba = np.empty((len(colors), 4), dtype=np.float32)
     rgba[:, :3], rgba[:, 3] = colors, 1.0
     material = pyrender.MetallicRoughnessMaterial(baseColorFactor=(1.0, 1.0, 1.0, 1.0),
@@ -176,8 +199,7 @@ def _render_colored(eye, faces, colors, cam, h, w):
     scene = pyrender.Scene(bg_color=(0, 0, 0, 0))
     scene.add(pyrender.Mesh([prim]))
     scene.add(pyrender.OrthographicCamera(xmag=xmag, ymag=ymag, znear=znear, zfar=zfar))
-    color, _ = renderer.render(scene, flags=pyrender.RenderFlags.RGBA | pyrender.RenderFlags.FLAT)
-    return color
+    return renderer.render(scene, flags=pyrender.RenderFlags.RGBA | pyrender.RenderFlags.FLAT)
 
 
 def _per_sample_rngs(rng, n):
@@ -191,35 +213,42 @@ def _per_sample_rngs(rng, n):
     return [np.random.default_rng(int(s)) for s in seeds.astype(np.uint64)]
 
 
-def render_rgb(vertices, faces, camera, size, rng, background_dir=None, vertex_labels=None):
-    """(N, H, W, 3) uint8 synthetic images of the bodies in their crops.
+def render_rgb(vertices, faces, camera, size, rng, background_dir=None, vertex_labels=None,
+               return_depth=False):
+    """(N, H, W, 3) uint8 synthetic images of the bodies in their crops (and, with
+    ``return_depth``, the (N, H, W) camera-frame depth of the same pass, as ``render_depth``).
 
     Random per sample (drawn from ``rng``: a ``numpy.random.Generator``, or (N,) integer
-    seeds, one per sample): skin tone,
-    clothing colours and simple patterns (solid, stripes, blotches), a key and a fill
-    light, ambient and specular levels, a little sensor noise, and a background (solid,
-    gradient, noise, or a random crop of an image from ``background_dir`` when given).
+    seeds, one per sample): skin tone, clothing colours and simple patterns (solid,
+    stripes, blotches), a key and a fill light, ambient and specular levels, a background
+    (solid, gradient, noise, or a random crop of an image from ``background_dir`` when
+    given), a slight lens blur (which also antialiases the edges) and sensor noise.
     ``vertex_labels`` (V,) SMPL joint ids (e.g. ``model.weights.argmax(1)``) place
     clothing on body parts; without them the body is split by height in the crop.
+    The body is drawn with one sample per pixel centre, like the silhouettes, so the
+    image, its silhouette and the keypoints line up (4x MSAA costs 2.5x here on llvmpipe).
     """
     vertices, faces, camera = _check_inputs(vertices, faces, camera)
     h, w = crop_size(size)
     rngs = _per_sample_rngs(rng, len(vertices))
     out = np.empty((len(vertices), h, w, 3), dtype=np.uint8)
+    depth = np.empty((len(vertices), h, w), dtype=np.float32) if return_depth else None
     for i, r in enumerate(rngs):
-        eye, xmag, ymag, znear, zfar, _ = crop_to_gl(vertices[i], camera[i], (h, w))
+        eye, xmag, ymag, znear, zfar, z_offset = crop_to_gl(vertices[i], camera[i], (h, w))
         albedo = appearance.sample_vertex_colors(r, vertices[i], vertex_labels)
         colors = appearance.shade_vertices(albedo, vertex_normals(vertices[i], faces),
                                            appearance.sample_lighting(r))
-        fg = _render_colored(eye, faces, colors, (xmag, ymag, znear, zfar), h, w)
+        fg, d = _render_colored(eye, faces, colors, (xmag, ymag, znear, zfar), h, w, samples=0)
         bg = appearance.sample_background(r, h, w, background_dir)
-        out[i] = appearance.composite(fg, bg, r)
-    return out
+        out[i] = appearance.composite(fg, bg, r, blur=True)
+        if return_depth:
+            depth[i] = _camera_depth(d, znear, zfar, camera[i, 0], z_offset)
+    return (out, depth) if return_depth else out
 
 
 def render_shaded(vertices, faces, camera, size, color=(0.75, 0.72, 0.68), background=(1.0, 1.0, 1.0)):
-    """(N, H, W, 3) uint8 neutral shaded renders (fixed studio lights from the camera side)
-    for inspection; ``color`` and ``background`` are sRGB in [0, 1]."""
+    """(N, H, W, 3) uint8 neutral shaded renders (fixed studio lights from the camera side,
+    4x antialiased) for inspection; ``color`` and ``background`` are sRGB in [0, 1]."""
     vertices, faces, camera = _check_inputs(vertices, faces, camera)
     h, w = crop_size(size)
     bg = np.broadcast_to(np.asarray(background, np.float32), (h, w, 3))
@@ -229,6 +258,6 @@ def render_shaded(vertices, faces, camera, size, color=(0.75, 0.72, 0.68), backg
         eye, xmag, ymag, znear, zfar, _ = crop_to_gl(vertices[i], camera[i], (h, w))
         colors = appearance.shade_vertices(albedo, vertex_normals(vertices[i], faces),
                                            appearance.STUDIO_LIGHTING)
-        fg = _render_colored(eye, faces, colors, (xmag, ymag, znear, zfar), h, w)
+        fg, _ = _render_colored(eye, faces, colors, (xmag, ymag, znear, zfar), h, w, samples=4)
         out[i] = appearance.composite(fg, bg)
     return out

@@ -197,10 +197,9 @@ def _render(render, cfg, verts, bodies, genders, samples, keys):
     if cfg.images != "none":
         # one seed per sample: a sample's image does not depend on chunk or shard boundaries
         seeds = R.bits(np.asarray(keys), [R.SLOT_RENDER])[:, 0]
-        rgb = render.render_rgb(verts, faces, camera, size, seeds, background_dir=cfg.background_dir,
-                                vertex_labels=_vertex_labels(model))
+        rgb, depth = render.render_rgb(verts, faces, camera, size, seeds, background_dir=cfg.background_dir,
+                                       vertex_labels=_vertex_labels(model), return_depth=True)
         out["images"] = [_jpeg(im) for im in rgb]
-        depth = render.render_depth(verts, faces, camera, size)
         out[image_shards.VISIBILITY] = image_shards.keypoint_visibility(
             samples["keypoints_3d"], samples["keypoints_2d_target"], depth)
     return out

@@ -45,6 +45,19 @@ def _shaded_and_masks(v, f, cam):
     return render.render_shaded(v, f, cam, SIZE), render.render_silhouettes(v, f, cam, SIZE)
 
 
+def _rgb_depth_and_depth(v, f, cam):
+    rgb, d = render.render_rgb(v, f, cam, SIZE, np.arange(len(v)), return_depth=True)
+    return rgb, d, render.render_depth(v, f, cam, SIZE), render.render_rgb(v, f, cam, SIZE, np.arange(len(v)))
+
+
+def test_rgb_pass_depth_matches_the_depth_pass():
+    v, f, cam = _batch(n=2)
+    rgb, d_rgb, d, rgb2 = gl_call(_rgb_depth_and_depth, v, f, cam)
+    assert np.array_equal(rgb, rgb2)
+    assert np.array_equal(np.isinf(d_rgb), np.isinf(d))
+    np.testing.assert_allclose(d_rgb[np.isfinite(d)], d[np.isfinite(d)], atol=1e-3)
+
+
 def test_rgb_is_deterministic_per_sample_seed():
     v, f, cam = _batch()
     a, b, c, g1, g2 = gl_call(_rgb_cases, v, f, cam)
