@@ -125,6 +125,9 @@ def main():
                 n = args.vertex_samples if stored != "none" else args.samples
                 cfg.num_samples = n
                 cfg.samples_per_shard = max(64, n // 4)
+                # about one pass over the motion (~40 frames per procedural sequence at 10 fps), as in
+                # real use: spreading a few samples over many sequences would bill the source per sample
+                cfg.source.procedural_sequences = max(8, n // 40)
                 if src == "amass":
                     cfg.source.kind, cfg.source.amass_root = "amass", tmp
                 path = "full mesh" if stored != "none" else "coco17 keypoints + joints"
@@ -142,6 +145,7 @@ def main():
             cfg.body.model = args.model
             cfg.vertices = "none"
             cfg.num_samples = args.samples * max(1, w)
+            cfg.source.procedural_sequences = max(8, cfg.num_samples // 40)
             cfg.samples_per_shard = max(512, cfg.num_samples // (4 * w))  # 4 shards per worker
             wall = max(r.samples_written / r.wall_seconds for r in (run_once(cfg, w) for _ in range(args.rounds)))
             base = base or wall

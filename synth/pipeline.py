@@ -14,7 +14,6 @@
 import numpy as np
 
 from . import recipe
-from . import rng as R
 from .geometry import camera_rotation, canonical_transform
 from smpl_layer import rotate_about_pelvis
 from smpl_layer.rotations import axis_angle_to_matrix
@@ -120,7 +119,3 @@ def make_samples(bodies, pose_world, trans_world, betas, genders, keys, cfg):
         out["vertices"] = verts
     return out
 
-
-def render_seed(keys):
-    """A seed for the renderer's Generator, from the chunk's first sample key."""
-    return int(R.bits(np.asarray(keys[:1]), [R.SLOT_RENDER])[0, 0])
