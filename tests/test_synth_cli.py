@@ -118,6 +118,27 @@ def test_file_broken_after_the_scan_fails_naming_it(tmp_path, model):
     assert r.returncode == 1 and "01_01_poses.npz" in r.stderr and "rescan" in r.stderr
 
 
+def test_open_model_default(tmp_path, amass_root):
+    """The shipped open model: default generation, and AMASS with gendered files and sampled shapes."""
+    out = tmp_path / "open"
+    _ok(cli("generate", "--out", out, "--quiet", "--num-samples", 24, "--procedural-sequences", 3))
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["body_model"] == "open_body_neutral"
+    with h5py.File(out / "shard-00000.h5", "r") as f:
+        assert f["vertices"].dtype == np.float16 and f["vertices"].shape[1:] == (13348, 3)
+        assert list(f.attrs["keypoint_names"])[:3] == ["nose", "L_eye", "R_eye"]
+    assert "OK" in _ok(cli("verify", out)).stdout
+    out2 = tmp_path / "open_amass"
+    _ok(cli("generate", "--amass-root", amass_root, "--out", out2, "--quiet", "--vertices", "none"))
+    d = _read_all(out2)
+    assert set(np.unique(d["gender"])) == {1, 2}
+    assert set(json.loads((out2 / "manifest.json").read_text())["body_models"]) == {"neutral", "male", "female"}
+    file_betas = np.load(amass_root / "CMU/01/01_01_poses.npz")["betas"][:10]
+    first = d["betas"][:21]  # the first sequence's samples: one sampled shape, not the file's
+    assert np.allclose(first, first[0]) and not np.allclose(first[0], file_betas, atol=1e-3)
+    assert "OK" in _ok(cli("verify", out2)).stdout
+
+
 @pytest.mark.parametrize("args,needle", [
     (["--fps", "-1"], "source.fps"),
     (["--yaw", "30", "-30"], "rotation.yaw_deg"),

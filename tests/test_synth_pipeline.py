@@ -72,3 +72,31 @@ def test_zero_rotation_is_upright_and_facing_the_camera(bodies):
     assert (k[:, 0, 2] < k[:, 3, 2]).all()
     # every sample looks the same: the heading was removed
     np.testing.assert_allclose(k - k.mean(0), 0, atol=1e-4)
+
+
+def test_keypoint_sets_smpl24_and_user_h36m17(scratch):
+    from smpl_layer.keypoints import H36M17
+    from synth.procedural.skeleton import REST_JOINTS
+    path = write_model(scratch / "kp_model.npz")
+    b24 = load_bodies(path, keypoints="smpl24")
+    cfg = GenerateConfig()
+    cfg.vertices = "none"
+    pose, trans, betas, genders, keys = _batch(16)
+    out = make_samples(b24, pose, trans, betas, genders, keys, cfg)
+    assert out["keypoints_3d"].shape == (16, 24, 3)
+    np.testing.assert_allclose(out["keypoints_3d"], out["joints_3d"], atol=1e-6)
+    # an H36M-style regressor supplied by the user: each row the vertices nearest a joint
+    v = np.load(path)["v_template"]
+    joint_of = {"pelvis": 0, "R_hip": 2, "R_knee": 5, "R_ankle": 8, "L_hip": 1, "L_knee": 4, "L_ankle": 7,
+                "spine": 3, "thorax": 9, "neck": 12, "head": 15, "L_shoulder": 16, "L_elbow": 18, "L_wrist": 20,
+                "R_shoulder": 17, "R_elbow": 19, "R_wrist": 21}
+    reg = np.zeros((17, len(v)), np.float32)
+    for k, name in enumerate(H36M17):
+        near = np.argsort(np.linalg.norm(v - REST_JOINTS[joint_of[name]], axis=1))[:5]
+        reg[k, near] = 0.2
+    np.save(scratch / "J_regressor_h36m.npy", reg)
+    bh = load_bodies(path, keypoints="h36m17", regressor=str(scratch / "J_regressor_h36m.npy"))
+    out = make_samples(bh, pose, trans, betas, genders, keys, cfg)
+    assert out["keypoints_3d"].shape == (16, 17, 3)
+    kp = bh.neutral.keypoints(out["pose"], out["betas"], out["trans"], "h36m17")
+    np.testing.assert_allclose(kp, out["keypoints_3d"], atol=1e-5)

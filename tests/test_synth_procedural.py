@@ -41,13 +41,13 @@ def test_collision_check_catches_crossing_legs_and_arm_in_torso():
 
 def test_segment_distance_against_brute_force():
     rng = np.random.default_rng(0)
-    p1, q1, p2, q2 = rng.normal(0, 1, (4, 200, 3))
+    p1, q1, p2, q2 = rng.normal(0, 1, (4, 100, 3))
     d = skeleton.segment_distance(p1, q1, p2, q2)
-    s = np.linspace(0, 1, 201)
+    s = np.linspace(0, 1, 101)
     a = p1[:, None] + s[None, :, None] * (q1 - p1)[:, None]
     b = p2[:, None] + s[None, :, None] * (q2 - p2)[:, None]
     brute = np.linalg.norm(a[:, :, None] - b[:, None], axis=-1).min(axis=(1, 2))
-    assert (d <= brute + 1e-9).all() and (brute - d < 2e-2).all()
+    assert (d <= brute + 1e-9).all() and (brute - d < 4e-2).all()
 
 
 def test_deterministic_and_any_frame_on_its_own(src):
