@@ -2,6 +2,7 @@
 
 Defaults are the paper's recipe; a YAML file (--config) and then flags override them.
 """
+import os
 import sys
 
 from smpl_layer import BodyModelError
@@ -116,6 +117,14 @@ def build_config(args):
             cfg.replace(key, v)
     if args.source is None and args.amass_root is not None and cfg.source.kind == "procedural":
         cfg.replace("source.kind", "amass")  # --amass-root alone means the AMASS source
+    # paths are part of the dataset's identity: make them absolute, so that a rerun from
+    # another folder resumes the same dataset instead of refusing a "different" one
+    for key in ("source.amass_root", "body.keypoint_regressor", "body.model", "background_dir"):
+        section, _, name = key.rpartition(".")
+        obj = getattr(cfg, section) if section else cfg
+        value = getattr(obj, name, None)
+        if value and not (key == "body.model" and str(value).startswith("open")) and os.path.exists(value):
+            setattr(obj, name, os.path.abspath(value))
     validate(cfg)
     return cfg
 
