@@ -21,6 +21,9 @@ def add_arguments(p):
                    help="feed the exact 2D keypoints (no jitter / dropout from the shards) as input")
     p.add_argument("--joints", choices=["all", "lsp14"], default="all",
                    help="joints to evaluate: all model joints, or the 14 LSP/H36M-like SMPL joints")
+    p.add_argument("--decoded-keypoints", action="store_true",
+                   help="samples with an image: feed the keypoints decoded from the predicted heatmaps to the "
+                        "keypoint branch (inference from the image alone) instead of the data's 2D keypoints")
     p.add_argument("--per-sequence", action="store_true", help="also report every source sequence")
     p.add_argument("--device", default="cpu")
 
@@ -85,6 +88,7 @@ def run(args):
         print(f"xformer eval: {e}", file=sys.stderr)
         return 2
     torch.set_grad_enabled(False)
+    task.eval_decoded_input = bool(args.decoded_keypoints)
     device = torch.device(args.device)
     task.to(device)
     dataset = MixedDataset(sources, names)
@@ -96,6 +100,7 @@ def run(args):
     result["step"] = int(ck.get("step", -1))
     result["data"] = list(args.data)
     result["clean_input"] = bool(args.clean_input)
+    result["decoded_keypoints"] = bool(args.decoded_keypoints)
     result["joints"] = args.joints
     print(f"{ck_path} (step {result['step']}), {len(dataset)} samples, mm")
     print(_format(result))

@@ -32,7 +32,8 @@ def spec_from_config(cfg: RunConfig) -> Dict:
     if m.name == "python":
         return {"kind": "python", **m.overrides}
     return {"kind": "xformer", "config": m.name, "overrides": dict(m.overrides), "body_model": m.body_model,
-            "keypoint_set": m.keypoint_set, "loss_weights": dict(cfg.loss.weights), "template_frame": "camera"}
+            "keypoint_set": m.keypoint_set, "loss_weights": dict(cfg.loss.weights), "template_frame": "camera",
+            "decoded_input_prob": m.decoded_input_prob}
 
 
 def load_body(name: str):
@@ -79,6 +80,7 @@ class XFormerTask(Task):
         self.root_index = assets.root_index
         self.ddp_find_unused = bool(xcfg.use_image)
         self.decoded_input_prob = float(spec.get("decoded_input_prob", 0.0))
+        self.eval_decoded_input = False
         self.body_name = getattr(body, "name", "")
         self.body_sha256 = getattr(body, "sha256", "")
         self.num_vertices = assets.num_vertices
@@ -101,6 +103,8 @@ class XFormerTask(Task):
         if images is not None and self.decoded_input_prob > 0 and model.training:
             g = torch.rand(has_image.shape, device=kp.device)  # global torch RNG: checkpointed
             use_dec = g < self.decoded_input_prob
+        elif images is not None and self.eval_decoded_input and not model.training:
+            use_dec = has_image  # inference from the image alone: decoded keypoints feed the keypoint branch
         return model(images=images, keypoints=kp[..., :2], keypoint_confidence=kp[..., 2],
                      has_image=has_image, use_decoded_keypoints=use_dec)
 

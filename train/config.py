@@ -97,6 +97,9 @@ class ModelConfig:
     keypoint_set: str = "coco17"
     overrides: Dict[str, Any] = field(default_factory=dict)  # XFormerConfig fields
     init_from: str = ""               # checkpoint whose (matching) weights initialise the model
+    #: image samples whose keypoint-branch input is the decoder's (detached) keypoints
+    #: instead of the data's 2D, as at inference (0 = always the data's 2D)
+    decoded_input_prob: float = 0.0
 
 
 @dataclass
