@@ -6,7 +6,9 @@
 
 For each body mesh: the ``small`` model, the keypoint-only branch and the
 MobileNetV3-Small backbone alone, batch 1 at 224x224, median of ``--repeats``
-timed runs after warm-up, with ``torch.set_num_threads(1)``; eager and
+timed runs after warm-up, with ``torch.set_num_threads(1)``, as wall time and
+as CPU time of the calling thread (with one thread the CPU time is what a run
+takes on an idle core; on a shared machine the wall time is inflated); eager and
 ``torch.jit.trace`` + ``torch.jit.freeze`` (which folds BatchNorm and the
 constant template embeddings); parameters and FLOPs (torch's FlopCounterMode:
 2 per multiply-add, convolutions / matmuls / attention; the sparse
@@ -39,7 +41,7 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from train.mesh_hierarchy import build_mesh_hierarchy  # noqa: E402
+from train.mesh_hierarchy import HierarchyConfig, build_mesh_hierarchy  # noqa: E402
 from train.model import (  # noqa: E402
     BodyAssets,
     KeypointInference,
@@ -50,17 +52,23 @@ from train.model import (  # noqa: E402
 )
 
 
+def _timed(call, repeats: int, warmup: int):
+    """(median wall ms, median CPU ms of this thread): with one thread the CPU time is what the
+    call would take on an idle core, the wall time is what it took on this (maybe shared) machine."""
+    for _ in range(warmup):
+        call()
+    wall, cpu = [], []
+    for _ in range(repeats):
+        c0, t0 = time.thread_time(), time.perf_counter()
+        call()
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.thread_time() - c0)
+    return round(1000.0 * statistics.median(wall), 2), round(1000.0 * statistics.median(cpu), 2)
+
+
 def time_ms(fn, args, repeats: int, warmup: int):
-    """(median, min) wall time of ``fn(*args)`` in ms."""
     with torch.inference_mode():
-        for _ in range(warmup):
-            fn(*args)
-        times = []
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            fn(*args)
-            times.append(time.perf_counter() - t0)
-    return round(1000.0 * statistics.median(times), 2), round(1000.0 * min(times), 2)
+        return _timed(lambda: fn(*args), repeats, warmup)
 
 
 def flops(module, args) -> float:
@@ -137,14 +145,17 @@ def onnx_check(module, args, names_in, names_out, repeats, warmup):
             ref = module(*big)
         diff = max(float(np.abs(g - r.numpy()).max()) for g, r in zip(got, ref))
         one = {n: a.numpy() for n, a in zip(names_in, args)}
-        for _ in range(warmup):
-            sess.run(None, one)
-        times = []
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            sess.run(None, one)
-            times.append(time.perf_counter() - t0)
-        return diff, (round(1000.0 * statistics.median(times), 2), round(1000.0 * min(times), 2))
+        return diff, _timed(lambda: sess.run(None, one), repeats, warmup)
+
+
+def _cpu_name() -> str:
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
 
 
 def bodies(which: str):
@@ -163,7 +174,8 @@ def bodies(which: str):
 
 def bench_body(name, assets, args, rows):
     torch.manual_seed(0)
-    hier = build_mesh_hierarchy(assets.template_vertices, assets.faces, cache_dir=args.cache_dir)
+    hcfg = HierarchyConfig(factors=tuple(int(f) for f in args.factors.split(",")))
+    hier = build_mesh_hierarchy(assets.template_vertices, assets.faces, hcfg, cache_dir=args.cache_dir)
     s = args.image_size
     x = torch.randn(1, 3, s, s)
     kp = torch.rand(1, assets.num_keypoints, 2) * 1.6 - 0.8
@@ -182,12 +194,12 @@ def bench_body(name, assets, args, rows):
     for label, module, inputs in cases:
         row = {"body": name, "mesh": tokens, "model": label, "params_M": round(n_params(module), 3),
                "gflops": round(flops(module, inputs), 3)}
-        row["eager_ms"], row["eager_min_ms"] = time_ms(module, inputs, args.repeats, args.warmup)
-        row["jit_frozen_ms"], row["jit_frozen_min_ms"] = time_ms(frozen(module, inputs), inputs, args.repeats,
+        row["eager_ms"], row["eager_cpu_ms"] = time_ms(module, inputs, args.repeats, args.warmup)
+        row["jit_frozen_ms"], row["jit_frozen_cpu_ms"] = time_ms(frozen(module, inputs), inputs, args.repeats,
                                                                  args.warmup)
         if args.compile:
             try:
-                row["compile_ms"], row["compile_min_ms"] = time_ms(compiled(module, inputs), inputs, args.repeats,
+                row["compile_ms"], row["compile_cpu_ms"] = time_ms(compiled(module, inputs), inputs, args.repeats,
                                                                    args.warmup)
             except Exception as e:  # noqa: BLE001
                 row["compile_ms"] = f"failed: {type(e).__name__}"
@@ -199,7 +211,7 @@ def bench_body(name, assets, args, rows):
                 row["onnx"] = res
             else:
                 row["onnx_max_diff"] = float(f"{res[0]:.2e}")
-                row["onnxruntime_ms"], row["onnxruntime_min_ms"] = res[1]
+                row["onnxruntime_ms"], row["onnxruntime_cpu_ms"] = res[1]
         rows.append(row)
         print_row(row)
 
@@ -209,13 +221,13 @@ COLUMNS = ["body", "mesh", "model", "params_M", "gflops", "eager_ms", "jit_froze
 
 
 def print_header():
-    print("| " + " | ".join(COLUMNS) + " |   (times: median (min) ms)")
+    print("| " + " | ".join(COLUMNS) + " |")
     print("|" + "---|" * len(COLUMNS))
 
 
 def _cell(row, c):
     v = row.get(c, "-")
-    lo = row.get(c.replace("_ms", "_min_ms")) if c.endswith("_ms") else None
+    lo = row.get(c.replace("_ms", "_cpu_ms")) if c.endswith("_ms") else None
     return f"{v} ({lo})" if lo is not None and not isinstance(v, str) else str(v)
 
 
@@ -233,12 +245,15 @@ def main(argv=None):
     p.add_argument("--large", action="store_true", help="also time the large configuration")
     p.add_argument("--compile", action="store_true", help="also time torch.compile (minutes to compile)")
     p.add_argument("--no-onnx", dest="onnx", action="store_false", help="skip the ONNX export check")
+    p.add_argument("--factors", default="4,4", help="mesh hierarchy reduction per level (4,8: ~431 tokens on the open body)")
     p.add_argument("--cache-dir", default=None, help="mesh hierarchy cache (default: the user cache dir)")
     p.add_argument("--json", default=None, help="write the rows to this file")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
-    print(f"# torch {torch.__version__}, {args.threads} thread(s), {platform.processor() or platform.machine()}, "
-          f"batch 1, {args.image_size}x{args.image_size}, median of {args.repeats}")
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"# torch {torch.__version__}, {args.threads} thread(s), {_cpu_name()}, {os.cpu_count()} cores, "
+          f"load average {load:.1f}; batch 1, {args.image_size}x{args.image_size}; "
+          f"times: median wall ms (median CPU ms of the thread) over {args.repeats} runs")
     print_header()
     rows = []
     for name, assets in bodies(args.body):
