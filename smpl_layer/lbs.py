@@ -9,7 +9,8 @@ import numpy as np
 
 from .rotations import axis_angle_to_matrix
 
-BATCH_CHUNK = 64  # bodies per skinning pass; measured best on a 6890-vertex model
+BATCH_CHUNK = 64  # bodies per blend-shape product
+TRANSFORM_CHUNK = 8  # bodies per transform pass (measured best for 7k-13k vertex models)
 
 
 def pose_to_rotmats(pose, num_joints):
@@ -99,22 +100,25 @@ def stacked_transforms(A):
     return np.ascontiguousarray(A.transpose(0, 2, 3, 1).reshape(B * 12, J), dtype=np.float32)
 
 
-def skin(M, Wt, coef, A_stacked, batch_chunk=BATCH_CHUNK):
-    """Blend shapes + pose correctives + LBS for a batch, in sub-batches.
+def skin(M, Wt, coef, A_stacked, batch_chunk=BATCH_CHUNK, transform_chunk=TRANSFORM_CHUNK):
+    """Blend shapes + pose correctives + LBS for a batch.
 
     M (K, 3V), Wt (J, V) from ``skinning_operands``; coef (B, K') uses M's
     leading K' rows; A_stacked (B*12, J). Returns (B, V, 3) float32, no translation.
-    Each sub-batch is two large GEMMs (the whole mesh at once keeps BLAS busy);
-    sub-batching bounds the transforms' working set (12 x chunk x V floats).
+    The blend product runs per ``batch_chunk`` bodies, so M (18 MB for SMPL) is read
+    once per chunk; the per-vertex transforms (12 x V floats per body) are built and
+    applied ``transform_chunk`` bodies at a time so they stay in cache: applying
+    them is memory-bound, not compute-bound.
     """
     B, K = coef.shape
     V = Wt.shape[1]
     out = np.empty((B, V, 3), np.float32)
     for s in range(0, B, batch_chunk):
         e = min(s + batch_chunk, B)
-        n = e - s
-        vp = (coef[s:e] @ M[:K]).reshape(n, 1, 3, V)
-        T = (A_stacked[12 * s:12 * e] @ Wt).reshape(n, 3, 4, V)
-        T[:, :, :3] *= vp  # in place: each transform's rotation columns times the rest coordinates
-        np.sum(T, axis=2, out=out[s:e].transpose(0, 2, 1))
+        vp = (coef[s:e] @ M[:K]).reshape(e - s, 1, 3, V)
+        for s2 in range(s, e, transform_chunk):
+            e2 = min(s2 + transform_chunk, e)
+            T = (A_stacked[12 * s2:12 * e2] @ Wt).reshape(e2 - s2, 3, 4, V)
+            T[:, :, :3] *= vp[s2 - s:e2 - s]  # in place: rotation columns times rest coordinates
+            np.sum(T, axis=2, out=out[s2:e2].transpose(0, 2, 1))
     return out
