@@ -17,7 +17,6 @@ import argparse  # noqa: E402
 import shutil  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
-import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -26,23 +25,11 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
+from benchmarks.timing import best_rate  # noqa: E402
 from synth import runner  # noqa: E402
 from synth.bodies import load_bodies  # noqa: E402
 from synth.config import GenerateConfig  # noqa: E402
 from synth.procedural import ProceduralSource  # noqa: E402
-
-
-def best_rate(fn, batch, rounds=5, min_time=0.5):
-    """Best-of-rounds items/s of fn (each round runs it for at least min_time)."""
-    fn()
-    best = 0.0
-    for _ in range(rounds):
-        n, t0 = 0, time.perf_counter()
-        while time.perf_counter() - t0 < min_time:
-            fn()
-            n += 1
-        best = max(best, batch * n / (time.perf_counter() - t0))
-    return best
 
 
 def layer_setup(model_spec, chunk):

@@ -8,11 +8,11 @@ fitted into the crop); each figure is the best of --rounds timed rounds after wa
 import argparse
 import os
 import sys
-import time
 
 import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+from benchmarks.timing import best_rate  # noqa: E402
 
 
 def bodies(model, n, size, seed=0):
@@ -27,15 +27,6 @@ def bodies(model, n, size, seed=0):
     s = 0.8 * size / (hi - lo).max(1)
     t = size / (2 * s[:, None]) - 0.5 * (lo + hi)
     return v.astype(np.float32), np.c_[s, t].astype(np.float32)
-
-
-def best_rate(fn, n, rounds):
-    best = 0.0
-    for _ in range(rounds):
-        t = time.perf_counter()
-        fn()
-        best = max(best, n / (time.perf_counter() - t))
-    return best
 
 
 def main(argv=None):
@@ -57,11 +48,11 @@ def main(argv=None):
           f"{args.num} bodies; best of {args.rounds}")
     render.render_silhouettes(v[:2], f, cam[:2], args.size)  # warm-up (context, shaders)
     render.render_rgb(v[:2], f, cam[:2], args.size, np.arange(2), vertex_labels=labels)
-    sil = best_rate(lambda: render.render_silhouettes(v, f, cam, args.size), args.num, args.rounds)
+    sil = best_rate(lambda: render.render_silhouettes(v, f, cam, args.size), args.num, args.rounds, min_time=0)
     packed = best_rate(lambda: render.pack_masks(render.render_silhouettes(v, f, cam, args.size)),
-                       args.num, 1)
+                       args.num, 1, min_time=0)
     rgb = best_rate(lambda: render.render_rgb(v, f, cam, args.size, np.arange(args.num),
-                                              vertex_labels=labels), args.num, args.rounds)
+                                              vertex_labels=labels), args.num, args.rounds, min_time=0)
     print(f"silhouettes/s {sil:8.1f}   (with packing {packed:.1f})")
     print(f"rgb renders/s {rgb:8.1f}")
 

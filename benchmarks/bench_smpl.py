@@ -12,7 +12,6 @@ for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 import argparse  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
-import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -20,19 +19,7 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from smpl_layer import BodyModel  # noqa: E402
-
-
-def rate(fn, batch, rounds=5, min_time=0.15):
-    """Best of several rounds: robust to other processes sharing the core."""
-    fn()
-    best = 0.0
-    for _ in range(rounds):
-        n, t0 = 0, time.perf_counter()
-        while time.perf_counter() - t0 < min_time:
-            fn()
-            n += 1
-        best = max(best, batch * n / (time.perf_counter() - t0))
-    return best
+from benchmarks.timing import best_rate as rate  # noqa: E402
 
 
 def sgemm_rate(n=2048):

@@ -7,7 +7,7 @@ import pytest
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 sys.path.insert(0, os.path.dirname(__file__))
 
-from model_writers import random_model, smplh_parents, smplx_parents, write_chumpy_pkl, write_npz  # noqa: E402
+from model_writers import random_model, write_chumpy_pkl, write_npz  # noqa: E402,F401
 
 
 @pytest.fixture(scope="session")
