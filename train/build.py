@@ -127,6 +127,11 @@ class XFormerTask(Task):
     def loss(self, out, batch):
         total, terms = self.loss_fn(out, self.targets(batch))
         terms = {k: v for k, v in terms.items() if k != "total"}
+        if out.consistency:  # diagnostic (not optimised): how well the switch MLP imitates F_kp^MHA
+            with torch.no_grad():
+                num = sum(((a - b) ** 2).mean() for a, b in out.consistency)
+                den = sum((a ** 2).mean() for a, _ in out.consistency)
+                terms["diag/cons_relative"] = num / den.clamp_min(1e-12)
         return total, terms
 
     def predictions(self, out):
