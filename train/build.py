@@ -32,7 +32,7 @@ def spec_from_config(cfg: RunConfig) -> Dict:
     if m.name == "python":
         return {"kind": "python", **m.overrides}
     return {"kind": "xformer", "config": m.name, "overrides": dict(m.overrides), "body_model": m.body_model,
-            "keypoint_set": m.keypoint_set, "loss_weights": dict(cfg.loss.weights), "template_frame": "camera",
+            "keypoint_set": m.keypoint_set, "loss_weights": dict(cfg.loss.weights),
             "decoded_input_prob": m.decoded_input_prob}
 
 
@@ -60,8 +60,6 @@ class XFormerTask(Task):
             assets = BodyAssets.from_body_model(body, kset)
         except (KeyError, ValueError) as e:
             raise ConfigError(f"model.keypoint_set {kset!r}: {e}") from None
-        if spec.get("template_frame", "body") == "camera":
-            assets = _to_camera_frame(assets)
         try:
             xcfg = get_config(spec.get("config", "keypoint-only"), **dict(spec.get("overrides") or {}))
         except (KeyError, TypeError, ValueError) as e:
@@ -141,22 +139,6 @@ class XFormerTask(Task):
                             "rows": out.has_image}
         preds["fused"] = {"joints": out.joints, "vertices": out.vertices}
         return preds
-
-
-def _to_camera_frame(assets):
-    """The template in the data's canonical pose: upright and facing the camera, R0 = Rx(pi).
-
-    The shards' 3D is in the camera frame (y down, z forward, docs/conventions.md); the
-    body model's rest pose is y up, facing +z.  Rotating the template (and so its
-    joints and keypoints, which are linear in the vertices) makes the network's
-    template tokens and template-residual outputs start in the frame of the targets.
-    """
-    from train.model import BodyAssets
-
-    flip = torch.tensor([1.0, -1.0, -1.0])
-    return BodyAssets(assets.template_vertices * flip, assets.faces, assets.joint_regressor, assets.skeleton_edges,
-                      assets.num_keypoints, assets.keypoint_regressor, assets.root_index, assets.joint_names,
-                      assets.keypoint_names)
 
 
 def _flip_maps(assets, keypoint_set: str) -> FlipMaps:

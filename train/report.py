@@ -67,13 +67,15 @@ def plot_losses(run: str, out, terms: Optional[Sequence[str]] = None) -> Path:
     keys = list(terms) if terms else [k for k in rows[0] if k not in skip and any(r.get(k) for r in rows)]
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
     steps = [r["step"] for r in rows]
-    for k in keys:
+    colors = plt.cm.tab20.colors
+    for i, k in enumerate(keys):
         vals = [r.get(k) for r in rows]
         if not any(isinstance(v, float) and v > 0 for v in vals):
             continue
-        axes[0].plot(steps, vals, label=k)
+        style = dict(color=colors[(2 * i) % 20 if i < 10 else (2 * i + 1) % 20], ls="-" if i % 2 == 0 else "--", lw=1.2)
+        axes[0].plot(steps, vals, label=k, **style)
         first = next(v for v in vals if isinstance(v, float) and v > 0)
-        axes[1].plot(steps, [v / first for v in vals], label=k)
+        axes[1].plot(steps, [v / first for v in vals], label=k, **style)
     axes[0].set_title("loss terms")
     axes[1].set_title("relative to the first logged value")
     for ax in axes:
