@@ -9,7 +9,7 @@
 5. evaluate the best checkpoint on the held-out motions;
 6. print where everything was written.
 
-The defaults fit in ~10 minutes on a 2-core machine; ``--minutes`` and the
+The defaults take ~9 minutes on a 2-core machine; ``--minutes`` and the
 sample counts scale it.
 """
 import sys
@@ -21,13 +21,16 @@ from tools.cmd_info import summarise
 
 TRAIN_PRIMITIVES = "walk,run,squat,reach,wave"
 HELDOUT_PRIMITIVES = "sit,kick,turn"
+#: keypoint_mocap steps per second at batch 32 on one core here: sizes the cosine schedule to the budget
+#: (a slower machine stops at the time limit, a faster one earlier)
+STEPS_PER_S = 2.0
 
 
 def add_arguments(p):
     p.add_argument("--model", default="open", help="body model (default: the shipped open model)")
     p.add_argument("--out", default="demo_out", help="folder for everything the demo writes")
-    p.add_argument("--minutes", type=float, default=5.0, help="training time budget (default 5)")
-    p.add_argument("--train-samples", type=int, default=6000)
+    p.add_argument("--minutes", type=float, default=8.0, help="training time budget (default 8)")
+    p.add_argument("--train-samples", type=int, default=10000)
     p.add_argument("--val-samples", type=int, default=500)
     p.add_argument("--workers", type=int, default=2, help="generation worker processes")
     p.add_argument("--summary-only", action="store_true", help="only print the body model summary")
@@ -86,7 +89,7 @@ def run(args):
     t = _step(f"train the keypoint branch on MoCap (keypoint_mocap) for {args.minutes:g} min on CPU")
     _cli(["train", "--config", "keypoint_mocap", "--data", f"mocap={data / 'train'}", "--val",
           f"heldout={data / 'val'}", f"train.out_dir={run_dir}", f"train.max_minutes={args.minutes}",
-          f"model.body_model={args.model}", "train.max_steps=2000", "train.val_every=200", "train.ckpt_every=200",
+          f"model.body_model={args.model}", f"train.max_steps={max(50, int(args.minutes * 60 * STEPS_PER_S))}", "train.val_every=200", "train.ckpt_every=200",
           "train.val_max_samples=300", "data.batch_size=32", "optim.lr=5e-4", "schedule.warmup_steps=100",
           "data.augment.shift_px=20", "data.augment.scale_min=0.9", "data.augment.scale_max=1.1"])
     print(f"   {time.time() - t:.0f} s")
