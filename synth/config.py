@@ -5,7 +5,6 @@ shard as JSON); how the work is run (output folder, workers, job partition) does
 so the same config and seed give the same shards however they are produced.
 Load order: defaults < YAML file (same nesting as ``to_dict``) < command-line flags.
 """
-import dataclasses
 import hashlib
 import json
 import math
@@ -13,13 +12,11 @@ import typing
 from dataclasses import dataclass, field
 from typing import List, Optional, Tuple
 
+from .typed_config import ConfigError, coerce, from_dict, to_dict, unknown_key
+
 PRIMITIVES = ("walk", "run", "squat", "reach", "wave", "sit", "kick", "turn")
 KEYPOINT_SETS = ("coco17", "smpl24", "h36m17")
 SPLITS = ("train", "val", "test")
-
-
-class ConfigError(ValueError):
-    """A configuration value is invalid; the message names the key."""
 
 
 @dataclass
@@ -96,7 +93,7 @@ class GenerateConfig:
     noise: NoiseConfig = field(default_factory=NoiseConfig)
 
     def to_dict(self):
-        return _plain(dataclasses.asdict(self))
+        return to_dict(self)
 
     def to_json(self):
         return json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
@@ -110,8 +107,8 @@ class GenerateConfig:
         return self.vertices != "none" or self.silhouettes or self.images != "none"
 
     @classmethod
-    def from_dict(cls, data, where="config"):
-        cfg = _build(cls, data or {}, where)
+    def from_dict(cls, data, where=""):
+        cfg = from_dict(cls, data or {}, where)
         validate(cfg)
         return cfg
 
@@ -123,73 +120,8 @@ class GenerateConfig:
             obj = getattr(obj, p)
         hints = typing.get_type_hints(type(obj))
         if parts[-1] not in hints:
-            raise ConfigError(f"unknown config key {dotted!r}")
-        setattr(obj, parts[-1], _coerce(hints[parts[-1]], value, dotted))
-
-
-def _plain(x):
-    if isinstance(x, dict):
-        return {k: _plain(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_plain(v) for v in x]
-    return x
-
-
-def _coerce(tp, value, key):
-    origin = typing.get_origin(tp)
-    args = typing.get_args(tp)
-    if origin is typing.Union and type(None) in args:  # Optional[X]
-        if value is None:
-            return None
-        return _coerce(next(a for a in args if a is not type(None)), value, key)
-    if dataclasses.is_dataclass(tp):
-        return _build(tp, value, key)
-    if origin in (list, List):
-        if isinstance(value, str):
-            value = [v for v in value.split(",") if v]
-        if not isinstance(value, (list, tuple)):
-            raise ConfigError(f"{key}: expected a list, got {value!r}")
-        return [_coerce(args[0], v, key) for v in value]
-    if origin in (tuple, Tuple):
-        if not isinstance(value, (list, tuple)) or len(value) != len(args):
-            raise ConfigError(f"{key}: expected {len(args)} values, got {value!r}")
-        return tuple(_coerce(a, v, key) for a, v in zip(args, value))
-    if tp is bool:
-        if isinstance(value, bool):
-            return value
-        if isinstance(value, str) and value.lower() in ("true", "yes", "1", "false", "no", "0"):
-            return value.lower() in ("true", "yes", "1")
-        raise ConfigError(f"{key}: expected true or false, got {value!r}")
-    if tp is int:
-        digits = isinstance(value, str) and value.lstrip("-").isdigit()
-        if isinstance(value, bool) or not (isinstance(value, int) or digits):
-            raise ConfigError(f"{key}: expected an integer, got {value!r}")
-        return int(value)
-    if tp is float:
-        try:
-            if isinstance(value, bool):
-                raise ValueError
-            return float(value)
-        except (TypeError, ValueError):
-            raise ConfigError(f"{key}: expected a number, got {value!r}") from None
-    if tp is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{key}: expected a string, got {value!r}")
-        return value
-    raise ConfigError(f"{key}: unsupported type {tp}")
-
-
-def _build(cls, data, where):
-    if isinstance(data, cls):
-        return data
-    if not isinstance(data, dict):
-        raise ConfigError(f"{where}: expected a mapping, got {type(data).__name__}")
-    hints = typing.get_type_hints(cls)
-    unknown = sorted(set(data) - set(hints))
-    if unknown:
-        raise ConfigError(f"{where}: unknown key(s) {unknown}; known: {sorted(hints)}")
-    kwargs = {k: _coerce(hints[k], v, f"{where}.{k}" if where != "config" else k) for k, v in data.items()}
-    return cls(**kwargs)
+            raise unknown_key(type(obj), parts[-1], ".".join(parts[:-1]))
+        setattr(obj, parts[-1], coerce(hints[parts[-1]], value, dotted))
 
 
 def load_yaml(path):
@@ -201,7 +133,7 @@ def load_yaml(path):
         raise ConfigError(f"{path}: cannot read config file ({e.strerror})") from e
     except yaml.YAMLError as e:
         raise ConfigError(f"{path}: not valid YAML ({e})") from e
-    return _build(GenerateConfig, data or {}, str(path))  # validated once the flags are applied
+    return from_dict(GenerateConfig, data or {}, str(path))  # validated once the flags are applied
 
 
 def _range(key, r, lo=-math.inf, hi=math.inf):
