@@ -133,7 +133,10 @@ def load_yaml(path):
         raise ConfigError(f"{path}: cannot read config file ({e.strerror})") from e
     except yaml.YAMLError as e:
         raise ConfigError(f"{path}: not valid YAML ({e})") from e
-    return from_dict(GenerateConfig, data or {}, str(path))  # validated once the flags are applied
+    try:
+        return from_dict(GenerateConfig, data or {})  # validated once the flags are applied
+    except ConfigError as e:
+        raise ConfigError(f"{path}: {e}") from None
 
 
 def _range(key, r, lo=-math.inf, hi=math.inf):
