@@ -51,7 +51,9 @@ def smplx_runner(model, arrays, pose, betas):
     torch.set_num_threads(1)
     if arrays is None:
         d = model.data
-        arrays = dict(v_template=d.v_template, shapedirs=d.shapedirs, posedirs=d.posedirs, J_regressor=d.J_regressor,
+        # smplx needs posedirs: zeros stand in for a model without pose correctives.
+        posedirs = d.posedirs if d.posedirs is not None else np.zeros((len(d.v_template), 3, 207), np.float32)
+        arrays = dict(v_template=d.v_template, shapedirs=d.shapedirs, posedirs=posedirs, J_regressor=d.J_regressor,
                       weights=d.weights, kintree_table=np.stack([d.parents, np.arange(len(d.parents))]), f=d.faces)
     layer = smplx.SMPL(model_path="", data_struct=Struct(**arrays), num_betas=betas.shape[1])
     go, bp, bt = (torch.from_numpy(x) for x in (pose[:, :3], pose[:, 3:], betas))
@@ -103,6 +105,8 @@ def main():
             g = f"{r * f / 1e9:8.1f} {100 * r * f / peak:6.1f}%" if f else f"{'-':>8} {'-':>7}"
             print(f"{name:<10} {B:>5} {r:>14,.0f} {ref_rate:>15,.0f} {r / ref_rate:>6.1f}x {g}")
     print("smplx column: smplx.SMPL full forward (vertices + joints), torch CPU, 1 thread, no_grad.")
+    if P == 0:
+        print("this model has no pose correctives: smplx is given zero posedirs and still multiplies them.")
 
 
 if __name__ == "__main__":
