@@ -16,14 +16,13 @@ address them by name); ``--data NAME=PATH[:WEIGHT]`` is a shorthand handled by
 """
 from __future__ import annotations
 
-import dataclasses
-import difflib
-import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Tuple
 
 import yaml
+
+from synth.typed_config import ConfigError, from_dict, to_dict
 
 __all__ = [
     "ConfigError",
@@ -45,10 +44,6 @@ __all__ = [
 ]
 
 SOURCE_KINDS = ("auto", "mocap", "images", "coco", "memory")
-
-
-class ConfigError(ValueError):
-    """A configuration that cannot run (bad key, bad value, missing path)."""
 
 
 @dataclass
@@ -156,109 +151,13 @@ class RunConfig:
     train: TrainLoopConfig = field(default_factory=TrainLoopConfig)
 
 
-# --- conversion dict <-> dataclasses -------------------------------------------
-def _type_name(tp) -> str:
-    return getattr(tp, "__name__", None) or str(tp).replace("typing.", "")
-
-
-def _convert(value, tp, key: str):
-    """Check/convert ``value`` to the annotated type ``tp`` (raising ConfigError at ``key``)."""
-    origin = typing.get_origin(tp)
-    args = typing.get_args(tp)
-    if tp is Any:
-        return value
-    if origin is typing.Union:  # Optional[X]
-        if value is None and type(None) in args:
-            return None
-        inner = [a for a in args if a is not type(None)]
-        return _convert(value, inner[0], key)
-    if dataclasses.is_dataclass(tp):
-        if isinstance(tp, type) and isinstance(value, tp):
-            return value
-        if not isinstance(value, dict):
-            raise ConfigError(f"{key}: expected a mapping, got {value!r}")
-        return _from_dict(tp, value, key)
-    if origin in (dict, Dict):
-        if not isinstance(value, dict):
-            raise ConfigError(f"{key}: expected a mapping, got {value!r}")
-        kt, vt = args if args else (str, Any)
-        return {str(k): _convert(v, vt, f"{key}.{k}") for k, v in value.items()}
-    if origin in (list, List):
-        if not isinstance(value, (list, tuple)):
-            raise ConfigError(f"{key}: expected a list, got {value!r}")
-        (it,) = args if args else (Any,)
-        return [_convert(v, it, f"{key}[{i}]") for i, v in enumerate(value)]
-    if origin in (tuple, Tuple):
-        if not isinstance(value, (list, tuple)) or (args and len(value) != len(args)):
-            raise ConfigError(f"{key}: expected a list of {len(args)} values, got {value!r}")
-        return tuple(_convert(v, t, f"{key}[{i}]") for i, (v, t) in enumerate(zip(value, args)))
-    if tp is bool:
-        if isinstance(value, bool):
-            return value
-        raise ConfigError(f"{key}: expected true/false, got {value!r}")
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            if isinstance(value, float) and value.is_integer():
-                return int(value)
-            raise ConfigError(f"{key}: expected an integer, got {value!r}")
-        return value
-    if tp is float:
-        if isinstance(value, str):  # YAML 1.1 reads "3e-4" (no dot) as a string
-            try:
-                return float(value)
-            except ValueError:
-                pass
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{key}: expected a number, got {value!r}")
-        return float(value)
-    if tp is str:
-        if isinstance(value, (int, float)) and not isinstance(value, bool):
-            return str(value)
-        if not isinstance(value, str):
-            raise ConfigError(f"{key}: expected a string, got {value!r}")
-        return value
-    raise ConfigError(f"{key}: unsupported type {_type_name(tp)}")  # pragma: no cover
-
-
-def _unknown_key(cls, name: str, where: str) -> ConfigError:
-    fields = [f.name for f in dataclasses.fields(cls)]
-    hint = difflib.get_close_matches(name, fields, n=1)
-    full = f"{where}.{name}" if where else name
-    msg = f"unknown config key {full!r}"
-    if hint:
-        msg += f" (did you mean {(where + '.' if where else '') + hint[0]!r}?)"
-    msg += f"; valid keys{' of ' + where if where else ''}: {', '.join(fields)}"
-    return ConfigError(msg)
-
-
-def _from_dict(cls, d: dict, where: str = ""):
-    hints = typing.get_type_hints(cls)
-    kwargs = {}
-    for k, v in d.items():
-        if k not in hints:
-            raise _unknown_key(cls, k, where)
-        kwargs[k] = _convert(v, hints[k], f"{where}.{k}" if where else k)
-    obj = cls(**kwargs)
-    return obj
-
-
 def config_from_dict(d: Optional[dict]) -> RunConfig:
-    cfg = _from_dict(RunConfig, d or {})
+    cfg = from_dict(RunConfig, d or {})
     validate(cfg)
     return cfg
 
 
-def config_to_dict(cfg) -> dict:
-    def conv(x):
-        if dataclasses.is_dataclass(x):
-            return {f.name: conv(getattr(x, f.name)) for f in dataclasses.fields(x)}
-        if isinstance(x, dict):
-            return {k: conv(v) for k, v in x.items()}
-        if isinstance(x, (list, tuple)):
-            return [conv(v) for v in x]
-        return x
-
-    return conv(cfg)
+config_to_dict = to_dict
 
 
 # --- overrides -------------------------------------------------------------------
