@@ -2,7 +2,7 @@
 PYTHON ?= python3
 VENV ?= .venv
 TORCH ?= torch==2.13.0
-EXTRAS ?= test,render,train
+EXTRAS ?= test,render,train,export
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
