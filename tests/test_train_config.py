@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from train.config import ConfigError, apply_overrides, config_from_dict, load_config, parse_data_spec
+from train.config import ConfigError, config_from_dict, load_config, parse_data_spec
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIGS = ROOT / "train" / "configs"

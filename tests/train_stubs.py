@@ -2,7 +2,7 @@
 import torch
 from torch import nn
 
-from train.config import RunConfig, config_from_dict
+from train.config import config_from_dict
 from train.data.memory import MemorySource, synthetic_keypoint_samples
 from train.data.mixing import MixedDataset
 from train.task import Task

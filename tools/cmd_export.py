@@ -24,7 +24,6 @@ def add_arguments(p):
 
 
 def _wrappers():
-    import torch
     from torch import nn
 
     class Keypoints(nn.Module):

@@ -15,9 +15,8 @@ from __future__ import annotations
 
 import importlib
 from dataclasses import fields
-from typing import Dict, Optional
+from typing import Dict
 
-import numpy as np
 import torch
 
 from .config import ConfigError, RunConfig

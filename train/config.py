@@ -135,7 +135,7 @@ class TrainLoopConfig:
     val_every: int = 500
     log_every: int = 20
     val_max_samples: int = 0          # 0 = the whole validation split
-    best_metric: str = "mpjpe"        # key of the validation metric (lower is better)
+    best_metric: str = "pa_mpjpe"     # key of the validation metric (lower is better)
     num_visualize: int = 4            # samples in the prediction-vs-truth PNG (0 = none)
     progress: bool = True             # tqdm bar
     deterministic: bool = True
