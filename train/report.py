@@ -37,17 +37,23 @@ def _plt():
 
 
 def plot_curves(runs: Sequence[str], out, labels: Optional[Sequence[str]] = None,
-                metrics=("mpjpe", "pa_mpjpe")) -> Path:
-    """Validation metrics (mm) against training wall time (minutes), one line per run."""
+                metrics=("mpjpe", "pa_mpjpe"), x: str = "time", rate: float = 0.0) -> Path:
+    """Validation metrics (mm) against training wall time (``x="time"``, minutes) or samples seen.
+
+    With ``x="samples"`` and ``rate`` (samples/s), a top axis converts samples to minutes at that rate.
+    """
     plt = _plt()
-    fig, axes = plt.subplots(1, len(metrics), figsize=(5 * len(metrics), 3.6), squeeze=False)
+    fig, axes = plt.subplots(1, len(metrics), figsize=(5 * len(metrics), 3.8), squeeze=False)
     for i, run in enumerate(runs):
         rows = read_csv(Path(run) / "val.csv")
-        t = [r["elapsed_s"] / 60 for r in rows]
+        t = [r["elapsed_s"] / 60 for r in rows] if x == "time" else [r["samples"] / 1000 for r in rows]
         for ax, m in zip(axes[0], metrics):
             ax.plot(t, [r[m] for r in rows], marker="o", ms=3, label=(labels[i] if labels else Path(run).name))
     for ax, m in zip(axes[0], metrics):
-        ax.set_xlabel("training time (min, CPU)")
+        ax.set_xlabel("training time (min, CPU wall clock)" if x == "time" else "training samples seen (thousands)")
+        if x == "samples" and rate > 0:
+            top = ax.secondary_xaxis("top", functions=(lambda k: k * 1000 / rate / 60, lambda mn: mn * rate * 60 / 1000))
+            top.set_xlabel(f"minutes at {rate:g} samples/s (one CPU thread)", fontsize=8)
         ax.set_ylabel(f"{m.upper().replace('_', '-')} (mm)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
@@ -98,13 +104,15 @@ def main(argv=None):
     c.add_argument("runs", nargs="+")
     c.add_argument("--out", required=True)
     c.add_argument("--labels", nargs="+")
+    c.add_argument("--x", choices=["time", "samples"], default="time")
+    c.add_argument("--rate", type=float, default=0.0, help="samples/s for a minutes axis with --x samples")
     c = sub.add_parser("losses")
     c.add_argument("run")
     c.add_argument("--out", required=True)
     c.add_argument("--terms", nargs="+")
     a = p.parse_args(argv)
     if a.cmd == "curves":
-        print(plot_curves(a.runs, a.out, a.labels))
+        print(plot_curves(a.runs, a.out, a.labels, x=a.x, rate=a.rate))
     else:
         print(plot_losses(a.run, a.out, a.terms))
     return 0
