@@ -9,7 +9,7 @@
 5. evaluate the best checkpoint on the held-out motions;
 6. print where everything was written.
 
-The defaults take ~9 minutes on a 2-core machine; ``--minutes`` and the
+The defaults took 6.6 minutes on the 2-core development machine; ``--minutes`` and the
 sample counts scale it.
 """
 import sys
@@ -87,10 +87,11 @@ def run(args):
         print(f"   {time.time() - t:.0f} s")
 
     t = _step(f"train the keypoint branch on MoCap (keypoint_mocap) for {args.minutes:g} min on CPU")
+    steps = max(50, int(args.minutes * 60 * STEPS_PER_S))
     _cli(["train", "--config", "keypoint_mocap", "--data", f"mocap={data / 'train'}", "--val",
           f"heldout={data / 'val'}", f"train.out_dir={run_dir}", f"train.max_minutes={args.minutes}",
-          f"model.body_model={args.model}", f"train.max_steps={max(50, int(args.minutes * 60 * STEPS_PER_S))}", "train.val_every=200", "train.ckpt_every=200",
-          "train.val_max_samples=300", "data.batch_size=32", "optim.lr=5e-4", "schedule.warmup_steps=100",
+          f"model.body_model={args.model}", f"train.max_steps={steps}", "train.val_every=200",
+          "train.ckpt_every=200", "train.val_max_samples=300", "data.batch_size=32", "optim.lr=5e-4", "schedule.warmup_steps=100",
           "data.augment.shift_px=20", "data.augment.scale_min=0.9", "data.augment.scale_max=1.1"])
     print(f"   {time.time() - t:.0f} s")
 
