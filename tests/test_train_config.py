@@ -77,3 +77,20 @@ def test_cli_fails_at_startup_before_training(tmp_path):
     r = _cli(["--config", "keypoint_mocap", "train.max_stepz=3", f"train.out_dir={out}"], tmp_path)
     assert r.returncode == 2 and "train.max_stepz" in r.stderr and "max_steps" in r.stderr
     assert not out.exists()
+
+
+def test_cli_resume_continues_a_run(tmp_path):
+    base = ["model.name=python", "model.overrides={factory: 'train_stubs:stub_task'}", "data.train.m.kind=memory",
+            "data.train.m.num_samples=32", "data.batch_size=4", "train.ckpt_every=3", "train.val_every=0",
+            "train.progress=false", "train.log_every=1", f"train.out_dir={tmp_path / 'run'}"]
+    env_path = f"{ROOT}:{ROOT / 'tests'}"
+    run = lambda args: subprocess.run([sys.executable, "-m", "tools.cli", "train"] + args, cwd=tmp_path,  # noqa: E731
+                                      env=dict(os.environ, PYTHONPATH=env_path, OMP_NUM_THREADS="1"),
+                                      capture_output=True, text=True, timeout=120)
+    r = run(base + ["train.max_steps=3"])
+    assert r.returncode == 0, r.stderr
+    r = run(base + ["--resume", "train.max_steps=6"])  # an override right after --resume is not a path
+    assert r.returncode == 0, r.stderr
+    assert "stopped at step 6" in r.stdout
+    rows = (tmp_path / "run" / "train.csv").read_text().strip().splitlines()
+    assert [int(x.split(",")[0]) for x in rows[1:]] == [1, 2, 3, 4, 5, 6]

@@ -71,6 +71,7 @@ def _export(module, inputs, path, input_names, output_names, opset):
 
     # the network's Python branches on batch composition are constant for a fixed input kind
     warnings.filterwarnings("ignore", category=torch.jit.TracerWarning)
+    warnings.filterwarnings("ignore", category=DeprecationWarning, module=r"torch\.onnx.*")
     dyn = {n: {0: "batch"} for n in input_names}
     errors = []
     try:

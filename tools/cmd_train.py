@@ -56,6 +56,9 @@ def run(args):
     from train.config import ConfigError, dump_config, load_config
 
     data, val, overrides = split_overrides(args)
+    if args.resume and args.resume != "__auto__" and "=" in args.resume and not Path(args.resume).exists():
+        overrides.append(args.resume)  # `--resume key=value`: argparse took an override for the path
+        args.resume = "__auto__"
     try:
         cfg = load_config(resolve_config_path(args.config), overrides, data, val)
     except ConfigError as e:
