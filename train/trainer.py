@@ -134,7 +134,8 @@ class Trainer:
         return path
 
     def _load(self, path) -> None:
-        ck = ckpt_io.load_checkpoint(path, map_location=self.device)
+        # CPU first: RNG states must stay CPU tensors; load_state_dict moves the rest to the model's device
+        ck = ckpt_io.load_checkpoint(path, map_location="cpu")
         self.raw_model.load_state_dict(ck["model"])
         self.optimizer.load_state_dict(ck["optimizer"])
         self.scheduler.load_state_dict(ck["scheduler"])
