@@ -8,7 +8,7 @@ import torch
 from train.losses import LossWeights, Targets, XFormerLoss, masked_l1
 from train.mesh_hierarchy import build_mesh_hierarchy
 from train.metrics import mpjpe, pa_mpjpe, procrustes_align, pve, root_center
-from train.model import BodyAssets, synthetic_body_assets
+from train.model import synthetic_body_assets
 from train.model.heads import project_weak_perspective
 from train.model.heatmaps import encode_heatmaps
 from train.model.xformer import BranchOutput, XFormerOutput

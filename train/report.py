@@ -12,6 +12,8 @@ import csv
 from pathlib import Path
 from typing import List, Optional, Sequence
 
+from .figures import pyplot, save_figure
+
 __all__ = ["read_csv", "plot_curves", "plot_losses"]
 
 
@@ -27,22 +29,13 @@ def _num(v):
         return v
 
 
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def plot_curves(runs: Sequence[str], out, labels: Optional[Sequence[str]] = None,
                 metrics=("mpjpe", "pa_mpjpe"), x: str = "time", rate: float = 0.0) -> Path:
     """Validation metrics (mm) against training wall time (``x="time"``, minutes) or samples seen.
 
     With ``x="samples"`` and ``rate`` (samples/s), a top axis converts samples to minutes at that rate.
     """
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(1, len(metrics), figsize=(5 * len(metrics), 3.8), squeeze=False)
     for i, run in enumerate(runs):
         rows = read_csv(Path(run) / "val.csv")
@@ -58,16 +51,12 @@ def plot_curves(runs: Sequence[str], out, labels: Optional[Sequence[str]] = None
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=100)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)
 
 
 def plot_losses(run: str, out, terms: Optional[Sequence[str]] = None) -> Path:
     """Every loss term of ``train.csv`` against the step (log scale), normalised to its first value."""
-    plt = _plt()
+    plt = pyplot()
     rows = read_csv(Path(run) / "train.csv")
     skip = {"step", "samples", "lr", "samples_per_s", "elapsed_s", "grad_norm"}
     keys = list(terms) if terms else [k for k in rows[0] if k not in skip and any(r.get(k) for r in rows)]
@@ -90,11 +79,7 @@ def plot_losses(run: str, out, terms: Optional[Sequence[str]] = None) -> Path:
         ax.grid(alpha=0.3)
     axes[1].legend(fontsize=7, ncol=2)
     fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=100)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)
 
 
 def main(argv=None):

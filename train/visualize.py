@@ -14,6 +14,7 @@ import numpy as np
 import torch
 
 from .data.collate import collate, move_to
+from .figures import pyplot, save_figure
 
 __all__ = ["plot_predictions"]
 
@@ -50,10 +51,7 @@ def _render_pair(task, pred_v, gt_v, size=160):
 
 @torch.no_grad()
 def plot_predictions(task, model, dataset, device, path, n: int = 4, seed: int = 0) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     # evenly spread samples over the first source: fixed across validations, no RNG
     size = dataset.sizes[0]
@@ -108,8 +106,4 @@ def plot_predictions(task, model, dataset, device, path, n: int = 4, seed: int =
                     ax.set_title("mesh: " + ("prediction" if k == 0 else "truth"), fontsize=7)
     fig.suptitle("green: ground truth, red: prediction", fontsize=8)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=80)

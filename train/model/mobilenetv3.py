@@ -13,7 +13,7 @@ after the final 1x1 conv, 576 / 960 channels).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Dict, List, Mapping, Sequence, Tuple
+from typing import Dict, List, Mapping, Tuple
 
 import torch
 from torch import nn

@@ -7,7 +7,7 @@ initialises the full model, and a full model yields a keypoint-only model.
 """
 from __future__ import annotations
 
-from typing import Dict, Iterable, List, Mapping
+from typing import Dict, List, Mapping
 
 import torch
 from torch import nn
