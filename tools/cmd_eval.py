@@ -87,15 +87,15 @@ def run(args):
     except (ConfigError, CheckpointError) as e:
         print(f"xformer eval: {e}", file=sys.stderr)
         return 2
-    torch.set_grad_enabled(False)
     task.eval_decoded_input = bool(args.decoded_keypoints)
     device = torch.device(args.device)
     task.to(device)
     dataset = MixedDataset(sources, names)
     loader = make_eval_loader(dataset, args.batch_size, args.workers)
     subset = H36M14_FROM_SMPL24 if args.joints == "lsp14" else None
-    result = evaluate(task, task.model, loader, device, names, per_sequence=args.per_sequence,
-                      joint_subset=subset)
+    with torch.no_grad():  # scoped: the CLI also runs in-process (demo, tests)
+        result = evaluate(task, task.model, loader, device, names, per_sequence=args.per_sequence,
+                          joint_subset=subset)
     result["checkpoint"] = str(ck_path)
     result["step"] = int(ck.get("step", -1))
     result["data"] = list(args.data)
