@@ -9,8 +9,8 @@ the json name, e.g. ``train2017``), where root is the folder above
 Every person annotation with ``iscrowd == 0``, at least ``min_keypoints``
 labelled keypoints and a box of at least ``min_box`` pixels becomes one
 sample: a square crop around the box (side = ``box_scale`` x the longer box
-side), resized to ``image_size``.  Labelled keypoints (v = 1 or 2) have
-visibility 1, the others 0; the 2D labels are both the keypoint-branch input
+side, :func:`train.data.crop.crop_from_box`), resized to ``image_size``.
+Labelled keypoints (v = 1 or 2) have visibility 1, the others 0; the 2D labels are both the keypoint-branch input
 and the L_proj / L_map target.  No 3D (``has_3d = 0``).  The COCO keypoint
 order is the coco17 set of the body model.
 """
@@ -23,6 +23,7 @@ from typing import Dict, List, Optional
 import numpy as np
 
 from .augment import augment_sample
+from .crop import BOX_SCALE, crop_from_box
 from .images import crop_square, read_image, to_network
 from .sample import make_sample
 
@@ -41,7 +42,7 @@ def find_coco_json(path) -> List[Path]:
 
 class CocoKeypointSource:
     def __init__(self, path, name: str = "coco", augment=None, flip_maps=None, image_size: int = 224,
-                 max_samples: int = 0, min_keypoints: int = 4, min_box: float = 16.0, box_scale: float = 1.25):
+                 max_samples: int = 0, min_keypoints: int = 4, min_box: float = 16.0, box_scale: float = BOX_SCALE):
         self.name, self.augment, self.flip_maps = name, augment, flip_maps
         self.image_size, self.box_scale = int(image_size), float(box_scale)
         self.items: List[Dict] = []
@@ -90,15 +91,11 @@ class CocoKeypointSource:
     def get(self, index: int, rng: Optional[np.random.Generator] = None) -> Dict:
         it = self.items[index]
         img = read_image(self._path(it))
-        x, y, w, h = it["box"]
-        side = max(w, h) * self.box_scale
-        cx, cy = x + w / 2, y + h / 2
-        crop = crop_square(img, cx, cy, side, self.image_size)
+        box = crop_from_box(it["box"], self.box_scale)
+        crop = crop_square(img, float(box.cx), float(box.cy), float(box.side), self.image_size)
         kp = it["keypoints"]
         vis = (kp[:, 2] > 0).astype(np.float32)
-        # crop pixels -> normalised: 2 u' / S - 1 with u' = (u - x0) S / side
-        norm = np.stack([2 * (kp[:, 0] - (cx - side / 2)) / side - 1, 2 * (kp[:, 1] - (cy - side / 2)) / side - 1], -1)
-        norm = (norm * vis[:, None]).astype(np.float32)
+        norm = (box.to_normalized(kp[:, :2]) * vis[:, None]).astype(np.float32)
         inp = np.concatenate([norm, vis[:, None]], 1)
         s = make_sample(inp.copy(), norm, vis, image=None, sequence=it["sequence"])
         s["image"] = crop
