@@ -20,11 +20,21 @@ SPLITS = ("train", "val", "test")
 
 
 @dataclass
+class PoseVarietyConfig:
+    """Extra poses around the real clips of a motion-file or cmu source (off by default: not in the paper)."""
+    mirror: bool = False                      # add each clip's left/right mirror image, "NAME~mirror"
+    perturbed_copies: int = 0                 # copies of each clip with smooth perturbations, "NAME~perturbed-K"
+    perturbation_deg: float = 20.0            # their per-joint std, degrees, kept within the joint limits
+    random_poses: int = 0                     # frames of random poses within the joint limits (train split)
+    seed: Optional[int] = None                # None: the run's seed
+
+
+@dataclass
 class SourceConfig:
-    kind: str = "procedural"                  # procedural | amass
+    kind: str = "procedural"                  # procedural | amass | motion-file | cmu (the shipped CMU set)
     fps: float = 10.0                         # samples per second of motion (time-based subsampling)
     amass_root: Optional[str] = None
-    split: Optional[str] = None               # official AMASS split: train | val | test
+    split: Optional[str] = None               # train | val | test (AMASS: official; motion files: per clip) | all
     subsets: List[str] = field(default_factory=list)          # include only these AMASS subsets
     exclude_subsets: List[str] = field(default_factory=list)
     primitives: List[str] = field(default_factory=lambda: list(PRIMITIVES))
@@ -32,6 +42,8 @@ class SourceConfig:
     procedural_seed: Optional[int] = None     # None: the run's seed
     duration_s: Tuple[float, float] = (2.0, 6.0)
     perturbation_deg: float = 6.0             # std of the smooth per-joint perturbations
+    motion_file: Optional[str] = None         # motion-file: a motion-set .npz (synth.motion_file)
+    pose_variety: PoseVarietyConfig = field(default_factory=PoseVarietyConfig)  # motion-file and cmu only
 
 
 @dataclass
@@ -156,10 +168,22 @@ def validate(cfg):
          f"vertices must be none, float16 or float32, got {cfg.vertices!r}")
     need(cfg.images in ("none", "rgb"), f"images must be none or rgb, got {cfg.images!r}")
     need(0 <= cfg.seed < 2 ** 63, f"seed must be in [0, 2^63), got {cfg.seed}")
-    need(s.kind in ("procedural", "amass"), f"source.kind must be procedural or amass, got {s.kind!r}")
+    need(s.kind in ("procedural", "amass", "motion-file", "cmu"),
+         f"source.kind must be procedural, amass, motion-file or cmu, got {s.kind!r}")
     need(s.fps > 0 and math.isfinite(s.fps), f"source.fps must be > 0, got {s.fps}")
     need(s.kind != "amass" or s.amass_root, "source.kind amass needs source.amass_root (--amass-root DIR)")
-    need(s.split in (None,) + SPLITS, f"source.split must be one of {SPLITS}, got {s.split!r}")
+    need(s.split in (None, "all") + SPLITS, f"source.split must be one of {SPLITS} or all, got {s.split!r}")
+    need(s.kind != "motion-file" or s.motion_file,
+         "source.kind motion-file needs source.motion_file (--motion-file PATH)")
+    need(s.kind != "cmu" or not s.motion_file,
+         "source.motion_file is for source.kind motion-file; cmu reads the shipped set")
+    v = s.pose_variety
+    need(0 <= v.perturbed_copies < 1024, f"source.pose_variety.perturbed_copies must be in [0, 1023], "
+                                          f"got {v.perturbed_copies}")
+    need(v.random_poses >= 0 and v.perturbation_deg >= 0,
+         "source.pose_variety.random_poses and perturbation_deg must be >= 0")
+    need(s.kind in ("motion-file", "cmu") or PoseVarietyConfig() == v,
+         f"source.pose_variety is an option of the motion-file and cmu sources, not of {s.kind!r}")
     bad = [p for p in s.primitives if p not in PRIMITIVES]
     need(not bad, f"source.primitives: unknown {bad}; known: {list(PRIMITIVES)}")
     need(len(s.primitives) > 0, "source.primitives must not be empty")

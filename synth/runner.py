@@ -56,9 +56,15 @@ def build_source(cfg, out_dir=None, workers=1, log=None):
         from .procedural import ProceduralSource
         seed = cfg.seed if s.procedural_seed is None else s.procedural_seed
         return ProceduralSource(seed, s.procedural_sequences, s.primitives, s.fps, s.duration_s, s.perturbation_deg)
+    split = None if s.split == "all" else s.split
+    if s.kind in ("motion-file", "cmu"):
+        from .motion_file import SHIPPED
+        from .motion_file_source import MotionFileSource
+        path = s.motion_file if s.kind == "motion-file" else SHIPPED[s.kind]
+        return MotionFileSource(path, split, s.pose_variety, cfg.seed, s.fps, kind=s.kind)
     from .amass import AmassSource
     cache = os.path.join(out_dir, ".amass-scan.json") if out_dir else None
-    return AmassSource(s.amass_root, s.split, s.subsets, s.exclude_subsets, cache_path=cache, workers=workers,
+    return AmassSource(s.amass_root, split, s.subsets, s.exclude_subsets, cache_path=cache, workers=workers,
                        log=log)
 
 

@@ -14,6 +14,10 @@ OVERRIDES = {
     "subsets": "source.subsets", "exclude_subsets": "source.exclude_subsets", "primitives": "source.primitives",
     "procedural_sequences": "source.procedural_sequences", "procedural_seed": "source.procedural_seed",
     "duration": "source.duration_s", "perturbation": "source.perturbation_deg",
+    "motion_file": "source.motion_file", "mirror": "source.pose_variety.mirror",
+    "perturbed_copies": "source.pose_variety.perturbed_copies",
+    "pose_perturbation": "source.pose_variety.perturbation_deg", "random_poses": "source.pose_variety.random_poses",
+    "variety_seed": "source.pose_variety.seed",
     "model": "body.model", "gendered": "body.gendered", "betas": "body.betas", "betas_std": "body.betas_std",
     "keypoints": "body.keypoints", "keypoint_regressor": "body.keypoint_regressor",
     "roll": "rotation.roll_deg", "pitch": "rotation.pitch_deg", "yaw": "rotation.yaw_deg",
@@ -59,10 +63,13 @@ def add_arguments(p):
     g.add_argument("--samples-per-shard", type=_positive_int, default=S, help="default 4096")
     g.add_argument("--seed", type=_nonneg_int, default=S, help="default 0")
     g = p.add_argument_group("motion source")
-    g.add_argument("--source", choices=["procedural", "amass"], default=S, help="default procedural")
+    g.add_argument("--source", choices=["procedural", "amass", "motion-file", "cmu"], default=S,
+                   help="default procedural; cmu: the shipped CMU motions; motion-file: --motion-file PATH")
     g.add_argument("--amass-root", default=S, metavar="DIR")
     g.add_argument("--fps", type=float, default=S, help="samples per second of motion (default 10)")
-    g.add_argument("--split", choices=SPLITS, default=S, help="official AMASS split")
+    g.add_argument("--split", choices=SPLITS + ("all",), default=S,
+                   help="AMASS: the official split; motion files: their clips' split (default all)")
+    g.add_argument("--motion-file", default=S, metavar="NPZ", help="a motion-set file (tools.build_motion_set)")
     g.add_argument("--subsets", default=S, help="comma-separated AMASS subsets to include")
     g.add_argument("--exclude-subsets", default=S, help="comma-separated AMASS subsets to leave out")
     g.add_argument("--primitives", default=S, help=f"comma-separated, from {','.join(PRIMITIVES)}")
@@ -71,6 +78,16 @@ def add_arguments(p):
     g.add_argument("--duration", type=float, nargs=2, default=S, metavar=("MIN", "MAX"),
                    help="procedural sequence length in seconds (default 2 6)")
     g.add_argument("--perturbation", type=float, default=S, help="procedural joint perturbation std, degrees")
+    g = p.add_argument_group("pose variety (motion-file and cmu sources; default off)")
+    g.add_argument("--mirror", action="store_const", const=True, default=S,
+                   help="add each clip's left/right mirror image")
+    g.add_argument("--perturbed-copies", type=_nonneg_int, default=S, metavar="N",
+                   help="add N copies of each clip with smooth per-joint perturbations")
+    g.add_argument("--pose-perturbation", type=float, default=S, metavar="DEG",
+                   help="std of those perturbations, degrees (default 20)")
+    g.add_argument("--random-poses", type=_nonneg_int, default=S, metavar="N",
+                   help="add N random poses within the joint limits (train split)")
+    g.add_argument("--variety-seed", type=_nonneg_int, default=S, help="default: --seed")
     g = p.add_argument_group("body")
     g.add_argument("--model", default=S, help="open (default) | model file | model folder")
     g.add_argument("--no-gendered", dest="gendered", action="store_const", const=False, default=S,
@@ -113,9 +130,11 @@ def build_config(args):
             cfg.replace(key, v)
     if args.source is None and args.amass_root is not None and cfg.source.kind == "procedural":
         cfg.replace("source.kind", "amass")  # --amass-root alone means the AMASS source
+    if args.source is None and args.motion_file is not None and cfg.source.kind == "procedural":
+        cfg.replace("source.kind", "motion-file")
     # paths are part of the dataset's identity: make them absolute, so that a rerun from
     # another folder resumes the same dataset instead of refusing a "different" one
-    for key in ("source.amass_root", "body.keypoint_regressor", "body.model", "background_dir"):
+    for key in ("source.amass_root", "source.motion_file", "body.keypoint_regressor", "body.model", "background_dir"):
         section, _, name = key.rpartition(".")
         obj = getattr(cfg, section) if section else cfg
         value = getattr(obj, name, None)
@@ -126,6 +145,7 @@ def build_config(args):
 
 
 def run(args):
+    from synth.motion_file import MotionFileError
     from synth.runner import GenerateError, run as run_generate
     prog = "xformer generate"
     if args.job_index >= args.job_count:
@@ -140,7 +160,7 @@ def run(args):
     try:
         res = run_generate(cfg, args.out, workers=args.workers, job_index=args.job_index, job_count=args.job_count,
                            strict=args.strict, progress=not args.quiet, overwrite=args.overwrite)
-    except (BodyModelError, FileNotFoundError) as e:
+    except (BodyModelError, FileNotFoundError, MotionFileError) as e:
         print(f"{prog}: error: {e}", file=sys.stderr)
         return 2
     except GenerateError as e:

@@ -1,0 +1,146 @@
+"""Pose variety around real clips: mirrored frames, perturbed frames, random poses within joint limits.
+
+All in SMPL-24 axis-angle, y-up world, left at +x (docs/conventions.md). Joint limits and
+the capsule self-intersection check are the procedural source's (``synth.procedural.limits``,
+``synth.procedural.skeleton``): local xyz Euler angles, R = Rx(x) Ry(y) Rz(z). Every random
+number is a function of (seed, sequence, frame), so any frame is reproducible on its own.
+"""
+import numpy as np
+
+from . import rng as R
+from .geometry import euler_xyz, euler_xyz_quat, quat_to_axis_angle
+from .procedural import limits, skeleton
+from smpl_layer import SMPL_JOINTS
+from smpl_layer.rotations import axis_angle_to_matrix
+
+# joint j of a mirrored body takes joint MIRROR_JOINTS[j] of the original (left <-> right)
+MIRROR_JOINTS = np.array([SMPL_JOINTS.index(n[:1].translate(str.maketrans("LR", "RL")) + n[1:])
+                          if n[:2] in ("L_", "R_") else j for j, n in enumerate(SMPL_JOINTS)])
+_MIRROR_AXIS_ANGLE = np.array([1.0, -1.0, -1.0])   # M R M with M = diag(-1, 1, 1): (x, y, z) -> (x, -y, -z)
+_MIRROR_POINT = np.array([-1.0, 1.0, 1.0])
+_LO, _HI = np.radians(limits.LIMITS_LO), np.radians(limits.LIMITS_HI)
+_TAG_RANDOM, _TAG_PERTURB = 0x7A2D, 0x9E27
+RANDOM_ROUNDS = 32   # candidates per random pose before it falls back to the rest pose
+
+
+def mirror_pose(pose):
+    """(n, 72) axis-angle -> the left/right mirror image's pose (n, 72).
+
+    Mirroring through the sagittal plane x = 0 conjugates every rotation by M = diag(-1, 1, 1),
+    which maps an axis-angle (x, y, z) to (x, -y, -z), and swaps left and right joints.
+    """
+    p = np.asarray(pose).reshape(-1, 24, 3)
+    return (p[:, MIRROR_JOINTS] * _MIRROR_AXIS_ANGLE).reshape(-1, 72).astype(np.asarray(pose).dtype)
+
+
+def mirror_trans(trans):
+    """(n, 3) root translation of the mirror image (x -> -x; exact for a pelvis on the midline)."""
+    return (np.asarray(trans) * _MIRROR_POINT).astype(np.asarray(trans).dtype)
+
+
+def matrix_to_euler_xyz(rot):
+    """(..., 3, 3) -> both xyz Euler solutions (2, ..., 3) radians with R = Rx(a) Ry(b) Rz(c).
+
+    Solution 0 has b in [-pi/2, pi/2]; solution 1 is the same rotation as (a + pi, pi - b, c + pi),
+    wrapped to (-pi, pi]. At gimbal lock (cos b = 0) c is set to 0.
+    """
+    rot = np.asarray(rot, np.float64)
+    b = np.arcsin(np.clip(rot[..., 0, 2], -1.0, 1.0))
+    a = np.arctan2(-rot[..., 1, 2], rot[..., 2, 2])
+    c = np.arctan2(-rot[..., 0, 1], rot[..., 0, 0])
+    lock = np.hypot(rot[..., 0, 0], rot[..., 0, 1]) < 1e-9
+    if lock.any():  # R = Rx(a) Ry(+-pi/2) Rz(c) depends on a +- c only: put it all in a
+        a = np.where(lock, np.arctan2(rot[..., 2, 1], rot[..., 1, 1]), a)
+        c = np.where(lock, 0.0, c)
+    first = np.stack([a, b, c], -1)
+    second = np.stack([a + np.pi, np.pi - b, c + np.pi], -1)
+    second = (second + np.pi) % (2 * np.pi) - np.pi
+    return np.stack([first, second])
+
+
+def _outside(e):
+    """How far (..., 24, 3) angles lie outside the joint limits, summed over a joint's axes (..., 24)."""
+    return np.sum(np.maximum(_LO - e, 0.0) + np.maximum(e - _HI, 0.0), axis=-1)
+
+
+def local_euler(pose):
+    """(n, 72) axis-angle -> (n, 24, 3) local xyz Euler angles, radians, of the solution nearer the limits.
+
+    The root row is the root orientation's first solution (it has no limits).
+    """
+    both = matrix_to_euler_xyz(axis_angle_to_matrix(np.asarray(pose, np.float64).reshape(-1, 24, 3)))
+    second = _outside(both[1]) < _outside(both[0]) - 1e-12
+    second[:, 0] = False
+    return np.where(second[..., None], both[1], both[0])
+
+
+def euler_to_pose(euler):
+    """(n, 24, 3) local xyz Euler radians -> (n, 72) float32 axis-angle."""
+    return quat_to_axis_angle(euler_xyz_quat(euler)).reshape(len(euler), 72).astype(np.float32)
+
+
+def collides(euler):
+    """(n,) bool: the body (root upright) self-intersects on the reference capsule skeleton."""
+    rot = euler_xyz(euler)
+    rot[:, 0] = np.eye(3)
+    return skeleton.collisions(skeleton.forward_kinematics(rot))
+
+
+def frame_keys(seed, tag, sequence, frames):
+    """(n,) counter-based keys of frames ``frames`` of sequence ``sequence`` for one use ``tag``."""
+    base = int(R.sample_key(int(seed), np.array([(int(tag) << 32) + int(sequence)]))[0])
+    return R.sample_key(base, np.asarray(frames, np.int64))
+
+
+def random_poses(seed, sequence, frames):
+    """Frames (n,) of random-pose sequence ``sequence`` -> (n, 72) float32 poses.
+
+    Each joint is uniform within its limits; a frame draws candidates until one passes the
+    capsule check (at most ``RANDOM_ROUNDS``, then the rest pose, which passes). The root
+    is upright (its translation is the caller's: zero).
+    """
+    keys = frame_keys(seed, _TAG_RANDOM, sequence, frames)
+    out = np.zeros((len(keys), 24, 3))
+    todo = np.arange(len(keys))
+    for r in range(RANDOM_ROUNDS):
+        if not len(todo):
+            break
+        u = R.uniform(keys[todo], r * 72, 72).reshape(-1, 24, 3)
+        e = _LO + (_HI - _LO) * u
+        e[:, 0] = 0.0
+        ok = ~collides(e)
+        out[todo[ok]] = e[ok]
+        todo = todo[~ok]
+    return euler_to_pose(out)
+
+
+def perturbation(seed, sequence, deg):
+    """Smooth perturbation parameters of one sequence: (3, 2, 24, 3) amplitude (rad), frequency (Hz), phase.
+
+    Two sinusoids per joint axis with amplitudes N(0, (deg / sqrt 2)^2), as the procedural source's.
+    """
+    g = np.random.default_rng(np.random.SeedSequence([int(seed), _TAG_PERTURB, int(sequence)]))
+    amp = g.normal(0.0, np.radians(deg) / np.sqrt(2.0), (2, 24, 3))
+    freq = g.uniform(0.1, 0.8, (2, 24, 3))
+    phase = g.uniform(0.0, 2 * np.pi, (2, 24, 3))
+    amp[:, 0] = 0.0
+    return np.stack([amp, freq, phase])
+
+
+def perturb(pose, t, params):
+    """Perturb real frames: (n, 72) pose, (n,) times in seconds, ``perturbation`` params -> (n, 72) float32.
+
+    Angles move by the smooth perturbation and are clipped to the joint limits widened to
+    include the real angle (a real pose beyond a conservative limit is kept, never pushed
+    further out). A frame whose perturbed pose self-intersects keeps its real pose.
+    """
+    e = local_euler(pose)
+    amp, freq, phase = params
+    delta = np.sum(amp * np.sin(2 * np.pi * freq * np.asarray(t, np.float64)[:, None, None, None] + phase), axis=1)
+    lo, hi = np.minimum(_LO, e), np.maximum(_HI, e)
+    p = np.clip(e + delta, lo, hi)
+    p[:, 0] = e[:, 0]
+    out = euler_to_pose(p)
+    bad = collides(p)
+    out[bad] = np.asarray(pose, np.float32)[bad]
+    return out
