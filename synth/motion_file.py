@@ -30,9 +30,9 @@ VERSION = 1
 SPLITS = ("train", "val", "test")
 DATA_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data")
 SHIPPED = {"cmu": os.path.join(DATA_DIR, "cmu_mb.npz")}  # source kind -> the motion set shipped for it
-# float16 pose is used when its joint error on the open model stays below this (a tenth of a
-# pixel for a body filling a 224-pixel crop: nothing a keypoint target or a render can show)
-FLOAT16_MAX_MM = 1.0
+# float16 pose is used where its largest joint error on the open model stays below this: a
+# 1.7 m body filling a 224-pixel crop has ~1 cm per pixel, so 2 mm is a fifth of a pixel
+FLOAT16_MAX_MM = 2.0
 
 KEYS = ("format", "version", "metadata", "clip_names", "clip_offsets", "clip_fps", "clip_split", "clip_source",
         "clip_source_fps", "source_frame", "pose", "trans")
