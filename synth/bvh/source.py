@@ -1,0 +1,137 @@
+"""BvhSource: every ``*.bvh`` under a folder, retargeted to SMPL-24 (``load_bvh_smpl``).
+
+Files are scanned once (read, mapped and retargeted: a file that fails gets a reason
+naming its line and is skipped, listed in the manifest) and the results are cached
+by size and mtime, like the AMASS scan. A sequence's native frames are the file's
+frames less the cgspeed T-pose frame where there is one; ``frame_numbers`` gives the
+file's own numbers for the shards' ``frame_index``. No shapes are stored with BVH, so
+the generator samples one per sequence for the open model, as for AMASS.
+"""
+import hashlib
+import json
+import os
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from ..amass import _read_cache, _spawn, _stamp, _write_cache
+from ..motion import Motion, MotionSource, SequenceInfo, Skipped
+from .load import load_bvh_smpl
+from .reader import BvhError
+from .skeletons import SkeletonMap, skeleton_spec
+
+
+def find_bvh_files(root):
+    """Relative paths ('/'-separated) of the ``*.bvh`` files under ``root``, sorted."""
+    out = []
+    for dirpath, dirnames, filenames in os.walk(root, followlinks=True):
+        dirnames.sort()
+        out += [os.path.relpath(os.path.join(dirpath, f), root).replace(os.sep, "/")
+                for f in filenames if f.lower().endswith(".bvh")]
+    return sorted(out)
+
+
+def skeleton_key(spec):
+    """What identifies a skeleton choice in the scan cache: its name, or the YAML map's content."""
+    m = skeleton_spec(spec)
+    if isinstance(m, SkeletonMap) and m.origin != "built-in":
+        return "yaml:" + hashlib.sha256(json.dumps(m.describe(), sort_keys=True).encode()).hexdigest()
+    return m if isinstance(m, str) else m.name
+
+
+def _scan_one(args):
+    root, rel, skeleton = args
+    path = os.path.join(root, rel)
+    try:
+        m = load_bvh_smpl(path, skeleton)
+    except BvhError as e:  # the reason goes with the file's name: drop the path the message starts with
+        msg = str(e)
+        return rel, None, msg[len(path) + 2:] if msg.startswith(path + ": ") else msg
+    return rel, {"num_frames": int(len(m.pose)), "fps": m.fps, "first_frame": int(m.frame_index[0]),
+                 "skeleton": m.skeleton}, None
+
+
+class BvhSource(MotionSource):
+    """The BVH files under ``root`` with one skeleton choice (``auto``, a built-in name or a YAML map)."""
+
+    kind = "bvh"
+
+    def __init__(self, root, skeleton="auto", cache_path=None, workers=1, log=None):
+        self.root = str(Path(root).resolve())
+        if not os.path.isdir(self.root):
+            raise FileNotFoundError(f"{root}: BVH root is not a folder")
+        self.skeleton = skeleton
+        self._key = skeleton_key(skeleton)  # a bad map fails here, before any file is read
+        self._seqs, self._skipped = self._scan(cache_path, workers, log)
+        self._last = (None, None)
+
+    def _scan(self, cache_path, workers, log):
+        files = find_bvh_files(self.root)
+        stats = {f: os.stat(os.path.join(self.root, f)) for f in files}
+        cache = _read_cache(cache_path)
+        if cache.get("skeleton") != self._key:
+            cache = {"skeleton": self._key, "files": {}}
+        known = cache["files"]
+        todo = [f for f in files if _stamp(stats[f]) != known.get(f, {}).get("stamp")]
+        if todo:
+            if log:
+                log(f"checking {len(todo)} BVH file(s) under {self.root} ({len(files) - len(todo)} cached)")
+            jobs = [(self.root, f, self.skeleton) for f in todo]
+            if workers > 1 and len(todo) > 4:
+                with ProcessPoolExecutor(workers, mp_context=_spawn()) as ex:
+                    results = list(ex.map(_scan_one, jobs))
+            else:
+                results = [_scan_one(j) for j in jobs]
+            for rel, info, reason in results:
+                known[rel] = {"stamp": _stamp(stats[rel]), "info": info, "reason": reason}
+            _write_cache(cache_path, {"skeleton": self._key, "files": {f: known[f] for f in files}})
+        seqs, skipped = [], []
+        for f in files:
+            c = known[f]
+            if c["info"] is None:
+                skipped.append(Skipped(f, c["reason"]))
+            else:
+                i = c["info"]
+                seqs.append(SequenceInfo(f, i["num_frames"], i["fps"], "neutral",
+                                         {"first_frame": i["first_frame"], "skeleton": i["skeleton"]}))
+        return seqs, skipped
+
+    def sequences(self):
+        return self._seqs
+
+    def skipped(self):
+        return self._skipped
+
+    def _motion(self, index):
+        """The retargeted file (the last one is kept: a shard asks for each sequence once)."""
+        if self._last[0] != index:
+            info = self._seqs[index]
+            path = os.path.join(self.root, info.name)
+            try:
+                m = load_bvh_smpl(path, self.skeleton)
+            except BvhError as e:  # it was fine when scanned: the plan cannot skip it any more
+                raise BvhError(f"{e} (the file changed since it was scanned; rerun to rescan)") from None
+            if len(m.pose) != info.num_frames or int(m.frame_index[0]) != info.meta["first_frame"]:
+                raise BvhError(f"{path}: changed since it was scanned ({len(m.pose)} frames, expected "
+                               f"{info.num_frames}); rerun to rescan")
+            self._last = (index, m)
+        return self._last[1]
+
+    def load(self, index, frames):
+        m = self._motion(index)
+        frames = np.asarray(frames)
+        return Motion(m.pose[frames], m.trans[frames], None, "neutral")
+
+    def frame_numbers(self, index, frames):
+        return np.asarray(frames, np.int64) + self._seqs[index].meta["first_frame"]
+
+    def __getstate__(self):  # workers get the scan, not the last file's frames
+        state = dict(self.__dict__)
+        state["_last"] = (None, None)
+        return state
+
+    def fingerprint(self):
+        return {"kind": self.kind, "root": self.root, "skeleton": self._key,
+                "sequences": hashlib.sha256(json.dumps(
+                    [(s.name, s.num_frames, s.fps, s.meta["first_frame"]) for s in self._seqs]).encode()).hexdigest()}
