@@ -17,6 +17,7 @@ from .typed_config import ConfigError, coerce, from_dict, to_dict, unknown_key
 PRIMITIVES = ("walk", "run", "squat", "reach", "wave", "sit", "kick", "turn")
 KEYPOINT_SETS = ("coco17", "smpl24", "h36m17")
 SPLITS = ("train", "val", "test")
+BVH_SKELETONS = ("auto", "cmu-mb", "cmu-3dsmax", "cmu-daz")  # synth.bvh.skeletons.BUILTIN and auto
 
 
 @dataclass
@@ -31,7 +32,7 @@ class PoseVarietyConfig:
 
 @dataclass
 class SourceConfig:
-    kind: str = "procedural"                  # procedural | amass | motion-file | cmu (the shipped CMU set)
+    kind: str = "procedural"                  # procedural | amass | motion-file | cmu (the shipped CMU set) | bvh
     fps: float = 10.0                         # samples per second of motion (time-based subsampling)
     amass_root: Optional[str] = None
     split: Optional[str] = None               # train | val | test (AMASS: official; motion files: per clip) | all
@@ -43,6 +44,8 @@ class SourceConfig:
     duration_s: Tuple[float, float] = (2.0, 6.0)
     perturbation_deg: float = 6.0             # std of the smooth per-joint perturbations
     motion_file: Optional[str] = None         # motion-file: a motion-set .npz (synth.motion_file)
+    bvh_root: Optional[str] = None            # bvh: a folder of *.bvh files (synth.bvh)
+    bvh_skeleton: str = "auto"                # bvh: auto | cmu-mb | cmu-3dsmax | cmu-daz | a YAML skeleton map
     pose_variety: PoseVarietyConfig = field(default_factory=PoseVarietyConfig)  # motion-file and cmu only
 
 
@@ -168,10 +171,14 @@ def validate(cfg):
          f"vertices must be none, float16 or float32, got {cfg.vertices!r}")
     need(cfg.images in ("none", "rgb"), f"images must be none or rgb, got {cfg.images!r}")
     need(0 <= cfg.seed < 2 ** 63, f"seed must be in [0, 2^63), got {cfg.seed}")
-    need(s.kind in ("procedural", "amass", "motion-file", "cmu"),
-         f"source.kind must be procedural, amass, motion-file or cmu, got {s.kind!r}")
+    need(s.kind in ("procedural", "amass", "motion-file", "cmu", "bvh"),
+         f"source.kind must be procedural, amass, motion-file, cmu or bvh, got {s.kind!r}")
     need(s.fps > 0 and math.isfinite(s.fps), f"source.fps must be > 0, got {s.fps}")
     need(s.kind != "amass" or s.amass_root, "source.kind amass needs source.amass_root (--amass-root DIR)")
+    need(s.kind != "bvh" or s.bvh_root, "source.kind bvh needs source.bvh_root (--bvh-root DIR)")
+    need(s.bvh_skeleton in BVH_SKELETONS or s.bvh_skeleton.endswith((".yaml", ".yml")),
+         f"source.bvh_skeleton must be one of {', '.join(BVH_SKELETONS)} or a .yaml skeleton map, "
+         f"got {s.bvh_skeleton!r}")
     need(s.split in (None, "all") + SPLITS, f"source.split must be one of {SPLITS} or all, got {s.split!r}")
     need(s.kind != "motion-file" or s.motion_file,
          "source.kind motion-file needs source.motion_file (--motion-file PATH)")

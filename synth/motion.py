@@ -55,6 +55,11 @@ class MotionSource:
     def skipped(self) -> List[Skipped]:
         return []
 
+    def frame_numbers(self, index: int, frames: np.ndarray) -> np.ndarray:
+        """The shards' ``frame_index`` of native frames ``frames``: the file's own frame numbers
+        (sources whose native frames skip some of the file's, like BVH's T-pose frame, override it)."""
+        return np.asarray(frames)
+
     def fingerprint(self) -> dict:
         """What identifies the source's content (hashed into the plan); names and lengths by default."""
         return {"kind": self.kind}

@@ -34,6 +34,10 @@ class GenerateError(RuntimeError):
     """A run cannot go on; the message says why (exit code 1)."""
 
 
+class InputFilesError(GenerateError):
+    """Input files or maps are unusable (``--strict`` with skipped files, a bad skeleton map): exit code 2."""
+
+
 @dataclass
 class RunResult:
     out: str
@@ -62,6 +66,14 @@ def build_source(cfg, out_dir=None, workers=1, log=None):
         from .motion_file_source import MotionFileSource
         path = s.motion_file if s.kind == "motion-file" else SHIPPED[s.kind]
         return MotionFileSource(path, split, s.pose_variety, cfg.seed, s.fps, kind=s.kind)
+    if s.kind == "bvh":
+        from .bvh.reader import BvhError
+        from .bvh.source import BvhSource
+        cache = os.path.join(out_dir, ".bvh-scan.json") if out_dir else None
+        try:
+            return BvhSource(s.bvh_root, s.bvh_skeleton, cache_path=cache, workers=workers, log=log)
+        except BvhError as e:  # the skeleton map itself is bad: nothing can be read
+            raise InputFilesError(str(e)) from None
     from .amass import AmassSource
     cache = os.path.join(out_dir, ".amass-scan.json") if out_dir else None
     return AmassSource(s.amass_root, split, s.subsets, s.exclude_subsets, cache_path=cache, workers=workers,
@@ -146,6 +158,10 @@ def generate_shard(shard):
     used = np.unique(seq)
     local = np.searchsorted(used, seq).astype(np.int32)
     pose, trans, betas, genders = _motions(st, seq, frames)
+    file_frames = np.empty_like(frames)
+    for s in used:
+        rows = seq == s
+        file_frames[rows] = st["source"].frame_numbers(int(s), frames[rows])
     attrs = dict(st["attrs"], shard_index=int(shard), first_sample=int(start), num_samples=int(stop - start))
     m = bodies.neutral
     K = len(m.keypoint_set(bodies.keypoints).names)
@@ -161,7 +177,7 @@ def generate_shard(shard):
             sl = slice(c0, c1)
             out = make_samples(bodies, pose[sl], trans[sl], betas[sl], genders[sl], keys[sl], cfg)
             out["source_id"] = local[sl]
-            out["frame_index"] = frames[sl].astype(np.int32)
+            out["frame_index"] = file_frames[sl].astype(np.int32)
             out["gender"] = np.array([GENDER_CODES[x] for x in genders[sl]], np.int8)
             verts = out.pop("vertices", None)
             if cfg.vertices != "none":
@@ -321,7 +337,7 @@ def run(cfg, out, workers=1, job_index=0, job_count=1, strict=False, progress=Tr
     for s in skipped:
         log(f"skipped {os.path.join(root, s['path'])}: {s['reason']}")
     if skipped and strict:
-        raise GenerateError(f"{len(skipped)} input file(s) unusable and --strict is set (first: "
+        raise InputFilesError(f"{len(skipped)} input file(s) unusable and --strict is set (first: "
                             f"{skipped[0]['path']}: {skipped[0]['reason']})")
     try:
         plan = Plan.build(source.sequences(), cfg.source.fps, cfg.num_samples, cfg.samples_per_shard)

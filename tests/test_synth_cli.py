@@ -86,7 +86,7 @@ def test_amass_counts_skips_genders_and_verify(tmp_path, model, amass_root):
     # --strict turns a skipped file into a failure that names it
     s = cli("generate", "--amass-root", amass_root, "--model", model, "--out", tmp_path / "strict", "--quiet",
             "--strict", "--vertices", "none")
-    assert s.returncode == 1 and "02_01_poses.npz" in s.stderr
+    assert s.returncode == 2 and "02_01_poses.npz" in s.stderr  # bad input: exit 2
 
 
 def test_gendered_model_folder(tmp_path, amass_root):

@@ -17,7 +17,7 @@ OVERRIDES = {
     "motion_file": "source.motion_file", "mirror": "source.pose_variety.mirror",
     "perturbed_copies": "source.pose_variety.perturbed_copies",
     "pose_perturbation": "source.pose_variety.perturbation_deg", "random_poses": "source.pose_variety.random_poses",
-    "variety_seed": "source.pose_variety.seed",
+    "variety_seed": "source.pose_variety.seed", "bvh_root": "source.bvh_root", "bvh_skeleton": "source.bvh_skeleton",
     "model": "body.model", "gendered": "body.gendered", "betas": "body.betas", "betas_std": "body.betas_std",
     "keypoints": "body.keypoints", "keypoint_regressor": "body.keypoint_regressor",
     "roll": "rotation.roll_deg", "pitch": "rotation.pitch_deg", "yaw": "rotation.yaw_deg",
@@ -63,13 +63,17 @@ def add_arguments(p):
     g.add_argument("--samples-per-shard", type=_positive_int, default=S, help="default 4096")
     g.add_argument("--seed", type=_nonneg_int, default=S, help="default 0")
     g = p.add_argument_group("motion source")
-    g.add_argument("--source", choices=["procedural", "amass", "motion-file", "cmu"], default=S,
-                   help="default procedural; cmu: the shipped CMU motions; motion-file: --motion-file PATH")
+    g.add_argument("--source", choices=["procedural", "amass", "motion-file", "cmu", "bvh"], default=S,
+                   help="default procedural; cmu: the shipped CMU motions; motion-file: --motion-file PATH; "
+                        "bvh: --bvh-root DIR")
     g.add_argument("--amass-root", default=S, metavar="DIR")
     g.add_argument("--fps", type=float, default=S, help="samples per second of motion (default 10)")
     g.add_argument("--split", choices=SPLITS + ("all",), default=S,
                    help="AMASS: the official split; motion files: their clips' split (default all)")
     g.add_argument("--motion-file", default=S, metavar="NPZ", help="a motion-set file (tools.build_motion_set)")
+    g.add_argument("--bvh-root", default=S, metavar="DIR", help="a folder of BVH files (every *.bvh below it)")
+    g.add_argument("--bvh-skeleton", default=S, metavar="MAP",
+                   help="auto (default: detected from the joint names) | cmu-mb | cmu-3dsmax | cmu-daz | FILE.yaml")
     g.add_argument("--subsets", default=S, help="comma-separated AMASS subsets to include")
     g.add_argument("--exclude-subsets", default=S, help="comma-separated AMASS subsets to leave out")
     g.add_argument("--primitives", default=S, help=f"comma-separated, from {','.join(PRIMITIVES)}")
@@ -132,9 +136,12 @@ def build_config(args):
         cfg.replace("source.kind", "amass")  # --amass-root alone means the AMASS source
     if args.source is None and args.motion_file is not None and cfg.source.kind == "procedural":
         cfg.replace("source.kind", "motion-file")
+    if args.source is None and args.bvh_root is not None and cfg.source.kind == "procedural":
+        cfg.replace("source.kind", "bvh")
     # paths are part of the dataset's identity: make them absolute, so that a rerun from
     # another folder resumes the same dataset instead of refusing a "different" one
-    for key in ("source.amass_root", "source.motion_file", "body.keypoint_regressor", "body.model", "background_dir"):
+    for key in ("source.amass_root", "source.motion_file", "source.bvh_root", "source.bvh_skeleton",
+                "body.keypoint_regressor", "body.model", "background_dir"):
         section, _, name = key.rpartition(".")
         obj = getattr(cfg, section) if section else cfg
         value = getattr(obj, name, None)
@@ -146,7 +153,7 @@ def build_config(args):
 
 def run(args):
     from synth.motion_file import MotionFileError
-    from synth.runner import GenerateError, run as run_generate
+    from synth.runner import GenerateError, InputFilesError, run as run_generate
     prog = "xformer generate"
     if args.job_index >= args.job_count:
         print(f"{prog}: error: --job-index must be in [0, --job-count = {args.job_count}), got {args.job_index}",
@@ -160,7 +167,7 @@ def run(args):
     try:
         res = run_generate(cfg, args.out, workers=args.workers, job_index=args.job_index, job_count=args.job_count,
                            strict=args.strict, progress=not args.quiet, overwrite=args.overwrite)
-    except (BodyModelError, FileNotFoundError, MotionFileError) as e:
+    except (BodyModelError, FileNotFoundError, MotionFileError, InputFilesError) as e:
         print(f"{prog}: error: {e}", file=sys.stderr)
         return 2
     except GenerateError as e:
