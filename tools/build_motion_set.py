@@ -19,6 +19,7 @@ import argparse
 import datetime
 import hashlib
 import os
+import shlex
 import sys
 import time
 
@@ -178,7 +179,7 @@ def main(argv=None):
         "source": {"folder": os.path.basename(root.rstrip(os.sep)), "files": len(files),
                    "sha256": {c.source: sha256_file(os.path.join(root, c.source)) for c in clips},
                    "skeletons": sorted(set(skeletons.values()))},
-        "built": {"command": " ".join(["python -m tools.build_motion_set"] + argv_shown),
+        "built": {"command": "python -m tools.build_motion_set " + shlex.join(argv_shown),
                   "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
                   "package_version": __version__, "numpy": np.__version__, "fps": args.fps,
                   "resampling": "by time: sample k at k / fps after the first frame takes the nearest frame"},
