@@ -179,3 +179,57 @@ def test_shipped_cmu_set():
         sf = ms.source_frame[ms.offsets[c]:ms.offsets[c + 1]]
         assert sf[0] <= 1 and (np.diff(sf) == 4).all(), ms.names[c]
     assert json.dumps(meta)  # plain JSON
+
+
+# ---- the builder, on a real CMU clip ------------------------------------------------
+
+CMU_CLIP = os.path.join(os.path.dirname(__file__), "data", "cmu_02_01_walk.bvh")
+
+
+def _bvh_tree(root):
+    text = open(CMU_CLIP).read()
+    for rel in ("02/02_01.bvh", "02/02_02.bvh", "03/03_01.bvh"):
+        os.makedirs(root / rel.split("/")[0], exist_ok=True)
+        (root / rel).write_text(text)
+    os.makedirs(root / "05")
+    (root / "05/05_01.bvh").write_text(text[:len(text) // 2])   # truncated in the middle of the frames
+    (root / "notes.txt").write_text("not a take")
+
+
+def test_build_motion_set_from_bvh(tmp_path):
+    import subprocess
+    import sys
+    from synth.bvh import load_bvh_smpl
+    from synth_helpers import REPO
+    root = tmp_path / "bvh"
+    _bvh_tree(root)
+    (tmp_path / "LICENCE.txt").write_text("free to use, not to resell")
+    out = str(tmp_path / "set.npz")
+    cmd = [sys.executable, "-m", "tools.build_motion_set", str(root), "--out", out, "--val-every", 2,
+           "--val-offset", 1, "--licence", tmp_path / "LICENCE.txt", "--acknowledgement", "thanks"]
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONPATH=REPO)
+    r = subprocess.run(list(map(str, cmd)), cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "05/05_01.bvh" in r.stderr  # the bad file is reported
+    ms = read_motion_set(out)
+    assert ms.names == ["02/02_01", "02/02_02", "03/03_01"] and ms.split == ["train", "val", "train"]
+    ref = load_bvh_smpl(CMU_CLIP)
+    assert ref.frame_index[0] == 1 and len(ref.pose) == 240        # the T-pose frame is not motion
+    rows = np.arange(0, 240, 4)                                      # 120 -> 30 fps: every 4th frame
+    for c in range(3):
+        pose, trans = ms.clip(c)
+        np.testing.assert_array_equal(pose, ref.pose[rows].astype(np.float16).astype(np.float32))
+        np.testing.assert_array_equal(trans, ref.trans[rows])
+        np.testing.assert_array_equal(ms.source_frame[ms.offsets[c]:ms.offsets[c + 1]], ref.frame_index[rows])
+    np.testing.assert_array_equal(ms.fps, 30.0)
+    meta = ms.metadata
+    assert meta["licence"] == "free to use, not to resell" and meta["acknowledgement"] == "thanks"
+    assert [s["path"] for s in meta["skipped"]] == ["05/05_01.bvh"] and meta["skipped"][0]["reason"]
+    import hashlib
+    assert meta["source"]["sha256"]["02/02_01.bvh"] == hashlib.sha256(open(CMU_CLIP, "rb").read()).hexdigest()
+    assert meta["built"]["command"].startswith("python -m tools.build_motion_set BVH_DIR --out ")
+    assert str(root) not in json.dumps(meta)                          # no local paths in a shipped file
+    assert meta["split_rule"]["val"] == ["02/02_02"] and meta["pose_dtype"] == "float16"
+    r = subprocess.run(list(map(str, cmd + ["--strict"])), cwd=REPO, env=env, capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode != 0 and "05/05_01.bvh" in r.stderr and "Traceback" not in r.stderr

@@ -96,7 +96,7 @@ def convert(root, files, fps, skeleton, strict, log):
             if strict:
                 raise SystemExit(f"build_motion_set: error: {path}: {reason}") from None
             log(f"skipped {path}: {reason}")
-            skipped.append({"path": rel, "reason": reason})
+            skipped.append({"path": rel, "reason": reason.replace(root + os.sep, "")})  # no local paths
             continue
         rows = resample_rows(m.frame_index, float(m.fps), fps)
         clips.append(Clip(clip_name(rel), min(fps, float(m.fps)), np.asarray(m.pose, np.float32)[rows],
