@@ -19,17 +19,10 @@ from . import pose_variety as pv
 from .config import PoseVarietyConfig
 from .motion import Motion, MotionSource, SequenceInfo
 from .motion_file import MotionFileError, read_motion_set
+from .shards import sha256_file
 
 RANDOM_PER_SEQUENCE = 100
 MAX_COPIES = 1 << 10  # perturbation key: clip index * MAX_COPIES + copy
-
-
-def _sha256(path):
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 class MotionFileSource(MotionSource):
@@ -42,7 +35,7 @@ class MotionFileSource(MotionSource):
         self.variety = variety or PoseVarietyConfig()
         self.seed = int(seed if self.variety.seed is None else self.variety.seed)
         self.data = read_motion_set(self.path)
-        self.sha256 = _sha256(self.path)
+        self.sha256 = sha256_file(self.path)
         d = self.data
         chosen = [c for c in range(len(d.names)) if self.split is None or d.split[c] == self.split]
         if not chosen:

@@ -21,6 +21,7 @@ from . import __version__, manifest as man
 from . import rng as R
 from .bodies import GENDER_CODES, load_bodies
 from .config import GenerateConfig
+from .folder_lock import FolderLock
 from .plan import Plan
 from .pipeline import NUM_BETAS, make_samples, sequence_betas
 from .shards import FORMAT, SCHEMA_VERSION, ShardWriter, read_attrs, sha256_file, shard_name
@@ -28,6 +29,7 @@ from smpl_layer import SMPL_JOINTS
 
 CHUNK = 256  # samples per body forward: large enough for BLAS, small enough for the cache
 _TMP_RE = re.compile(r"^(shard-\d{5}\.h5)\.tmp-(.+)-(\d+)$")
+JOB_LOCK = ".generate-job-{:05d}-of-{:05d}.lock"
 
 
 class GenerateError(RuntimeError):
@@ -326,6 +328,12 @@ def run(cfg, out, workers=1, job_index=0, job_count=1, strict=False, progress=Tr
     # the model is loaded here too: a bad model or keypoint set fails before any work
     bodies = load_bodies(cfg.body.model, cfg.body.gendered, cfg.body.keypoints, cfg.body.keypoint_regressor)
     os.makedirs(out, exist_ok=True)
+    # a second run of the same job on this folder waits, then finds the shards complete
+    with FolderLock(out, JOB_LOCK.format(job_index, job_count), "xformer generate of this job").held(True, log):
+        return _run_locked(cfg, out, bodies, workers, job_index, job_count, strict, progress, overwrite, log, t0)
+
+
+def _run_locked(cfg, out, bodies, workers, job_index, job_count, strict, progress, overwrite, log, t0):
     if overwrite:
         for n in os.listdir(out):
             if n.startswith("shard-") or n.startswith("manifest"):

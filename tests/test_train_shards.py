@@ -77,7 +77,8 @@ def test_eval_of_a_ground_truth_checkpoint_is_zero(shards, tmp_path):
     task = build_task(spec)
     ck = save_checkpoint(tmp_path / "oracle.pt", {"model": task.model.state_dict(), "model_spec": spec, "step": 0})
     out = tmp_path / "eval.json"
-    assert main(["eval", str(ck), f"mocap={shards}", "--json", str(out), "--per-sequence"]) == 0
+    assert main(["eval", str(ck), f"mocap={shards}", "--json", str(out), "--per-sequence"]) == 2  # a Python factory
+    assert main(["eval", str(ck), f"mocap={shards}", "--json", str(out), "--per-sequence", "--trust-checkpoint"]) == 0
     res = json.loads(out.read_text())
     for branch in ("kp", "fused"):
         assert res["branches"][branch]["mpjpe"] == pytest.approx(0, abs=1e-3)

@@ -93,3 +93,23 @@ def oracle_task(path, clean_input=False):
 def stub_task(k=17, j=24, dropout=0.0):
     """Factory for ``model.name=python`` (e.g. a torchrun smoke test with kind: memory data)."""
     return StubTask(k, j, dropout)
+
+
+class SlowStubTask(StubTask):
+    """StubTask that sleeps in every forward (``delay`` s training, ``val_delay`` s evaluation): a run
+    slow enough to be signalled mid-run; the sleep touches no random state."""
+
+    def __init__(self, delay=0.0, val_delay=0.0, dropout=0.1):
+        super().__init__(dropout=dropout)
+        self.delay, self.val_delay = float(delay), float(val_delay)
+
+    def forward(self, model, batch):
+        import time
+
+        time.sleep(self.delay if model.training else self.val_delay)
+        return super().forward(model, batch)
+
+
+def slow_stub_task(delay=0.0, val_delay=0.0, dropout=0.1):
+    """Factory for ``model.name=python`` runs that a test stops with a signal."""
+    return SlowStubTask(delay, val_delay, dropout)

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import hashlib
 import os
 import shlex
 import sys
@@ -27,16 +26,6 @@ import numpy as np
 
 DEFAULT_FPS = 30.0
 VAL_EVERY, VAL_OFFSET = 8, 3
-
-
-def find_bvh(root):
-    """Relative paths ('/'-separated) of the BVH files under ``root``, sorted."""
-    out = []
-    for dirpath, dirnames, filenames in os.walk(root, followlinks=True):
-        dirnames.sort()
-        out += [os.path.relpath(os.path.join(dirpath, f), root).replace(os.sep, "/")
-                for f in filenames if f.lower().endswith(".bvh")]
-    return sorted(out)
 
 
 def clip_name(rel):
@@ -69,14 +58,6 @@ def resample_rows(frame_index, native_fps, fps):
     left = np.clip(right - 1, 0, len(fi) - 1)
     rows = np.where(np.abs(fi[left] - want) < np.abs(fi[right] - want), left, right)
     return np.unique(rows)
-
-
-def sha256_file(path):
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def convert(root, files, fps, skeleton, strict, log):
@@ -138,7 +119,9 @@ def parse_args(argv=None):
 def main(argv=None):
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     from synth import __version__
+    from synth.bvh.source import find_bvh_files
     from synth.motion_file import FLOAT16_MAX_MM, write_motion_set
+    from synth.shards import sha256_file
 
     args = parse_args(argv)
     log = lambda msg: print(msg, file=sys.stderr)  # noqa: E731
@@ -159,7 +142,7 @@ def main(argv=None):
             return 2
     t0 = time.time()
     root = os.path.abspath(args.bvh_dir)
-    files = find_bvh(root)
+    files = find_bvh_files(root)
     if not files:
         print(f"build_motion_set: error: {root}: no .bvh files", file=sys.stderr)
         return 2

@@ -26,6 +26,12 @@ def add_arguments(p):
                         "keypoint branch (inference from the image alone) instead of the data's 2D keypoints")
     p.add_argument("--per-sequence", action="store_true", help="also report every source sequence")
     p.add_argument("--device", default="cpu")
+    p.add_argument("--skip-bad", action="store_true",
+                   help="drop data files that fail the start-up check (listed, with the samples removed)")
+    p.add_argument("--sha256", choices=("auto", "always", "never"), default="auto",
+                   help="hash shards against the manifest: auto (data up to 1 GiB), always, never")
+    p.add_argument("--trust-checkpoint", action="store_true",
+                   help="full unpickling of the checkpoint (only for files you wrote yourself: a pickle can run code)")
 
 
 def _resolve_checkpoint(path):
@@ -60,9 +66,10 @@ def run(args):
     import torch
 
     from train.build import build_task
-    from train.checkpoint import CheckpointError, load_checkpoint
+    from train.checkpoint import CheckpointError, load_checkpoint, load_model_state, model_spec
     from train.config import ConfigError, RunConfig, SourceConfig
     from train.data.build import build_source
+    from train.data.integrity import DataChecks, DataReadError, read_error_message
     from train.data.mixing import MixedDataset
     from train.evaluate import evaluate
     from train.model import H36M14_FROM_SMPL24
@@ -70,10 +77,11 @@ def run(args):
 
     ck_path = _resolve_checkpoint(args.checkpoint)
     try:
-        ck = load_checkpoint(ck_path)
-        task = build_task(ck["model_spec"])
-        task.model.load_state_dict(ck["model"])
+        ck = load_checkpoint(ck_path, trust=args.trust_checkpoint)
+        task = build_task(model_spec(ck, ck_path, args.trust_checkpoint))
+        load_model_state(ck_path, task.model, ck["model"])
         cfg = RunConfig()
+        checks = DataChecks(args.skip_bad, args.sha256)
         names, sources = [], []
         for i, spec in enumerate(args.data):
             name, _, path = spec.rpartition("=") if "=" in spec else ("", "", spec)
@@ -83,7 +91,8 @@ def run(args):
             src = SourceConfig(path=path, kind=name if name in ("mocap", "images", "coco") else "auto",
                                max_samples=args.max_samples, clean_input=args.clean_input)
             names.append(name)
-            sources.append(build_source(name, src, cfg, task, "val"))
+            sources.append(build_source(name, src, cfg, task, "val", checks))
+        checks.finish()  # every bad file in one message (or dropped with --skip-bad)
     except (ConfigError, CheckpointError) as e:
         print(f"xformer eval: {e}", file=sys.stderr)
         return 2
@@ -93,9 +102,13 @@ def run(args):
     dataset = MixedDataset(sources, names)
     loader = make_eval_loader(dataset, args.batch_size, args.workers)
     subset = H36M14_FROM_SMPL24 if args.joints == "lsp14" else None
-    with torch.no_grad():  # scoped: the CLI also runs in-process (demo, tests)
-        result = evaluate(task, task.model, loader, device, names, per_sequence=args.per_sequence,
-                          joint_subset=subset)
+    try:
+        with torch.no_grad():  # scoped: the CLI also runs in-process (demo, tests)
+            result = evaluate(task, task.model, loader, device, names, per_sequence=args.per_sequence,
+                              joint_subset=subset)
+    except DataReadError as e:  # a file that broke after the start-up check
+        print(f"xformer eval: {read_error_message(e)}; nothing written", file=sys.stderr)
+        return 2
     result["checkpoint"] = str(ck_path)
     result["step"] = int(ck.get("step", -1))
     result["data"] = list(args.data)

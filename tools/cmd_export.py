@@ -21,6 +21,8 @@ def add_arguments(p):
     p.add_argument("--opset", type=int, default=17)
     p.add_argument("--atol", type=float, default=1e-4, help="max |onnx - torch| accepted (metres / [-1,1])")
     p.add_argument("--no-check", action="store_true", help="skip the onnxruntime comparison")
+    p.add_argument("--trust-checkpoint", action="store_true",
+                   help="full unpickling of the checkpoint (only for files you wrote yourself: a pickle can run code)")
 
 
 def _wrappers():
@@ -104,15 +106,15 @@ def run(args):
 
     from tools.cmd_eval import _resolve_checkpoint
     from train.build import build_task
-    from train.checkpoint import CheckpointError, load_checkpoint
+    from train.checkpoint import CheckpointError, load_checkpoint, load_model_state, model_spec
     from train.config import ConfigError
     KeypointInference, XFormerInference = _wrappers()
 
     ck_path = _resolve_checkpoint(args.checkpoint)
     try:
-        ck = load_checkpoint(ck_path)
-        task = build_task(ck["model_spec"])
-        task.model.load_state_dict(ck["model"])
+        ck = load_checkpoint(ck_path, trust=args.trust_checkpoint)
+        task = build_task(model_spec(ck, ck_path, args.trust_checkpoint))
+        load_model_state(ck_path, task.model, ck["model"])
     except (ConfigError, CheckpointError) as e:
         print(f"xformer export: {e}", file=sys.stderr)
         return 2

@@ -5,6 +5,10 @@ import sys
 
 import numpy as np
 
+from synth.shard_check import SHA256_MODES
+
+REQUIRED = ("keypoints_2d", "keypoints_2d_target", "keypoints_3d", "camera", "source_id", "frame_index")
+
 
 def add_arguments(p):
     p.add_argument("path", metavar="SHARD_OR_DIR", help="a shard (.h5) or a dataset folder")
@@ -23,6 +27,9 @@ def add_arguments(p):
     p.add_argument("--panel", type=int, default=None, help="panel size in pixels (default: the crop size, at most 256)")
     p.add_argument("--model", default=None,
                    help="body model for the mesh panels (default: the model named in the shard's config)")
+    p.add_argument("--skip-bad", action="store_true", help="leave out shards that fail the start-up check")
+    p.add_argument("--sha256", choices=SHA256_MODES, default="auto",
+                   help="hash shards against the manifest: auto (data up to 1 GiB), always, never")
 
 
 def _fail(msg):
@@ -98,13 +105,15 @@ def _columns(sample, have_faces):
 
 
 def run(args):
+    from synth.shard_check import checked_shards
     from synth.shards import ShardDataset
     from tools import contact_sheet
     fmt = args.format or ("gif" if str(args.out).lower().endswith(".gif") else "png")
     if not os.path.exists(args.path):
         return _fail(f"{args.path}: no such file or folder")
     try:
-        ds = ShardDataset(args.path)
+        ds = ShardDataset(checked_shards(args.path, REQUIRED, args.skip_bad, args.sha256,
+                                         log=lambda m: print(m, file=sys.stderr)))
         if len(ds) == 0:
             return _fail(f"{args.path}: no samples")
         idx = _select(ds, args)
@@ -120,7 +129,13 @@ def run(args):
     crop = ds.crop_size
     panel = args.panel or min(crop, 256)
     names, kset = ds.keypoint_names, ds.attrs.get("keypoint_set")
-    samples = [_sample(ds, i) for i in idx]
+    samples = []
+    for i in idx:
+        try:
+            samples.append(_sample(ds, i))
+        except (OSError, KeyError, ValueError) as e:  # broke after the check
+            s, j = ds.locate(i)
+            return _fail(f"{ds.shards[s]}: sample {j} cannot be read ({type(e).__name__}: {e})")
     if any(s["silhouette"] is None for s in samples) and faces is None:
         print("note: no stored silhouettes and no body model: silhouette panels are empty", file=sys.stderr)
     cols = _columns(samples[0], faces is not None)

@@ -6,6 +6,8 @@ import sys
 
 import numpy as np
 
+from synth.shard_check import SHA256_MODES
+
 FIELDS = ("global_rotation", "keypoints_2d", "keypoints_2d_target", "camera", "betas", "source_id")
 
 
@@ -16,6 +18,9 @@ def add_arguments(p):
     p.add_argument("--max-samples", type=int, default=None,
                    help="read at most this many samples, spread over the shards (default: all)")
     p.add_argument("--top-sources", type=int, default=20, help="sources listed and plotted (default 20)")
+    p.add_argument("--skip-bad", action="store_true", help="leave out shards that fail the start-up check")
+    p.add_argument("--sha256", choices=SHA256_MODES, default="auto",
+                   help="hash shards against the manifest: auto (data up to 1 GiB), always, never")
 
 
 def _fail(msg):
@@ -64,8 +69,10 @@ def run(args):
         return _fail(f"{args.path}: no such file or folder")
     if args.max_samples is not None and args.max_samples < 1:
         return _fail("--max-samples must be >= 1")
+    from synth.shard_check import checked_shards
     try:
-        arrays, sources, attrs, nshards = load(args.path, args.max_samples)
+        shards = checked_shards(args.path, FIELDS, args.skip_bad, args.sha256, log=lambda m: print(m, file=sys.stderr))
+        arrays, sources, attrs, nshards = load(shards, args.max_samples)
     except (OSError, ValueError, KeyError) as e:
         return _fail(f"{args.path}: {e}")
     crop = int(attrs["crop_size"])

@@ -7,11 +7,21 @@ data-stream position), ``rng`` (torch CPU/CUDA, numpy, python states),
 :func:`train.build.build_task` needs to rebuild the network), ``best`` and
 ``metrics``.  Writes go to a temporary file in the same folder, are fsynced and
 renamed over the target, so a killed run leaves the previous checkpoint intact.
+
+Loading is safe by default: ``torch.load(weights_only=True)``, which rebuilds only
+tensors and plain containers and refuses any other global the pickle names (a
+pickle can otherwise run code while it loads).  Every value in a checkpoint is
+therefore a tensor, number, string, list or dict: the numpy and python RNG
+states are stored as a tensor and lists (format 2).  Files of format 1 (numpy
+RNG tuples) and anything else need ``trust=True`` (``--trust-checkpoint``),
+meant for files the user wrote.  A ``python`` model spec (a factory called by
+name) is likewise only followed from a trusted file (:func:`model_spec`).
 """
 from __future__ import annotations
 
 import os
 import random
+import re
 import tempfile
 from pathlib import Path
 from typing import Any, Dict, Optional
@@ -19,9 +29,13 @@ from typing import Any, Dict, Optional
 import numpy as np
 import torch
 
-__all__ = ["save_checkpoint", "load_checkpoint", "rng_state", "set_rng_state", "CheckpointError"]
+__all__ = ["save_checkpoint", "load_checkpoint", "rng_state", "set_rng_state", "CheckpointError",
+           "model_spec", "newest_checkpoint", "load_model_state", "load_resume_state",
+           "RESUME_KEYS"]
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+RESUME_KEYS = ("model", "optimizer", "scheduler", "step", "samples_seen", "rng")
+TRUST_HINT = "if you wrote this file yourself (e.g. with an older version), pass --trust-checkpoint"
 
 
 class CheckpointError(RuntimeError):
@@ -29,7 +43,13 @@ class CheckpointError(RuntimeError):
 
 
 def rng_state() -> Dict[str, Any]:
-    st = {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
+    """torch / numpy / python (/ CUDA) RNG states as tensors and lists (weights-only loadable)."""
+    name, keys, pos, has_gauss, cached = np.random.get_state()
+    version, words, gauss_next = random.getstate()
+    st = {"torch": torch.get_rng_state(),
+          "numpy": {"bit_generator": str(name), "keys": torch.from_numpy(keys.astype(np.int64)), "pos": int(pos),
+                    "has_gauss": int(has_gauss), "cached_gaussian": float(cached)},
+          "python": {"version": int(version), "state": list(words), "gauss_next": gauss_next}}
     if torch.cuda.is_available() and torch.cuda.is_initialized():
         st["cuda"] = torch.cuda.get_rng_state_all()
     return st
@@ -37,8 +57,14 @@ def rng_state() -> Dict[str, Any]:
 
 def set_rng_state(st: Dict[str, Any]) -> None:
     torch.set_rng_state(st["torch"])
-    np.random.set_state(st["numpy"])
-    random.setstate(st["python"])
+    n, p = st["numpy"], st["python"]
+    if isinstance(n, dict):
+        n = (n["bit_generator"], np.asarray(n["keys"]).astype(np.uint32), n["pos"], n["has_gauss"],
+             n["cached_gaussian"])
+    np.random.set_state(n)  # format 1 stored numpy's own tuple
+    if isinstance(p, dict):
+        p = (p["version"], tuple(p["state"]), p["gauss_next"])
+    random.setstate(p)
     if "cuda" in st and torch.cuda.is_available():
         torch.cuda.set_rng_state_all(st["cuda"])
 
@@ -66,7 +92,21 @@ def save_checkpoint(path, state: Dict[str, Any]) -> Path:
     return path
 
 
-def load_checkpoint(path, map_location="cpu") -> Dict[str, Any]:
+def _refusal(e: Exception) -> Optional[str]:
+    """What a weights-only load refused, from torch's message (None: not a refusal)."""
+    msg = str(e)
+    if "Weights only load failed" not in msg:
+        return None
+    m = re.search(r"WeightsUnpickler error: (.+?)(?: was not an allowed global| Please use|\n|$)", msg)
+    return m.group(1).strip() if m else "an object a weights-only load does not allow"
+
+
+def load_checkpoint(path, map_location="cpu", trust: bool = False, mmap: bool = False) -> Dict[str, Any]:
+    """Read a checkpoint (a file, or a run folder: its ``checkpoints/last.pt``).
+
+    ``trust`` False (the default) loads weights only; a file that asks for anything else is
+    refused with a :class:`CheckpointError` naming it and what it asked for.
+    """
     path = Path(path)
     if path.is_dir():
         cand = path / "checkpoints" / "last.pt"
@@ -74,12 +114,103 @@ def load_checkpoint(path, map_location="cpu") -> Dict[str, Any]:
     if not path.exists():
         raise CheckpointError(f"checkpoint {str(path)!r} does not exist")
     try:
-        ckpt = torch.load(path, map_location=map_location, weights_only=False)
-    except Exception as e:  # truncated or not a checkpoint
-        raise CheckpointError(f"{path}: cannot read checkpoint ({e})") from None
+        ckpt = torch.load(path, map_location=map_location, weights_only=not trust, mmap=mmap)
+    except Exception as e:  # refused, truncated or not a checkpoint
+        why = _refusal(e)
+        if why is not None:
+            raise CheckpointError(f"{path}: refused: its pickle asks for {why}, which a weights-only load does "
+                                  f"not allow (loading it could run code); {TRUST_HINT}") from None
+        detail = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise CheckpointError(f"{path}: cannot read checkpoint (truncated or not a torch checkpoint: "
+                              f"{detail[:160]})") from None
     if not isinstance(ckpt, dict) or "model" not in ckpt:
-        raise CheckpointError(f"{path}: not an xformer checkpoint")
+        raise CheckpointError(f"{path}: not an xformer checkpoint (no 'model' state)")
     return ckpt
+
+
+def model_spec(ckpt: Dict[str, Any], path, trust: bool = False) -> Dict:
+    """The checkpoint's ``model_spec``; a ``python`` spec (a factory named in the file) needs ``trust``."""
+    spec = ckpt.get("model_spec")
+    if not isinstance(spec, dict) or not spec:
+        raise CheckpointError(f"{path}: no model_spec (not written by xformer train)")
+    if spec.get("kind") == "python" and not trust:
+        raise CheckpointError(f"{path}: refused: its model_spec calls the Python factory "
+                              f"{spec.get('factory')!r}; {TRUST_HINT}")
+    return spec
+
+
+def newest_checkpoint(out_dir, trust: bool = False, warn=None) -> Optional[Path]:
+    """The complete checkpoint of ``out_dir/checkpoints`` with the highest step (None: there is none).
+
+    Complete = readable and holding everything a resume needs; unreadable candidates are
+    reported through ``warn``; when there are candidates but none is usable it raises.
+    """
+    folder = Path(out_dir) / "checkpoints"
+    cands = sorted(folder.glob("*.pt")) if folder.is_dir() else []
+    best, problems = None, []
+    for p in cands:
+        try:
+            ck = load_checkpoint(p, trust=trust, mmap=True)
+        except CheckpointError as e:
+            problems.append(str(e))
+            continue
+        missing = [k for k in RESUME_KEYS if k not in ck]
+        if missing:
+            problems.append(f"{p}: incomplete (no {', '.join(missing)})")
+            continue
+        key = (int(ck["step"]), p.name == "last.pt")
+        if best is None or key > best[0]:
+            best = (key, p)
+    if best is None and problems:
+        raise CheckpointError("no usable checkpoint to resume from: " + "; ".join(problems))
+    for msg in problems:
+        if warn:
+            warn(f"skipped {msg}")
+    return None if best is None else best[1]
+
+
+def _mismatch(e: Exception) -> str:
+    """A short account of torch's load_state_dict error (it lists every key)."""
+    text = str(e)
+    parts = []
+    for label, pat in (("missing", r"Missing key\(s\) in state_dict: (.*?)\.\s*(?:\n|$)"),
+                       ("unexpected", r"Unexpected key\(s\) in state_dict: (.*?)\.\s*(?:\n|$)")):
+        m = re.search(pat, text)
+        if m:
+            keys = re.findall(r'"([^"]+)"', m.group(1))
+            parts.append(f"{len(keys)} {label} key(s), e.g. {keys[0]!r}" if keys else label)
+    sizes = re.findall(r"size mismatch for ([^:]+): copying a param with shape (\S+ ?\S*?\)?) from checkpoint, "
+                       r"the shape in current model is (\S+ ?\S*?\)?)\.", text)
+    if sizes:
+        k, a, b = sizes[0]
+        parts.append(f"{len(sizes)} shape mismatch(es), e.g. {k} is {a} in the file, {b} in this network")
+    return "; ".join(parts) or text.strip().splitlines()[-1][:200]
+
+
+def load_model_state(path, model, state: Dict[str, Any]) -> None:
+    """``model.load_state_dict(state)``, or a :class:`CheckpointError` that says what does not fit."""
+    try:
+        model.load_state_dict(state)
+    except RuntimeError as e:
+        raise CheckpointError(f"{path}: written for a different network (other model config, body model or "
+                              f"keypoint set): {_mismatch(e)}") from None
+
+
+def load_resume_state(path, ck: Dict[str, Any], model, optimizer, scheduler, scaler) -> None:
+    """Put a checkpoint's model / optimiser / scheduler / scaler states in place, or say why they do not fit."""
+    missing = [k for k in RESUME_KEYS if k not in ck]
+    if missing:
+        raise CheckpointError(f"{path}: cannot resume from it: no {', '.join(missing)} (a weights-only file? "
+                              f"use model.init_from to start from its weights)")
+    load_model_state(path, model, ck["model"])
+    try:
+        optimizer.load_state_dict(ck["optimizer"])
+        scheduler.load_state_dict(ck["scheduler"])
+        if "scaler" in ck:
+            scaler.load_state_dict(ck["scaler"])
+    except (ValueError, KeyError, RuntimeError, TypeError) as e:
+        raise CheckpointError(f"{path}: its optimiser / scheduler state does not fit this run "
+                              f"({type(e).__name__}: {str(e)[:160]})") from None
 
 
 def unwrap(model: torch.nn.Module) -> torch.nn.Module:

@@ -13,8 +13,10 @@ import numpy as np
 import torch
 
 from .build import build_task, init_from_checkpoint, spec_from_config
+from .checkpoint import load_checkpoint, newest_checkpoint
 from .config import ConfigError, RunConfig, check_paths
 from .data.build import build_dataset
+from .data.integrity import DataChecks
 from .evaluate import evaluate
 from .trainer import Trainer
 
@@ -30,15 +32,21 @@ def seed_everything(seed: int, deterministic: bool = True) -> None:
         torch.backends.cudnn.benchmark = False
 
 
-def prepare(cfg: RunConfig, resume: Optional[str] = None):
-    """Build (task, train data, val data) and check everything; no training yet."""
+def prepare(cfg: RunConfig, resume: Optional[str] = None, checks: Optional[DataChecks] = None):
+    """Build (task, train data, val data) and check everything; no training yet.
+
+    Every data file is checked first; the bad ones of all sources stop the run in one
+    message (or are dropped and listed with ``checks.skip_bad``).
+    """
     check_paths(cfg)
     seed_everything(cfg.train.seed, cfg.train.deterministic)
     task = build_task(spec_from_config(cfg))
     if cfg.model.init_from and not resume:
         init_from_checkpoint(task, cfg.model.init_from)
-    train_data = build_dataset(cfg, task, "train")
-    val_data = build_dataset(cfg, task, "val")
+    checks = checks if checks is not None else DataChecks()
+    train_data = build_dataset(cfg, task, "train", checks)
+    val_data = build_dataset(cfg, task, "val", checks)
+    checks.finish()
     if cfg.train.best_metric and val_data is None and cfg.train.val_every:
         pass  # no validation split: no best checkpoint (never select on training or test data)
     return task, train_data, val_data
@@ -50,14 +58,29 @@ def _visualize(task, model, dataset, device, path, n):
     plot_predictions(task, model, dataset, device, path, n)
 
 
-def run_training(cfg: RunConfig, resume: Optional[str] = None) -> Dict:
-    task, train_data, val_data = prepare(cfg, resume)
-    if resume:
-        from .checkpoint import load_checkpoint
+def resolve_resume(cfg: RunConfig, resume: Optional[str], trust: bool = False) -> Optional[str]:
+    """``"auto"``: the newest complete checkpoint of ``train.out_dir`` (None: start a new run)."""
+    if resume != "auto":
+        return resume
+    import sys
 
-        load_checkpoint(resume)  # readable?  (fails with a clear message before any work)
+    found = newest_checkpoint(cfg.train.out_dir, trust, warn=lambda m: print(f"--resume auto: {m}", file=sys.stderr))
+    if found is None:
+        print(f"--resume auto: no checkpoint in {cfg.train.out_dir}/checkpoints yet: starting a new run",
+              file=sys.stderr)
+        return None
+    return str(found)
+
+
+def run_training(cfg: RunConfig, resume: Optional[str] = None, checks: Optional[DataChecks] = None,
+                 trust_checkpoint: bool = False) -> Dict:
+    """Train; ``resume`` a checkpoint path or ``"auto"``; ``trust_checkpoint`` allows full-pickle files."""
+    resume = resolve_resume(cfg, resume, trust_checkpoint)
+    task, train_data, val_data = prepare(cfg, resume, checks)
+    if resume:
+        load_checkpoint(resume, trust=trust_checkpoint, mmap=True)  # readable? (a clear message before any work)
     trainer = Trainer(cfg, task, train_data, val_data, resume=resume, evaluate_fn=evaluate,
-                      visualize_fn=_visualize)
+                      visualize_fn=_visualize, trust_checkpoint=trust_checkpoint)
     try:
         return trainer.fit()
     finally:

@@ -9,8 +9,10 @@
   data stream gives rank r the positions ``p % world == r`` of one global
   stream, so the global batch does not depend on the number of processes.
 * Checkpoints (atomic) every ``ckpt_every`` steps, at the end, at the time
-  limit and on Ctrl-C: model, optimiser, scheduler, scaler, step, stream
-  position, RNG states, config.  ``resume=`` continues bit-for-bit on CPU.
+  limit and on SIGTERM / SIGINT / SIGUSR1 (:mod:`train.preemption`: at the
+  current step, exit code 128 + signal): model, optimiser, scheduler,
+  scaler, step, stream position, RNG states, config.  ``resume=`` continues
+  bit-for-bit on CPU.  One training per run folder (:mod:`train.run_folder`).
 * Validation every ``val_every`` steps on the *validation* sources only; the
   best checkpoint (``best.pt``) is chosen on ``train.best_metric``.
 * Logs: tqdm bar (loss, samples/s), ``train.csv`` / ``val.csv``, TensorBoard
@@ -30,12 +32,16 @@ import torch
 from torch.utils.data import DataLoader
 
 from . import checkpoint as ckpt_io
+from .checkpoint import load_resume_state
 from .config import RunConfig, config_to_dict, dump_config
 from .data.collate import collate, move_to
 from .data.mixing import MixedDataset, MixturePlan, MixtureSampler, SequentialSampler
-from .distributed import DistInfo, all_reduce_sum, barrier, init_distributed, resolve_device
+from .data.integrity import DataReadError, read_error_message
+from .distributed import DistInfo, barrier, init_distributed, resolve_device
 from .logs import RunLogger
 from .optim import build_optimizer, build_scheduler
+from .preemption import EXIT_CODES, Preempted, StopSignals, agree, ignore_stop_signals, interruptible, signal_name
+from .run_folder import take_run_lock
 from .task import Task
 
 __all__ = ["Trainer", "make_train_loader", "make_eval_loader"]
@@ -49,7 +55,7 @@ def make_train_loader(dataset: MixedDataset, cfg: RunConfig, rank: int, world: i
         num_workers=cfg.data.num_workers, drop_last=True,
         # own generator: creating the iterator must not consume the global RNG (exact resume)
         generator=torch.Generator().manual_seed(cfg.train.seed),
-        persistent_workers=False, pin_memory=False,
+        persistent_workers=False, pin_memory=False, worker_init_fn=ignore_stop_signals,
     )
 
 
@@ -57,7 +63,8 @@ def make_eval_loader(dataset: MixedDataset, batch_size: int, num_workers: int = 
                      world: int = 1, max_per_source: int = 0) -> DataLoader:
     sampler = SequentialSampler(dataset.sizes, rank, world, max_per_source)
     return DataLoader(dataset, batch_size=batch_size, sampler=sampler, collate_fn=collate,
-                      num_workers=num_workers, generator=torch.Generator().manual_seed(0))
+                      num_workers=num_workers, generator=torch.Generator().manual_seed(0),
+                      worker_init_fn=ignore_stop_signals)
 
 
 class Trainer:
@@ -70,6 +77,7 @@ class Trainer:
         resume: Optional[str] = None,
         evaluate_fn: Optional[Callable] = None,
         visualize_fn: Optional[Callable] = None,
+        trust_checkpoint: bool = False,
     ):
         self.cfg = cfg
         tc = cfg.train
@@ -102,8 +110,12 @@ class Trainer:
         self.samples_seen = 0
         self.best = {"metric": tc.best_metric, "value": math.inf, "step": -1}
         self.last_metrics: Dict = {}
+        self.trust_checkpoint = bool(trust_checkpoint)
         if resume:
             self._load(resume)
+        self.stop = StopSignals()
+        self._flag_device = self.device  # NCCL all-reduces CUDA tensors, gloo CPU ones
+        self.lock = take_run_lock(self.out_dir, self.dist.is_main, self.device)  # one training per folder
         self.logger = RunLogger(self.out_dir, enabled=self.dist.is_main, resume_step=self.step if resume else None)
         if self.dist.is_main:
             self.out_dir.mkdir(parents=True, exist_ok=True)
@@ -135,11 +147,8 @@ class Trainer:
 
     def _load(self, path) -> None:
         # CPU first: RNG states must stay CPU tensors; load_state_dict moves the rest to the model's device
-        ck = ckpt_io.load_checkpoint(path, map_location="cpu")
-        self.raw_model.load_state_dict(ck["model"])
-        self.optimizer.load_state_dict(ck["optimizer"])
-        self.scheduler.load_state_dict(ck["scheduler"])
-        self.scaler.load_state_dict(ck["scaler"])
+        ck = ckpt_io.load_checkpoint(path, map_location="cpu", trust=self.trust_checkpoint)
+        load_resume_state(path, ck, self.raw_model, self.optimizer, self.scheduler, self.scaler)
         self.step, self.samples_seen = int(ck["step"]), int(ck["samples_seen"])
         self.best = ck.get("best", self.best)
         old = ck.get("config", {})
@@ -191,7 +200,8 @@ class Trainer:
             return {}
         loader = make_eval_loader(self.val_data, self.cfg.data.val_batch_size, self.cfg.data.num_workers,
                                   self.dist.rank, self.dist.world_size, self.cfg.train.val_max_samples)
-        result = self.evaluate_fn(self.task, self.raw_model, loader, self.device)
+        result = self.evaluate_fn(self.task, self.raw_model, interruptible(loader, self.stop, self._flag_device),
+                                  self.device)
         summary = result["summary"] if "summary" in result else result
         if self.dist.is_main and self.visualize_fn is not None and self.cfg.train.num_visualize > 0:
             try:
@@ -204,7 +214,19 @@ class Trainer:
 
     # --- the loop ----------------------------------------------------------------------------
     def fit(self, stop_at: Optional[int] = None) -> Dict:
-        """Train to ``train.max_steps`` (or the time limit).  ``stop_at`` simulates an interruption."""
+        """Train to ``train.max_steps``, the time limit or a stop signal (``exit_code`` in the result).
+
+        ``stop_at`` simulates an interruption.  A sample that cannot be read stops the run
+        with a checkpoint at the current step and raises :class:`DataReadError`.
+        """
+        self.stop.install()
+        try:
+            return self._fit(stop_at)
+        finally:
+            self.stop.uninstall()
+            self.lock.release()
+
+    def _fit(self, stop_at: Optional[int]) -> Dict:
         tc = self.cfg.train
         world, bs = self.dist.world_size, self.cfg.data.batch_size
         global_batch = bs * world
@@ -220,6 +242,7 @@ class Trainer:
             bar = tqdm(total=tc.max_steps, initial=self.step, desc="train", dynamic_ncols=True,
                        file=sys.stderr, mininterval=1.0)
         stopped = "done"
+        read_error = None
         running: Dict[str, float] = {}
         n_running = 0
         try:
@@ -227,10 +250,11 @@ class Trainer:
                 if stop_at is not None and self.step >= stop_at:
                     stopped = "interrupted"
                     break
-                if tc.max_minutes > 0 and self._time_up(t0):
-                    stopped = "time limit"
+                batch, read_error = self._next_batch(it)
+                why = self._stop_reason(t0, read_error)  # the same on every rank
+                if why:
+                    stopped = why
                     break
-                batch = next(it)
                 row = self.train_step(batch)
                 self.step += 1
                 self.samples_seen += global_batch
@@ -253,6 +277,10 @@ class Trainer:
                     self._validate_and_track(elapsed)
                 if tc.ckpt_every and self.step % tc.ckpt_every == 0:
                     self.save("last")
+        except Preempted as p:  # a stop signal during validation
+            stopped = p.name
+        except DataReadError as e:  # validation data that broke during the run
+            stopped, read_error = "data read error", read_error_message(e)
         except KeyboardInterrupt:
             stopped = "interrupted (Ctrl-C)"
             self.save("last")
@@ -264,17 +292,42 @@ class Trainer:
             bar.close()
         if stopped == "done" or stopped == "time limit":
             if not (tc.val_every and self.step % tc.val_every == 0) or self.step == start_step:
-                self._validate_and_track(time.time() - t0)
-        self.save("last")
+                try:
+                    self._validate_and_track(time.time() - t0)
+                except Preempted as p:
+                    stopped = p.name
+        path = self.save("last")
         self.logger.close()
+        if stopped == "data read error":
+            where = f"; checkpoint at step {self.step}: {path}" if path else ""
+            raise DataReadError(f"{read_error or 'a data read error on another rank'}{where} "
+                                f"(replace or remove the file, or add --skip-bad, then --resume auto)")
         return {"step": self.step, "samples_seen": self.samples_seen, "stopped": stopped,
+                "exit_code": EXIT_CODES.get(stopped, 0), "checkpoint": str(path) if path else None,
                 "elapsed_s": time.time() - t0, "best": dict(self.best), "metrics": dict(self.last_metrics),
                 "out_dir": str(self.out_dir)}
 
-    def _time_up(self, t0: float) -> bool:
-        up = torch.tensor([float(time.time() - t0 > 60.0 * self.cfg.train.max_minutes)])
-        all_reduce_sum(up)
-        return bool(up.item() > 0)
+    def _next_batch(self, it):
+        """(batch, None), or (None, message) when a sample could not be read (or a loader worker died)."""
+        try:
+            return next(it), None
+        except DataReadError as e:  # also when re-raised from a worker
+            return None, read_error_message(e)
+        except RuntimeError as e:
+            if "DataLoader worker" not in str(e):
+                raise
+            return None, read_error_message(e)
+
+    def _stop_reason(self, t0: float, read_error: Optional[str]) -> Optional[str]:
+        """Why to stop before this step, agreed by all ranks (one all-reduce under DDP), or None."""
+        tc = self.cfg.train
+        time_up = tc.max_minutes > 0 and time.time() - t0 > 60.0 * tc.max_minutes
+        flags = [float(time_up), float(read_error is not None)] + self.stop.flags()
+        if self.dist.enabled:
+            flags = agree(flags, self._flag_device)
+        if flags[1] > 0:
+            return "data read error"
+        return signal_name(flags[2:]) or ("time limit" if flags[0] > 0 else None)
 
     def _validate_and_track(self, elapsed: float) -> None:
         metrics = self.validate()

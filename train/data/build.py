@@ -11,6 +11,7 @@ from typing import Dict, List, Optional
 
 from ..config import ConfigError, RunConfig, SourceConfig
 from .augment import is_identity
+from .integrity import DataChecks
 from .mixing import MixedDataset
 
 __all__ = ["detect_kind", "build_source", "build_dataset"]
@@ -27,21 +28,32 @@ def detect_kind(path: str) -> str:
         shards = sorted(p.glob("*.h5")) + sorted(p.glob("*.hdf5"))
         if not shards:
             raise ConfigError(f"{path}: no HDF5 shards (*.h5) and no person_keypoints_*.json found")
-        return "images" if _has_images(shards[0]) else "mocap"
+        return "images" if _has_images(shards) else "mocap"
     if p.is_file() and p.suffix in (".h5", ".hdf5"):
-        return "images" if _has_images(p) else "mocap"
+        return "images" if _has_images([p]) else "mocap"
     raise ConfigError(f"{path}: cannot tell what kind of data this is (pass kind: mocap|images|coco)")
 
 
-def _has_images(shard: Path) -> bool:
+def _has_images(shards: List[Path]) -> bool:
+    """Whether the first readable shard holds images (unreadable ones are reported by the source's check)."""
     import h5py
 
-    with h5py.File(shard, "r") as f:
-        return "images" in f
+    for shard in shards:
+        try:
+            with h5py.File(shard, "r") as f:
+                return "images" in f
+        except OSError:
+            continue
+    return False
 
 
-def build_source(name: str, src: SourceConfig, cfg: RunConfig, task, split: str):
-    """One source object (``__len__`` + ``get(index, rng)``) for ``split`` ('train' | 'val')."""
+def build_source(name: str, src: SourceConfig, cfg: RunConfig, task, split: str,
+                 checks: Optional[DataChecks] = None):
+    """One source object (``__len__`` + ``get(index, rng)``) for ``split`` ('train' | 'val').
+
+    With ``checks``, bad files go there (the caller calls ``checks.finish()`` once all
+    sources are built); without, the first bad file raises.
+    """
     where = f"data.{split}.{name}"
     aug = src.augment if src.augment is not None else (cfg.data.augment if split == "train" else None)
     if aug is not None and is_identity(aug):
@@ -67,20 +79,20 @@ def build_source(name: str, src: SourceConfig, cfg: RunConfig, task, split: str)
 
             source = MocapSource(src.path, name=name, augment=aug, flip_maps=flip_maps,
                                  clean_input=src.clean_input, max_samples=src.max_samples,
-                                 expect=_expectations(task))
+                                 expect=_expectations(task), checks=checks, where=where)
         elif kind == "images":
             from .shard_source import ImageShardSource
 
             source = ImageShardSource(src.path, name=name, augment=aug, flip_maps=flip_maps,
                                       image_size=src.image_size or cfg.data.image_size,
                                       clean_input=src.clean_input, max_samples=src.max_samples,
-                                      expect=_expectations(task))
+                                      expect=_expectations(task), checks=checks, where=where)
         elif kind == "coco":
             from .coco import CocoKeypointSource
 
             source = CocoKeypointSource(src.path, name=name, augment=aug, flip_maps=flip_maps,
                                         image_size=src.image_size or cfg.data.image_size,
-                                        max_samples=src.max_samples)
+                                        max_samples=src.max_samples, checks=checks, where=where)
         else:
             raise ConfigError(f"{where}.kind: unknown kind {kind!r}")
     except ConfigError:
@@ -88,7 +100,10 @@ def build_source(name: str, src: SourceConfig, cfg: RunConfig, task, split: str)
     except (OSError, ValueError, KeyError) as e:
         raise ConfigError(f"{where} ({src.path}): {e}") from None
     if len(source) == 0:
-        raise ConfigError(f"{where} ({src.path}): no samples")
+        if checks is not None and checks.has_bad(where):
+            checks.empty.append(where)  # every file bad: finish() names them
+        else:
+            raise ConfigError(f"{where} ({src.path}): no samples")
     source.kind = kind
     return source
 
@@ -99,12 +114,12 @@ def _expectations(task) -> Dict:
             if getattr(task, k, None)}
 
 
-def build_dataset(cfg: RunConfig, task, split: str) -> Optional[MixedDataset]:
+def build_dataset(cfg: RunConfig, task, split: str, checks: Optional[DataChecks] = None) -> Optional[MixedDataset]:
     entries = getattr(cfg.data, split)
     if not entries:
         if split == "train":
             raise ConfigError("data.train: no training source given (use --data NAME=PATH[:WEIGHT])")
         return None
     names: List[str] = list(entries)
-    sources = [build_source(n, entries[n], cfg, task, split) for n in names]
+    sources = [build_source(n, entries[n], cfg, task, split, checks) for n in names]
     return MixedDataset(sources, names, [entries[n].weight for n in names])

@@ -24,7 +24,10 @@ import numpy as np
 
 from .augment import augment_sample
 from .crop import BOX_SCALE, crop_from_box
+from synth.shard_check import BadFile, format_bad
+
 from .images import crop_square, read_image, to_network
+from .integrity import DataChecks, DataReadError
 from .sample import make_sample
 
 __all__ = ["CocoKeypointSource", "find_coco_json"]
@@ -42,41 +45,87 @@ def find_coco_json(path) -> List[Path]:
 
 class CocoKeypointSource:
     def __init__(self, path, name: str = "coco", augment=None, flip_maps=None, image_size: int = 224,
-                 max_samples: int = 0, min_keypoints: int = 4, min_box: float = 16.0, box_scale: float = BOX_SCALE):
+                 max_samples: int = 0, min_keypoints: int = 4, min_box: float = 16.0, box_scale: float = BOX_SCALE,
+                 checks: Optional[DataChecks] = None, where: str = ""):
         self.name, self.augment, self.flip_maps = name, augment, flip_maps
         self.image_size, self.box_scale = int(image_size), float(box_scale)
         self.items: List[Dict] = []
+        bad: List[BadFile] = []
         for jf in find_coco_json(path):
-            self._read(jf, min_keypoints, min_box)
+            try:
+                self._read(jf, min_keypoints, min_box)
+            except ValueError as e:
+                bad.append(BadFile(str(jf), str(e)))
+        bad += self._drop_missing_images()
+        if checks is None and bad:
+            raise ValueError(format_bad(bad))
+        if checks is not None:
+            checks.add(where or f"{name} ({path})", bad)
         if max_samples:
             self.items = self.items[:max_samples]
+
+    def _drop_missing_images(self) -> List[BadFile]:
+        """Annotations whose image file is absent: one bad file per image, with its sample count."""
+        found: Dict[str, Optional[Path]] = {}
+        keep, missing = [], {}
+        for it in self.items:
+            key = it["file"]
+            if key not in found:
+                found[key] = next((d / key for d in it["dirs"] if (d / key).is_file()), None)
+            if found[key] is None:
+                missing.setdefault(key, [it["dirs"], 0])[1] += 1
+            else:
+                it["path"] = found[key]
+                keep.append(it)
+        self.items = keep
+        return [BadFile(str(dirs[0] / f), f"image not found (looked in {', '.join(str(d) for d in dirs)})", n)
+                for f, (dirs, n) in missing.items()]
 
     def _read(self, jf: Path, min_keypoints: int, min_box: float):
         try:
             data = json.loads(jf.read_text())
-        except (OSError, json.JSONDecodeError) as e:
-            raise ValueError(f"{jf}: not a readable COCO json ({e})") from None
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+            raise ValueError(f"not a readable COCO json ({e})") from None
+        if not isinstance(data, dict):
+            raise ValueError(f"not a COCO json (top level is a {type(data).__name__}, expected an object)")
         for key in ("images", "annotations"):
-            if key not in data:
-                raise ValueError(f"{jf}: no {key!r} in the COCO json")
+            if not isinstance(data.get(key), list):
+                raise ValueError(f"no {key!r} list in the COCO json")
         split = jf.stem.replace("person_keypoints_", "")
         root = jf.parent.parent if jf.parent.name == "annotations" else jf.parent
         dirs = [root / split, root / "images" / split, root / "images", root]
-        files = {im["id"]: im["file_name"] for im in data["images"]}
-        for ann in data["annotations"]:
-            kp = np.asarray(ann.get("keypoints", []), np.float32).reshape(-1, 3)
-            if ann.get("iscrowd", 0) or kp.shape[0] != 17:
-                continue
+        try:
+            files = {im["id"]: im["file_name"] for im in data["images"]}
+        except (KeyError, TypeError) as e:
+            raise ValueError(f"an entry of 'images' lacks 'id' or 'file_name' ({type(e).__name__}: {e})") from None
+        items = []
+        for ai, ann in enumerate(data["annotations"]):
+            try:
+                if ann.get("iscrowd", 0):
+                    continue
+                kp = np.asarray(ann.get("keypoints", []), np.float32)
+                if kp.size == 0:  # not a person annotation
+                    continue
+                if kp.size != 51:
+                    raise ValueError(f"{kp.size} keypoint values, expected 51 (17 x [x, y, v])")
+                kp = kp.reshape(17, 3)
+                x, y, w, h = (float(v) for v in ann["bbox"])
+                if not np.isfinite(kp).all() or not np.isfinite([x, y, w, h]).all():
+                    raise ValueError("NaN or inf in keypoints or bbox")
+            except (KeyError, TypeError, ValueError, AttributeError) as e:
+                why = f"no {e}" if isinstance(e, KeyError) else str(e)
+                raise ValueError(f"annotation {ai} (id {ann.get('id') if isinstance(ann, dict) else '?'}): "
+                                 f"{why}") from None
             if int((kp[:, 2] > 0).sum()) < min_keypoints:
                 continue
-            x, y, w, h = (float(v) for v in ann["bbox"])
             if max(w, h) < min_box:
                 continue
             fname = files.get(ann["image_id"])
             if fname is None:
                 continue
-            self.items.append({"file": fname, "dirs": dirs, "box": (x, y, w, h), "keypoints": kp,
-                               "sequence": f"{split}/{fname}"})
+            items.append({"file": fname, "dirs": dirs, "box": (x, y, w, h), "keypoints": kp,
+                          "sequence": f"{split}/{fname}"})
+        self.items += items  # a bad file contributes nothing
 
     def __len__(self):
         return len(self.items)
@@ -90,7 +139,11 @@ class CocoKeypointSource:
 
     def get(self, index: int, rng: Optional[np.random.Generator] = None) -> Dict:
         it = self.items[index]
-        img = read_image(self._path(it))
+        path = it.get("path") or self._path(it)
+        try:
+            img = read_image(path)
+        except OSError as e:
+            raise DataReadError(f"{path}: sample {index} of source {self.name!r} cannot be read: {e}") from None
         box = crop_from_box(it["box"], self.box_scale)
         crop = crop_square(img, float(box.cx), float(box.cy), float(box.side), self.image_size)
         kp = it["keypoints"]

@@ -14,9 +14,13 @@ trainer sample (:mod:`train.data.sample`):
 * image shards add the decoded JPEG crop and the per-keypoint visibility
   codes (``keypoint_visibility`` 0/1/2: targets count where > 0).
 
-At construction only metadata is read, and checked against what the network
-expects (keypoint count, vertex count, body model), so a mismatch fails at
-start-up.
+At construction every shard is checked (``synth.shard_check.scan``: size and
+sha256 against the manifest, HDF5 readable, datasets and shapes, finite inputs;
+bad files go to the run's :class:`~train.data.integrity.DataChecks`, or raise
+without one), then the metadata is checked against what the network expects
+(keypoint count, vertex count, body model), so a mismatch fails at start-up.
+A sample that cannot be read later raises
+:class:`~train.data.integrity.DataReadError` naming the shard and the sample.
 """
 from __future__ import annotations
 
@@ -27,6 +31,7 @@ import numpy as np
 
 from .augment import augment_sample
 from .images import decode_jpeg, resize, to_network
+from .integrity import DataChecks, DataReadError, read_error_message
 from .sample import camera_pixels_to_normalized, make_sample, pixels_to_normalized
 
 __all__ = ["MocapSource", "ImageShardSource"]
@@ -39,13 +44,26 @@ class _ShardSource:
     with_images = False
 
     def __init__(self, path, name: str = "mocap", augment=None, flip_maps=None, clean_input: bool = False,
-                 max_samples: int = 0, expect: Optional[Dict] = None, image_size: int = 224):
+                 max_samples: int = 0, expect: Optional[Dict] = None, image_size: int = 224,
+                 checks: Optional[DataChecks] = None, where: str = ""):
+        from synth.shard_check import format_bad, scan
         from synth.shards import ShardDataset
 
         fields = _FIELDS + (["images", "keypoint_visibility"] if self.with_images else [])
-        self.ds = ShardDataset(path, fields=fields)
         self.path, self.name, self.augment, self.flip_maps = str(path), name, augment, flip_maps
         self.clean_input, self.image_size = bool(clean_input), int(image_size)
+        required = [f for f in _FIELDS if f != "vertices"] + (["images"] if self.with_images else [])
+        found = scan(path, required=required, optional=("vertices", "keypoint_visibility"),
+                     sha256=checks.sha256 if checks else "auto")
+        if checks is None and found.bad:
+            raise ValueError(format_bad(found.bad))
+        if checks is not None:
+            checks.add(where or f"{name} ({path})", found.bad)
+        self.n = 0
+        if not found.shards:  # every file bad: DataChecks.finish says so
+            self.ds, self.crop_size, self.keypoint_names = None, 0.0, []
+            return
+        self.ds = ShardDataset([p for p, _ in found.shards], fields=fields)
         self.n = len(self.ds) if not max_samples else min(int(max_samples), len(self.ds))
         attrs = self.ds.attrs
         self.crop_size = float(attrs["crop_size"])
@@ -95,11 +113,24 @@ class _ShardSource:
             sequence=f"{self.name}:{r.get('source', '')}",
         )
 
+    def _read(self, index: int):
+        """The shard sample, its vertices checked and its image decoded; DataReadError names the file."""
+        try:
+            r = self.ds[index]
+            if "vertices" in r and not np.isfinite(r["vertices"]).all():
+                raise ValueError("NaN or inf in vertices")
+            image = decode_jpeg(r["images"]) if self.with_images else None
+        except (OSError, KeyError, ValueError, RuntimeError, TypeError, IndexError) as e:
+            s, i = self.ds.locate(index)
+            raise DataReadError(f"{self.ds.shards[s]}: sample {i} (sample {index} of source {self.name!r}) "
+                                f"cannot be read: {read_error_message(e)}") from None
+        return r, image
+
     def get(self, index: int, rng: Optional[np.random.Generator] = None) -> Dict:
-        r = self.ds[int(index)]
+        r, image = self._read(int(index))
         s = self._convert(r)
         if self.with_images:
-            s["image"] = resize(decode_jpeg(r["images"]), self.image_size)
+            s["image"] = resize(image, self.image_size)
         if rng is not None and self.augment is not None:
             augment_sample(s, self.augment, rng, self.flip_maps, self.crop_size)
         if self.with_images:

@@ -1,0 +1,102 @@
+"""One writer per output: an advisory lock file that says who holds it.
+
+``flock`` on a file in the output folder.  The kernel drops the lock when its holder
+exits, however it exits (``kill -9`` included), so a lock never goes stale on one host;
+the file itself only carries the holder's pid, host and start time for the message a
+second writer prints.  Release unlinks the file while still holding the lock; a process
+that opened the old file meanwhile sees that the path now names another inode and
+retries, so two processes can never both believe they hold it.  On NFS, Linux emulates
+``flock`` with POSIX byte-range locks (since 2.6.12), which the server coordinates.
+"""
+import json
+import os
+import socket
+import time
+
+__all__ = ["FolderBusy", "FolderLock"]
+
+
+class FolderBusy(RuntimeError):
+    """Another process holds the lock; the message names it."""
+
+
+class FolderLock:
+    """``with FolderLock(folder, name, what).held(wait=...):`` - ``what`` names the writer in messages."""
+
+    def __init__(self, folder, name, what):
+        self.path = os.path.join(str(folder), name)
+        self.what = what
+        self._fd = None
+
+    def _holder(self, fd):
+        try:
+            os.lseek(fd, 0, os.SEEK_SET)
+            info = json.loads(os.read(fd, 4096).decode() or "{}")
+        except (OSError, ValueError):
+            info = {}
+        if not info:
+            return "another process"
+        since = time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(info.get("since", 0)))
+        return f"pid {info.get('pid')} on {info.get('host')}, since {since}"
+
+    def acquire(self, wait=False, log=None, poll_s=0.5):
+        """Take the lock; ``wait`` False raises :class:`FolderBusy` at once when it is held."""
+        import fcntl
+        told = False
+        while True:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = self._holder(fd)
+                os.close(fd)
+                if not wait:
+                    raise FolderBusy(f"{self.path}: {self.what} is already running here ({holder})") from None
+                if log and not told:
+                    log(f"waiting: {self.what} is already running here ({holder}, lock {self.path})")
+                    told = True
+                time.sleep(poll_s)
+                continue
+            try:
+                same = os.path.samestat(os.fstat(fd), os.stat(self.path))
+            except FileNotFoundError:
+                same = False
+            if not same:  # released (and unlinked) between our open and our flock: take the new file
+                os.close(fd)
+                continue
+            os.ftruncate(fd, 0)
+            os.write(fd, json.dumps({"pid": os.getpid(), "host": socket.gethostname(),
+                                     "since": round(time.time(), 3), "what": self.what}).encode())
+            self._fd = fd
+            if log and told:
+                log(f"lock {self.path} taken: the other run has finished")
+            return self
+
+    def release(self):
+        if self._fd is None:
+            return
+        try:
+            os.unlink(self.path)
+        except FileNotFoundError:
+            pass
+        os.close(self._fd)  # closing drops the flock
+        self._fd = None
+
+    def held(self, wait=False, log=None):
+        self.acquire(wait, log)
+        return self
+
+    def __enter__(self):
+        if self._fd is None:
+            self.acquire()
+        return self
+
+    def __exit__(self, *exc):
+        self.release()
+        return False
+
+    def __del__(self):
+        try:
+            self.release()
+        except Exception:  # noqa: BLE001 - interpreter shutdown
+            pass
