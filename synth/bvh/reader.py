@@ -64,7 +64,7 @@ class _Tokens:
         self.path = path
         self.items = [(tok, i + 1) for i, line in enumerate(lines) for tok in line.split()]
         self.pos = 0
-        self.last_line = len(lines)
+        self.last_line = self.items[-1][1] if self.items else 1
 
     def error(self, line, msg):
         return BvhError(f"{self.path}: line {line}: {msg}")
@@ -142,6 +142,10 @@ def _parse_hierarchy(tokens):
                         raise tokens.error(cline, f"CHANNELS of {name!r}: expected {tok} names like Xposition "
                                                   f"or Zrotation, found {c!r}")
                     chans.append(c)
+                extra = tokens.rest_of_line(cl)
+                if extra:
+                    raise tokens.error(cl, f"CHANNELS of {name!r}: the count says {tok} but the line lists "
+                                           f"{len(chans) + len(extra)} names")
                 if len({c.lower() for c in chans}) != len(chans):
                     raise tokens.error(cl, f"CHANNELS of {name!r} names a channel twice: {chans}")
                 channels[j] = tuple(chans)
@@ -194,6 +198,8 @@ def _motion_header(path, lines, start):
     (n_text, n_line), (dt_text, dt_line) = values
     if not re.fullmatch(r"\d+", n_text):
         raise BvhError(f"{path}: line {n_line}: Frames: expected a whole number, found {n_text!r}")
+    if int(n_text) == 0:
+        raise BvhError(f"{path}: line {n_line}: no frames ('Frames: 0')")
     try:
         dt = float(dt_text)
     except ValueError:
@@ -220,8 +226,9 @@ def _frames(path, lines, first, n, width):
         for k, i in enumerate(rows):  # the slow path only runs to explain an error
             vals = lines[i].split()
             if len(vals) != width:
+                cut = " (truncated?)" if k == n - 1 and len(vals) < width else ""
                 raise BvhError(f"{path}: line {i + 1}: frame {k} has {len(vals)} values, the hierarchy's "
-                               f"channels need {width}")
+                               f"channels need {width}{cut}")
             for v in vals:
                 try:
                     float(v)
@@ -251,8 +258,6 @@ def read_bvh(path):
     tokens = _Tokens(path, lines if m is None else lines[:m + 1])
     names, parents, offsets, channels, e_par, e_off = _parse_hierarchy(tokens)
     n, dt, first = _motion_header(path, lines, m + 1)
-    if n == 0:
-        raise BvhError(f"{path}: line {first}: no frames ('Frames: 0')")
     width = sum(len(c) for c in channels)
     if width == 0:
         raise BvhError(f"{path}: line {m + 1}: the hierarchy has no channels, so the frames hold no motion")

@@ -19,7 +19,7 @@ skeletons in where its joints sit rather than in posture (the open body's spine1
 the torso transfers the rig's posture instead: its rest segments stand for SMPL's,
 and the rig's rest pose gives SMPL's rest torso. A rig that does not stand upright at
 rest (bones along x) aligns the torso's SMPL bone directions like the limbs.
-Knees and elbows then bend about SMPL's hinge axes (``hinge_twist``).
+Knees and elbows then bend about SMPL's hinge axes (``calibrate_twist``).
 """
 from dataclasses import dataclass
 from functools import lru_cache
@@ -57,7 +57,7 @@ class Retargeted:
     up: str             # the file's up and facing axes used
     forward: str
     posture: bool       # the torso transferred the rig's upright rest posture
-    twist: dict         # SMPL limb -> twist (degrees) ``hinge_twist`` applied
+    twist: dict         # SMPL joint -> constant twist (degrees) ``calibrate_twist`` applied
 
 
 @dataclass
@@ -153,37 +153,82 @@ def solve_rotations(cal, G, P):
     return np.stack(R, axis=1)
 
 
-def hinge_twist(R, plans):
-    """Re-twist thighs and upper arms (in place) so knees and elbows bend about SMPL's hinge axes.
+def twist_of(L, u):
+    """Twist angles (N,) of local rotations L (N, 3, 3) about unit axis u: L = swing @ twist(u)."""
+    aa = matrix_to_axis_angle(L)
+    theta = np.linalg.norm(aa, axis=-1)
+    along = np.where(theta > 0, (aa @ u) / np.where(theta > 0, theta, 1.0), 0.0)
+    return 2.0 * np.arctan2(np.sin(0.5 * theta) * along, np.cos(0.5 * theta))
 
-    A rig's zero twist of a limb need not be SMPL's (the CMU rigs' upper arms are 30
-    degrees off). Knees and elbows are hinges, so the mean axis of a clip's bends,
-    seen from the limb above, shows the offset: the limb and the collinear segments
-    below it (forearm, hand) turn about their own bones by that constant angle, which
-    moves no joint. A clip with fewer than HINGE_MIN_FRAMES bends over HINGE_MIN_DEG
-    keeps the rig's twist. Returns {SMPL limb: twist in degrees}.
+
+def _turn(R, plans, j, angle):
+    """Turn SMPL joint j (and the unmapped joints hanging on it) about its own segment, in place."""
+    R[:, j] = R[:, j] @ rotation_about(plans[j].pairs[0].u, angle)
+    for f in _rigid_followers(j, plans):
+        R[:, f] = R[:, j]
+
+
+def hinge_twists(R, plans, limb, hinge, axis):
+    """(twist above, twist below) radians that make knee or elbow ``hinge`` bend about SMPL's ``axis``, or None.
+
+    A hinge is L = A Rx(theta) B with constant twists A above and B below; between the
+    clip's least bent frame r and a frame t bent more, L_t L_r^T turns about A's image of
+    the axis (seen from the limb above) and L_r^T L_t about B's (seen from below). Their
+    mean axes give the two twists about the bones. None when fewer than HINGE_MIN_FRAMES
+    frames bend HINGE_MIN_DEG more than the least bent one.
+    """
+    u, v, h = plans[limb].pairs[0].u, plans[hinge].pairs[0].u, np.asarray(axis)
+    bend = np.arccos(np.clip(np.sum((R[:, limb] @ u) * (R[:, hinge] @ v), axis=-1), -1.0, 1.0))
+    r = int(np.argmin(bend))
+    sel = bend - bend[r] > np.radians(HINGE_MIN_DEG)
+    if sel.sum() < HINGE_MIN_FRAMES:
+        return None
+    L = np.swapaxes(R[:, limb], -1, -2) @ R[:, hinge]
+    above = matrix_to_axis_angle(L[sel] @ L[r].T).sum(axis=0)
+    below = matrix_to_axis_angle(L[r].T @ L[sel]).sum(axis=0)
+    return angle_about(u, h, above), angle_about(v, h, below)
+
+
+def calibrate_twist(R, plans, trust_rig):
+    """Constant twists per clip (in place) where the rig's own zero twist cannot be SMPL's.
+
+    Knees and elbows always become SMPL's hinges (``hinge_twists``): a rig's zero twist of
+    a limb need not be SMPL's (the CMU rigs' upper arms and forearms are 30 degrees off).
+    With ``trust_rig`` (an upright rest pose) the rest keep the rig's twist, and the
+    segments running on along a forearm (the hand) turn with it. Otherwise (a rest pose
+    that says nothing about twist, like bones along x) every other one-segment joint
+    gets the constant twist that makes its mean twist over the clip, relative to its
+    parent, zero. Joints do not move. Returns {SMPL joint: twist applied, degrees}.
     """
     done = {}
-    for limb, hinge, axis in HINGES:
-        if len(plans[limb].pairs) != 1 or not plans[hinge].pairs:
+    hinges = {limb: (hinge, axis) for limb, hinge, axis in HINGES
+              if len(plans[limb].pairs) == 1 and len(plans[hinge].pairs) == 1}
+    fixed = set()
+    for s in range(1, 24):  # parents first: each twist is measured against a settled parent
+        if s in fixed or len(plans[s].pairs) != 1:
             continue
-        aa = matrix_to_axis_angle(np.swapaxes(R[:, limb], -1, -2) @ R[:, hinge])
-        bent = np.linalg.norm(aa, axis=1) > np.radians(HINGE_MIN_DEG)
-        if bent.sum() < HINGE_MIN_FRAMES:
+        if s in hinges:
+            phi = hinge_twists(R, plans, s, *hinges[s])
+            if phi is not None:
+                below = _twist_chain(hinges[s][0], plans) if trust_rig else [hinges[s][0]]
+                for j, angle in [(s, phi[0])] + [(j, phi[1]) for j in below]:
+                    _turn(R, plans, j, angle)
+                    done[SMPL_JOINTS[j]] = float(np.degrees(angle))
+                    fixed.add(j)
+                continue
+        if trust_rig:
             continue
-        u = plans[limb].pairs[0].u
-        phi = angle_about(u, np.asarray(axis), aa[bent].sum(axis=0))
-        for j in _twist_chain(limb, plans):
-            R[:, j] = R[:, j] @ rotation_about(plans[j].pairs[0].u, phi)
-            for f in _rigid_followers(j, plans):
-                R[:, f] = R[:, j]
-        done[SMPL_JOINTS[limb]] = float(np.degrees(phi))
+        parent = PARENTS[s]
+        tau = twist_of(np.swapaxes(R[:, parent], -1, -2) @ R[:, s], plans[s].pairs[0].u)
+        mean = float(np.arctan2(np.sin(tau).mean(), np.cos(tau).mean()))
+        _turn(R, plans, s, -mean)
+        done[SMPL_JOINTS[s]] = float(np.degrees(-mean))
     return done
 
 
-def _twist_chain(limb, plans):
-    """The limb and the one-segment joints below it whose segments run along it."""
-    out, j, u = [limb], limb, plans[limb].pairs[0].u
+def _twist_chain(start, plans):
+    """``start`` and the one-segment joints below it whose segments run on along its own (forearm, hand)."""
+    out, j, u = [start], start, plans[start].pairs[0].u
     while True:
         nxt = [c for c in CHILDREN[j] if len(plans[c].pairs) == 1]
         if len(nxt) != 1 or np.dot(plans[nxt[0]].pairs[0].u, u) < np.cos(np.radians(CHAIN_DEG)):
@@ -225,7 +270,7 @@ def retarget(bvh, smap, rows=None, rest=None):
     rest_w = rest_pts @ M.T
     C = rest_alignment(plans, rest_w)
     R = solve_rotations(calibrate(plans, rest, rest_w, C), lambda j: conjugate(M, glob[j]), points @ (M.T * units))
-    twist = hinge_twist(R, plans)
+    twist = calibrate_twist(R, plans, trust_rig=C is not None)
     local = np.concatenate([R[:, :1], np.swapaxes(R[:, PARENTS[1:]], -1, -2) @ R[:, 1:]], axis=1)
     pose = matrix_to_axis_angle(local).reshape(len(R), 72)
     trans = pos[mapped[0]] @ (M.T * units) - rest[0]

@@ -106,6 +106,10 @@ def plan(bvh, joint_map, rest, rest_points):
 
 def check_ancestry(bvh, mapped, below):
     """Mapped SMPL joints must keep their order in the rig's hierarchy, one rig joint each."""
+    rig = list(mapped.values())
+    dup = [r for r in rig if rig.count(r) > 1]
+    if dup:
+        raise BvhError(f"{bvh.path}: skeleton map puts two SMPL joints on {bvh.names[dup[0]]!r}")
     for s, b in mapped.items():
         a = PARENTS[s]
         while a >= 0 and a not in mapped:
@@ -113,7 +117,3 @@ def check_ancestry(bvh, mapped, below):
         if a >= 0 and b not in below[mapped[a]]:
             raise BvhError(f"{bvh.path}: skeleton map puts SMPL {SMPL_JOINTS[s]!r} on {bvh.names[b]!r}, which is "
                            f"not below {bvh.names[mapped[a]]!r} (SMPL {SMPL_JOINTS[a]!r}) in the file's hierarchy")
-    rig = list(mapped.values())
-    dup = [r for r in rig if rig.count(r) > 1]
-    if dup:
-        raise BvhError(f"{bvh.path}: skeleton map puts two SMPL joints on {bvh.names[dup[0]]!r}")
