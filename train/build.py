@@ -108,14 +108,15 @@ class XFormerTask(Task):
     def targets(self, batch):
         from train.losses import Targets
 
-        b = batch["keypoints_2d"].shape[0]
         t = Targets()
         if "keypoints_2d_target" in batch:
             t.keypoints2d = batch["keypoints_2d_target"]
             t.keypoints2d_vis = batch["keypoint_visibility"] * batch["has_2d"][:, None]
         if "joints_3d" in batch:
             t.joints3d = batch["joints_3d"]
-            t.joints3d_vis = batch["has_3d"][:, None].expand(b, batch["joints_3d"].shape[1])
+            # NaN rows are joints without a label (the field's npz files): masked like absent samples
+            labelled = torch.isfinite(batch["joints_3d"]).all(-1).to(batch["has_3d"].dtype)
+            t.joints3d_vis = batch["has_3d"][:, None] * labelled
         if "vertices" in batch:
             t.vertices = batch["vertices"]
             t.has_vertices = batch["has_vertices"]

@@ -43,7 +43,7 @@ __all__ = [
     "SOURCE_KINDS",
 ]
 
-SOURCE_KINDS = ("auto", "mocap", "images", "coco", "memory")
+SOURCE_KINDS = ("auto", "mocap", "images", "coco", "spin", "memory")
 
 
 @dataclass
@@ -60,7 +60,7 @@ class AugmentConfig:
 
 @dataclass
 class SourceConfig:
-    """One data source.  ``kind`` "auto" detects mocap / images / coco from the files."""
+    """One data source.  ``kind`` "auto" detects mocap / images / coco / spin from the files."""
 
     path: str = ""
     kind: str = "auto"
@@ -69,6 +69,7 @@ class SourceConfig:
     max_samples: int = 0              # 0 = all; else the first N samples (quick runs, tests)
     clean_input: bool = False         # feed the exact target 2D (no jitter/dropout) as input
     image_size: int = 0               # image sources: resize crops to this (0 = model default)
+    image_root: str = ""              # kind "spin": folder of the images its imgname paths start from ('' = none)
     num_samples: int = 0              # kind "memory" only: synthetic samples to make
     seed: int = 0                     # kind "memory" only
 

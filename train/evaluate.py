@@ -29,6 +29,8 @@ def per_sample_metrics(pred: Dict, batch: Dict, root: int = 0,
     from train.metrics import mpjpe, pa_mpjpe, pve
 
     gt_j = batch["joints_3d"].float()
+    labelled = torch.isfinite(gt_j).all(-1)  # NaN rows: joints without a label (the field's npz files)
+    gt_j = torch.nan_to_num(gt_j)
     pj = pred["joints"].float()
     b = pj.shape[0]
     valid = batch["has_3d"] > 0
@@ -38,7 +40,7 @@ def per_sample_metrics(pred: Dict, batch: Dict, root: int = 0,
     pr, gr = pj[:, root], gt_j[:, root]
     if joint_subset is not None:
         idx = torch.as_tensor(list(joint_subset), device=pj.device)
-        pj_e, gt_e = pj.index_select(1, idx), gt_j.index_select(1, idx)
+        pj_e, gt_e, lab_e = pj.index_select(1, idx), gt_j.index_select(1, idx), labelled.index_select(1, idx)
         sub = list(joint_subset)
         if root in sub:
             r = sub.index(root)
@@ -47,10 +49,10 @@ def per_sample_metrics(pred: Dict, batch: Dict, root: int = 0,
         else:
             r = None
     else:
-        pj_e, gt_e, r = pj, gt_j, root
+        pj_e, gt_e, lab_e, r = pj, gt_j, labelled, root
     out = {
-        "mpjpe": torch.where(valid, mpjpe(pj_e, gt_e, root=r, reduction="none"), nan),
-        "pa_mpjpe": torch.where(valid, pa_mpjpe(pj_e, gt_e, reduction="none"), nan),
+        "mpjpe": torch.where(valid, mpjpe(pj_e, gt_e, root=r, mask=lab_e, reduction="none"), nan),
+        "pa_mpjpe": torch.where(valid, pa_mpjpe(pj_e, gt_e, mask=lab_e, reduction="none"), nan),
     }
     pv = pred.get("vertices")
     if pv is not None and "vertices" in batch:

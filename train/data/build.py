@@ -18,10 +18,13 @@ __all__ = ["detect_kind", "build_source", "build_dataset"]
 
 
 def detect_kind(path: str) -> str:
-    """mocap (HDF5 shards without images) | images (shards with ``images``) | coco (person_keypoints json)."""
+    """mocap (HDF5 shards without images) | images (shards with ``images``) | coco (person_keypoints json)
+    | spin (the field's preprocessed .npz files, train/data/spin_npz.py)."""
     p = Path(path)
     if p.is_file() and p.suffix == ".json":
         return "coco"
+    if p.is_file() and p.suffix == ".npz":
+        return "spin"
     if p.is_dir():
         if any(p.glob("person_keypoints_*.json")) or any(p.glob("annotations/person_keypoints_*.json")):
             return "coco"
@@ -31,7 +34,7 @@ def detect_kind(path: str) -> str:
         return "images" if _has_images(shards) else "mocap"
     if p.is_file() and p.suffix in (".h5", ".hdf5"):
         return "images" if _has_images([p]) else "mocap"
-    raise ConfigError(f"{path}: cannot tell what kind of data this is (pass kind: mocap|images|coco)")
+    raise ConfigError(f"{path}: cannot tell what kind of data this is (pass kind: mocap|images|coco|spin)")
 
 
 def _has_images(shards: List[Path]) -> bool:
@@ -80,6 +83,7 @@ def build_source(name: str, src: SourceConfig, cfg: RunConfig, task, split: str,
             source = MocapSource(src.path, name=name, augment=aug, flip_maps=flip_maps,
                                  clean_input=src.clean_input, max_samples=src.max_samples,
                                  expect=_expectations(task), checks=checks, where=where)
+            source.vertex_index = getattr(task, "vertex_index", None)
         elif kind == "images":
             from .shard_source import ImageShardSource
 
@@ -93,6 +97,15 @@ def build_source(name: str, src: SourceConfig, cfg: RunConfig, task, split: str,
             source = CocoKeypointSource(src.path, name=name, augment=aug, flip_maps=flip_maps,
                                         image_size=src.image_size or cfg.data.image_size,
                                         max_samples=src.max_samples, checks=checks, where=where)
+        elif kind == "spin":
+            from .spin_npz import SpinNpzSource
+
+            assets = getattr(task, "assets", None)
+            source = SpinNpzSource(src.path, name=name, augment=aug, flip_maps=flip_maps,
+                                   keypoint_names=getattr(assets, "keypoint_names", None),
+                                   joint_names=getattr(assets, "joint_names", None),
+                                   root_index=getattr(task, "root_index", 0), image_root=src.image_root,
+                                   image_size=src.image_size or cfg.data.image_size, max_samples=src.max_samples)
         else:
             raise ConfigError(f"{where}.kind: unknown kind {kind!r}")
     except ConfigError:

@@ -1,0 +1,298 @@
+"""The field's preprocessed dataset files (SPIN, PARE, CLIFF, ... layout) as a data source.
+
+One ``.npz`` per split (Human3.6M, 3DPW, MPI-INF-3DHP, COCO-EFT, MPII, ...):
+
+===========  ==============  ===========================================================
+key          shape           meaning
+===========  ==============  ===========================================================
+imgname      (N,) str        image path relative to the dataset's image root
+center       (N, 2)          crop centre, image pixels
+scale        (N,)            crop side / 200 px
+part         (N, 24, 3)      2D keypoints in pixels + visibility, SPIN's 24-joint order
+S            (N, 24, 4)      optional: 3D joints (metres, camera frame) + confidence
+pose, shape  (N, 72), (N,10) optional: SMPL parameters
+has_smpl     (N,)            optional: 1 where pose/shape are valid (default: 1 if present)
+gender       (N,) str        optional: 'm' / 'f' (/ 'n')
+===========  ==============  ===========================================================
+
+SPIN's order (:data:`SPIN24_NAMES`): 0 R ankle, 1 R knee, 2 R hip, 3 L hip, 4 L knee,
+5 L ankle, 6 R wrist, 7 R elbow, 8 R shoulder, 9 L shoulder, 10 L elbow, 11 L wrist,
+12 neck, 13 head top, 14 pelvis, 15 thorax, 16 spine, 17 jaw, 18 head, 19 nose, 20 L
+eye, 21 R eye, 22 L ear, 23 R ear.  A joint with confidence 0 is unlabelled.
+
+:func:`read_spin_npz` reads and checks a file (no pickle: string arrays only);
+:class:`SpinNpzSource` turns rows into training / evaluation samples: the 2D of
+``part`` mapped by name onto the network's keypoint set (COCO-17 from SPIN's
+nose, eyes, ears and limbs), in the normalised coordinates of the file's crop
+(``center``, ``scale``), the image crop when an image root is given, and the 3D
+of ``S`` on the network's joints that share a name with SPIN's (an
+approximation: SPIN's joints follow the LSP/H36M definitions, the body model's
+its own; unmatched and unlabelled joints are NaN, which the losses and metrics
+mask).  Missing keys switch the matching
+terms off for those samples.
+"""
+from __future__ import annotations
+
+import re
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Dict, List, Optional, Sequence
+
+import numpy as np
+
+from .augment import augment_sample
+from .crop import SquareCrop, crop_from_center_scale
+from .sample import make_sample
+
+__all__ = ["SPIN24_NAMES", "SPIN24_TO_COCO17", "LSP14_FROM_SPIN24", "J17_FROM_SPIN24", "SpinArrays",
+           "SpinFileError", "read_spin_npz", "SpinNpzSource", "name_mapping", "parse_imgname", "ImageInfo",
+           "group_rows"]
+
+SPIN24_NAMES = ["R_ankle", "R_knee", "R_hip", "L_hip", "L_knee", "L_ankle", "R_wrist", "R_elbow",
+                "R_shoulder", "L_shoulder", "L_elbow", "L_wrist", "neck", "head_top", "pelvis", "thorax",
+                "spine", "jaw", "head", "nose", "L_eye", "R_eye", "L_ear", "R_ear"]
+#: COCO-17 keypoint i is SPIN joint SPIN24_TO_COCO17[i]
+SPIN24_TO_COCO17 = [19, 20, 21, 22, 23, 9, 8, 10, 7, 11, 6, 3, 2, 4, 1, 5, 0]
+#: the 14 evaluation joints of the ground truth, as SPIN's evaluation takes them: the 12
+#: limb joints, the neck and the H36M head (18; not the LSP head top 13)
+LSP14_FROM_SPIN24 = list(range(13)) + [18]
+#: MPI-INF-3DHP's 17: the 14 + pelvis, spine, jaw (SPIN's J24_TO_J17)
+J17_FROM_SPIN24 = LSP14_FROM_SPIN24 + [14, 16, 17]
+PELVIS, R_HIP, L_HIP = 14, 2, 3
+
+
+class SpinFileError(ValueError):
+    """A file that does not follow the layout; the message names the file and the key."""
+
+
+@dataclass
+class SpinArrays:
+    path: str
+    imgname: np.ndarray               # (N,) str
+    center: np.ndarray                # (N, 2) float64
+    scale: np.ndarray                 # (N,) float64
+    part: np.ndarray                  # (N, 24, 3) float64
+    S: Optional[np.ndarray] = None    # (N, 24, 4) float64
+    pose: Optional[np.ndarray] = None  # (N, 72)
+    shape: Optional[np.ndarray] = None  # (N, 10)
+    has_smpl: Optional[np.ndarray] = None  # (N,) bool
+    gender: Optional[np.ndarray] = None    # (N,) 'm' | 'f' | 'n'
+
+    def __len__(self):
+        return len(self.imgname)
+
+    @property
+    def crops(self) -> SquareCrop:
+        return crop_from_center_scale(self.center, self.scale)
+
+
+def _get(z, key, path):
+    try:
+        return z[key]
+    except ValueError as e:  # an object array: would need pickle
+        raise SpinFileError(f"{path}: key {key!r} is stored as Python objects (loading it would need pickle); "
+                            f"re-save it as a plain array, e.g. np.savez(..., {key}=np.asarray(x, str))") from None
+    except (OSError, zipfile.BadZipFile) as e:
+        raise SpinFileError(f"{path}: key {key!r} cannot be read ({e})") from None
+
+
+def _shape_check(arr, key, path, shape, numeric=True):
+    n = shape[0]
+    ok = arr.ndim == len(shape) and all(s is None or a == s for a, s in zip(arr.shape, shape))
+    if not ok:
+        want = "(" + ", ".join("N" if s is None or (i == 0 and s == n) else str(s) for i, s in enumerate(shape)) + ")"
+        raise SpinFileError(f"{path}: key {key!r} should be {want} with N = {n}, found {arr.shape}")
+    if numeric:
+        if not np.issubdtype(arr.dtype, np.number) and arr.dtype != bool:
+            raise SpinFileError(f"{path}: key {key!r} should be numeric, found dtype {arr.dtype}")
+        if not np.isfinite(arr).all():
+            bad = int(np.argwhere(~np.isfinite(arr.reshape(len(arr), -1)).any(1))[0, 0])
+            raise SpinFileError(f"{path}: key {key!r} holds NaN or inf (first at row {bad})")
+    return arr
+
+
+def read_spin_npz(path) -> SpinArrays:
+    """Read and check a file of the layout above (raises :class:`SpinFileError`)."""
+    p = Path(path)
+    try:
+        z = np.load(p, allow_pickle=False)
+    except (OSError, ValueError, zipfile.BadZipFile) as e:
+        raise SpinFileError(f"{p}: not a readable .npz file ({e})") from None
+    if not hasattr(z, "files"):
+        raise SpinFileError(f"{p}: a single array, not an .npz archive of named arrays")
+    with z:
+        keys = set(z.files)
+        missing = [k for k in ("imgname", "center", "scale", "part") if k not in keys]
+        if missing:
+            raise SpinFileError(f"{p}: missing key(s) {missing}; the file has {sorted(keys)}")
+        imgname = _get(z, "imgname", p)
+        if imgname.ndim != 1 or imgname.dtype.kind not in "US":
+            raise SpinFileError(f"{p}: key 'imgname' should be (N,) strings, found {imgname.dtype} {imgname.shape}")
+        n = len(imgname)
+        imgname = imgname.astype(str)
+        center = _shape_check(_get(z, "center", p), "center", p, (n, 2)).astype(np.float64)
+        scale = _shape_check(_get(z, "scale", p), "scale", p, (n,)).astype(np.float64)
+        if (scale <= 0).any():
+            raise SpinFileError(f"{p}: key 'scale' must be > 0 (row {int(np.argmax(scale <= 0))})")
+        part = _shape_check(_get(z, "part", p), "part", p, (n, 24, 3)).astype(np.float64)
+        out = SpinArrays(str(p), imgname, center, scale, part)
+        if "S" in keys:
+            s = _get(z, "S", p)
+            if s.ndim == 3 and s.shape[1:] == (24, 3):  # no confidence column: all labelled
+                s = np.concatenate([s, np.ones(s.shape[:2] + (1,), s.dtype)], -1)
+            out.S = _shape_check(s, "S", p, (n, 24, 4)).astype(np.float64)
+        if "pose" in keys or "shape" in keys:
+            for k in ("pose", "shape"):
+                if k not in keys:
+                    raise SpinFileError(f"{p}: has {'pose' if k == 'shape' else 'shape'} but no {k!r}")
+            out.pose = _shape_check(_get(z, "pose", p), "pose", p, (n, 72)).astype(np.float64)
+            out.shape = _shape_check(_get(z, "shape", p), "shape", p, (n, 10)).astype(np.float64)
+            hs = _get(z, "has_smpl", p) if "has_smpl" in keys else np.ones(n)
+            out.has_smpl = _shape_check(np.asarray(hs), "has_smpl", p, (n,)) > 0
+        if "gender" in keys:
+            out.gender = _genders(_get(z, "gender", p), n, p)
+    return out
+
+
+def _genders(g, n, path) -> np.ndarray:
+    if g.shape != (n,) or g.dtype.kind not in "US":
+        raise SpinFileError(f"{path}: key 'gender' should be (N,) strings 'm'/'f', found {g.dtype} {g.shape}")
+    first = np.char.lower(np.char.strip(g.astype(str)))
+    out = np.array([s[:1] if s else "n" for s in first.tolist()])
+    bad = sorted(set(out.tolist()) - {"m", "f", "n"})
+    if bad:
+        raise SpinFileError(f"{path}: key 'gender' holds {bad}; expected 'm', 'f' (or 'n' for neutral)")
+    return out
+
+
+def name_mapping(target_names: Sequence[str], source_names: Sequence[str] = SPIN24_NAMES) -> np.ndarray:
+    """(len(target),) index into the source for each target name, -1 where the source lacks it."""
+    index = {n: i for i, n in enumerate(source_names)}
+    return np.array([index.get(n, -1) for n in target_names], np.int64)
+
+
+@dataclass
+class ImageInfo:
+    sequence: str         # H36M: subject_action_subaction; else the image's sequence folder
+    group: str            # what results are tabulated by: the H36M action, else the sequence
+    camera: str = ""      # H36M camera id ('' elsewhere)
+
+
+_H36M = re.compile(r"(S\d+)_(.+?)\.(\d{8})_(\d+)")
+_GENERIC_DIRS = {"images", "imagesequence", "imagefiles", "frames", "img", "imgs", "rgb", "jpg", "."}
+
+
+def parse_imgname(name: str) -> ImageInfo:
+    """Sequence, table group and camera from an image name.
+
+    Human3.6M (``S9_Directions_1.54138969_000001.jpg``): sequence ``S9_Directions_1``,
+    group the action ``Directions`` (subaction number dropped), camera ``54138969``.
+    Elsewhere (``imageFiles/downtown_walking_00/image_00001.jpg``,
+    ``TS1/imageSequence/img_000001.jpg``): the nearest folder that is not a generic
+    image folder, for both sequence and group.
+    """
+    p = Path(str(name))
+    m = _H36M.fullmatch(p.stem) if p.stem else None
+    if m:
+        subject, action, camera = m.group(1), m.group(2), m.group(3)
+        return ImageInfo(f"{subject}_{action}", re.sub(r"[ _]\d+$", "", action), camera)
+    for part in reversed(p.parts[:-1]):
+        if part.lower() not in _GENERIC_DIRS:
+            return ImageInfo(part, part)
+    return ImageInfo("", "")
+
+
+class SpinNpzSource:
+    """Rows of a :func:`read_spin_npz` file as trainer samples (``__len__`` + ``get(index, rng)``).
+
+    ``keypoint_names``: the network's input keypoints (default COCO-17);
+    ``joint_names``: its output joints (3D targets by name; None: no 3D targets);
+    ``root_index``: its root joint, whose 3D is the SPIN pelvis (else the mid-hip);
+    ``image_root``: folder the ``imgname`` paths are relative to ('' = no images).
+    """
+
+    def __init__(self, path, name: str = "spin", augment=None, flip_maps=None,
+                 keypoint_names: Optional[Sequence[str]] = None, joint_names: Optional[Sequence[str]] = None,
+                 root_index: int = 0, image_root: str = "", image_size: int = 224, max_samples: int = 0):
+        from ..model import COCO17_NAMES
+
+        self.arrays = path if isinstance(path, SpinArrays) else read_spin_npz(path)
+        self.name, self.augment, self.flip_maps = name, augment, flip_maps
+        self.image_root, self.image_size = (Path(image_root) if image_root else None), int(image_size)
+        names = list(keypoint_names) if keypoint_names is not None else list(COCO17_NAMES)
+        self.kp_map = name_mapping(names)
+        if (self.kp_map >= 0).sum() < 6:
+            raise SpinFileError(f"{self.arrays.path}: only {(self.kp_map >= 0).sum()} of the network's keypoints "
+                                f"{names[:4]}... exist in SPIN's 24 joints")
+        self.j_map = None if joint_names is None or self.arrays.S is None else name_mapping(joint_names)
+        self.root_index = int(root_index)
+        self.n = len(self.arrays) if not max_samples else min(int(max_samples), len(self.arrays))
+        self.crops = self.arrays.crops
+        self.info = [parse_imgname(s) for s in self.arrays.imgname[: self.n]]
+        if self.image_root is not None and self.n:
+            first = self.image_root / self.arrays.imgname[0]
+            if not first.is_file():
+                raise SpinFileError(f"{self.arrays.path}: image {first} not found (imgname[0] under the image root)")
+
+    def __len__(self):
+        return self.n
+
+    def keypoint_input(self, index) -> np.ndarray:
+        """(len(index), K, 3) float32 normalised x, y + visibility of rows ``index``."""
+        idx = np.atleast_1d(np.asarray(index))
+        part = self.arrays.part[idx]
+        ok = self.kp_map >= 0
+        kp = part[:, np.where(ok, self.kp_map, 0)]
+        vis = (kp[..., 2] > 0) & ok[None]
+        xy = self.crops[idx].to_normalized(kp[..., :2]) * vis[..., None]
+        return np.concatenate([xy, vis[..., None]], -1).astype(np.float32)
+
+    def joints_target(self, i: int) -> Optional[np.ndarray]:
+        """(J, 3) float32 root-relative 3D on the network's joints, NaN rows where unlabelled (None: no 3D).
+
+        NaN marks a joint without a label (it travels with the joint through flips; the
+        losses and metrics mask non-finite targets).
+        """
+        if self.j_map is None:
+            return None
+        s = self.arrays.S[i]
+        conf = s[:, 3] > 0
+        if conf[PELVIS]:
+            root = s[PELVIS, :3]
+        elif conf[R_HIP] and conf[L_HIP]:
+            root = 0.5 * (s[R_HIP, :3] + s[L_HIP, :3])
+        else:
+            return None
+        src = np.where(self.j_map >= 0, self.j_map, 0)
+        lab = (self.j_map >= 0) & conf[src]
+        j = np.where(lab[:, None], s[src, :3] - root, np.nan)
+        j[self.root_index] = 0.0
+        return j.astype(np.float32)
+
+    def get(self, index: int, rng: Optional[np.random.Generator] = None) -> Dict:
+        from .images import crop_square, read_image, to_network
+
+        i = int(index)
+        inp = self.keypoint_input(i)[0]
+        vis = inp[:, 2].copy()
+        s = make_sample(inp.copy(), inp[:, :2], vis, joints_3d=self.joints_target(i),
+                        sequence=f"{self.name}:{self.info[i].sequence}")
+        if self.image_root is not None:
+            c = self.crops[i]
+            img = read_image(self.image_root / self.arrays.imgname[i])
+            s["image"] = crop_square(img, float(c.cx), float(c.cy), float(c.side), self.image_size)
+        if rng is not None and self.augment is not None:
+            augment_sample(s, self.augment, rng, self.flip_maps, self.image_size)
+        if self.image_root is not None:
+            s["image"] = to_network(s["image"])
+            s["has_image"] = np.float32(1)
+        return s
+
+
+def group_rows(values: List[str]) -> Dict[str, np.ndarray]:
+    """{value: rows} in first-seen order."""
+    out: Dict[str, List[int]] = {}
+    for i, v in enumerate(values):
+        out.setdefault(v, []).append(i)
+    return {k: np.asarray(v, np.int64) for k, v in out.items()}
