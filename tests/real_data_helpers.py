@@ -1,0 +1,129 @@
+"""Files of users' data written by the tests: a tiny body model with a COCO-17 regressor,
+persons posed with it and projected, and those persons in every input layout
+(COCO annotations, COCO results, OpenPose BODY_25, the field's npz files)."""
+import json
+
+import numpy as np
+
+from synth_helpers import write_model
+
+COCO17 = ["nose", "L_eye", "R_eye", "L_ear", "R_ear", "L_shoulder", "R_shoulder", "L_elbow", "R_elbow",
+          "L_wrist", "R_wrist", "L_hip", "R_hip", "L_knee", "R_knee", "L_ankle", "R_ankle"]
+#: OpenPose BODY_25 and SPIN's 24 joints, written out from their documentation
+BODY25 = ["nose", "neck", "R_shoulder", "R_elbow", "R_wrist", "L_shoulder", "L_elbow", "L_wrist", "mid_hip",
+          "R_hip", "R_knee", "R_ankle", "L_hip", "L_knee", "L_ankle", "R_eye", "L_eye", "R_ear", "L_ear",
+          "L_big_toe", "L_small_toe", "L_heel", "R_big_toe", "R_small_toe", "R_heel"]
+SPIN24 = ["R_ankle", "R_knee", "R_hip", "L_hip", "L_knee", "L_ankle", "R_wrist", "R_elbow", "R_shoulder",
+          "L_shoulder", "L_elbow", "L_wrist", "neck", "head_top", "pelvis", "thorax", "spine", "jaw", "head",
+          "nose", "L_eye", "R_eye", "L_ear", "R_ear"]
+SMPL24 = ["pelvis", "L_hip", "R_hip", "spine1", "L_knee", "R_knee", "spine2", "L_ankle", "R_ankle", "spine3",
+          "L_foot", "R_foot", "neck", "L_collar", "R_collar", "head", "L_shoulder", "R_shoulder", "L_elbow",
+          "R_elbow", "L_wrist", "R_wrist", "L_hand", "R_hand"]
+BODY25_OF_COCO = [BODY25.index(n) for n in COCO17]
+SPIN_OF_COCO = [SPIN24.index(n) for n in COCO17]
+SPIN_OF_SMPL = {j: SPIN24.index(n) for j, n in enumerate(SMPL24) if n in SPIN24}
+TINY_NET = {"d_model": 32, "num_heads": 2, "gcn_hidden": 32, "gcn_blocks": 1}
+RX_PI = np.array([1.0, -1.0, -1.0])  # body frame (y up) -> camera frame (y down, facing the camera)
+
+
+def tiny_body_file(path, seed=0):
+    """The synth tests' body-like model (a few hundred vertices, a ``kp_coco17`` regressor)."""
+    return write_model(path, seed=seed)
+
+
+def posed_persons(body_path, n, seed=0, image_size=(480, 640)):
+    """``n`` posed bodies projected into images: dict of keypoints (n, 17, 3) px (v = 2), joints
+    (n, 24, 3) camera frame, bbox (n, 4) the keypoints' tight box, image_id (n,), the image size."""
+    from smpl_layer import BodyModel
+
+    body = BodyModel.load(body_path)
+    rng = np.random.default_rng(seed)
+    pose = rng.normal(0, 0.25, (n, 72)).astype(np.float32)
+    pose[:, :3] = 0
+    out = body(pose, np.zeros((n, 10), np.float32))
+    kp3 = body.keypoints(pose, np.zeros((n, 10), np.float32), keypoint_set="coco17") * RX_PI
+    joints = out.joints * RX_PI
+    kp3, joints = kp3 - joints[:, :1], joints - joints[:, :1]
+    h, w = image_size
+    f = rng.uniform(150, 250, n)                      # pixels per metre
+    c = np.stack([rng.uniform(0.3 * w, 0.7 * w, n), rng.uniform(0.35 * h, 0.65 * h, n)], 1)
+    uv = c[:, None] + f[:, None, None] * kp3[..., :2]
+    kp = np.concatenate([uv, np.full((n, 17, 1), 2.0)], -1)
+    lo, hi = uv.min(1), uv.max(1)
+    bbox = np.concatenate([lo, hi - lo], 1)
+    return {"keypoints": kp, "joints": joints, "bbox": bbox, "image_id": np.arange(n) // 2 + 1,
+            "image_size": image_size}
+
+
+def write_coco_annotations(path, persons, extra=()):
+    images = [{"id": int(i), "file_name": f"{int(i):012d}.jpg", "height": persons["image_size"][0],
+               "width": persons["image_size"][1]} for i in sorted(set(persons["image_id"].tolist()))]
+    anns = [{"id": k, "image_id": int(persons["image_id"][k]), "category_id": 1, "iscrowd": 0,
+             "bbox": persons["bbox"][k].tolist(), "num_keypoints": 17,
+             "keypoints": persons["keypoints"][k].ravel().tolist()} for k in range(len(persons["image_id"]))]
+    path.write_text(json.dumps({"images": images, "annotations": anns + list(extra),
+                                "categories": [{"id": 1, "name": "person"}]}))
+    return path
+
+
+def write_coco_results(path, persons, extra=(), with_bbox=False, score=0.9):
+    rows = []
+    for k in range(len(persons["image_id"])):
+        kp = persons["keypoints"][k].copy()
+        kp[:, 2] = score
+        r = {"image_id": int(persons["image_id"][k]), "category_id": 1, "keypoints": kp.ravel().tolist(),
+             "score": 0.95}
+        if with_bbox:
+            r["bbox"] = persons["bbox"][k].tolist()
+        rows.append(r)
+    path.write_text(json.dumps(rows + list(extra)))
+    return path
+
+
+def write_openpose_folder(folder, persons):
+    folder.mkdir(parents=True, exist_ok=True)
+    by_image = {}
+    for k, iid in enumerate(persons["image_id"].tolist()):
+        b25 = np.zeros((25, 3))
+        b25[BODY25_OF_COCO] = persons["keypoints"][k]
+        b25[BODY25_OF_COCO, 2] = 0.8
+        b25[1] = [1.0, 2.0, 0.9]  # the neck: no COCO counterpart, must be ignored
+        by_image.setdefault(iid, []).append({"person_id": [-1], "pose_keypoints_2d": b25.ravel().tolist()})
+    for iid, people in by_image.items():
+        (folder / f"{int(iid):012d}_keypoints.json").write_text(json.dumps({"version": 1.3, "people": people}))
+    return folder
+
+
+def write_spin_npz(path, persons, with_s=True, imgnames=None, **extra):
+    """The persons in the field's npz layout: ``part`` from the keypoints (SPIN slots of COCO-17),
+    crop = the COCO rule on the keypoints' box (centre, 1.25 x longer side / 200)."""
+    n = len(persons["image_id"])
+    part = np.zeros((n, 24, 3))
+    part[:, SPIN_OF_COCO, :2] = persons["keypoints"][..., :2]
+    part[:, SPIN_OF_COCO, 2] = 1.0
+    b = persons["bbox"]
+    center = b[:, :2] + b[:, 2:] / 2
+    scale = 1.25 * b[:, 2:].max(1) / 200.0
+    names = imgnames if imgnames is not None else np.array([f"images/{int(i):012d}.jpg" for i in persons["image_id"]])
+    arrays = {"imgname": np.asarray(names, str), "center": center, "scale": scale, "part": part}
+    if with_s:
+        s = np.zeros((n, 24, 4))
+        for j, sp in SPIN_OF_SMPL.items():
+            s[:, sp, :3] = persons["joints"][:, j]
+            s[:, sp, 3] = 1.0
+        arrays["S"] = s
+    arrays.update(extra)
+    np.savez(path, **arrays)
+    return path
+
+
+def write_images(folder, persons, color=(40, 60, 80)):
+    import cv2
+
+    folder.mkdir(parents=True, exist_ok=True)
+    h, w = persons["image_size"]
+    for iid in sorted(set(persons["image_id"].tolist())):
+        img = np.zeros((h, w, 3), np.uint8)
+        img[:] = color
+        cv2.imwrite(str(folder / f"{int(iid):012d}.jpg"), img)
+    return folder

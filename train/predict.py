@@ -1,0 +1,209 @@
+"""Batched inference on a user's persons: 2D keypoints (and images) in, 3D bodies out.
+
+``predict_persons`` takes the persons chosen by
+:func:`train.data.keypoint_files.select_persons`, frames each in the square crop of
+its box (:mod:`train.data.crop`, the rule of the COCO source), feeds the
+normalised keypoints (missing ones as (0, 0, 0)) to the keypoint branch and, when
+images are given and the network has an image branch, the image crops to the
+image branch (fused output).  Results per person (:class:`Predictions`):
+
+* ``joints_3d`` (N, J, 3) and ``vertices`` (N, V, 3): metres, camera frame, root
+  joint at the origin;
+* ``camera`` (N, 3): the weak perspective ``x_n = s (X + tx)``, ``y_n = s (Y + ty)``
+  in normalised coordinates of the person's crop (the crop is
+  ``crop_from_box(bbox, box_scale)``; ``SquareCrop.camera_to_pixels`` gives it in
+  image pixels);
+* ``keypoints_2d`` (N, K, 2): the model's K keypoints (its keypoint regressor on the
+  predicted mesh) projected through that camera and the crop into image pixels.
+"""
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+from typing import Dict, List, Optional, Tuple
+
+import numpy as np
+import torch
+
+from .atomic_io import atomic_open
+from .data.crop import BOX_SCALE, SquareCrop, crop_from_box
+from .data.keypoint_files import NUM_COCO, Persons, Selection, image_id_array
+from .model import COCO17_NAMES
+
+__all__ = ["PredictConfig", "Predictions", "network_input", "recenter", "project_keypoints",
+           "predict_persons", "PREDICTION_KEYS", "check_predictable"]
+
+PREDICTION_KEYS = ("image_id", "person", "bbox", "joints_3d", "vertices", "camera", "keypoints_2d")
+
+
+@dataclass
+class PredictConfig:
+    batch_size: int = 64
+    min_keypoints: int = 6            # persons with fewer labelled keypoints are skipped
+    keypoint_threshold: float = 0.3   # detector scores below this count as missing (COCO v > 0 always counts)
+    min_score: float = 0.0            # persons with a lower score are skipped
+    box_from: str = "file"            # file (the file's box, else the keypoints') | keypoints
+    box_scale: float = BOX_SCALE      # crop side / longer box side
+    progress: bool = True             # tqdm bar when there is more than one batch
+
+
+@dataclass
+class Predictions:
+    image_id: np.ndarray      # (N,) int64 or str
+    person: np.ndarray        # (N,) int64
+    bbox: np.ndarray          # (N, 4) float32 xywh image pixels
+    joints_3d: np.ndarray     # (N, J, 3) float32
+    vertices: np.ndarray      # (N, V, 3) float32
+    camera: np.ndarray        # (N, 3) float32
+    keypoints_2d: np.ndarray  # (N, K, 2) float32 image pixels
+
+    def __len__(self):
+        return len(self.person)
+
+    def save(self, path) -> None:
+        with atomic_open(path) as f:
+            np.savez(f, **{k: getattr(self, k) for k in PREDICTION_KEYS})
+
+
+def check_predictable(task) -> None:
+    """The network must output a mesh and a camera and read COCO-17 keypoints."""
+    assets = getattr(task, "assets", None)
+    if assets is None or getattr(assets, "keypoint_regressor", None) is None:
+        kind = (getattr(task, "spec", {}) or {}).get("kind", type(task).__name__)
+        raise ValueError(f"this checkpoint ({kind}) predicts no mesh and camera; predict needs an XFormer checkpoint")
+    names = list(assets.keypoint_names or [])
+    if names != list(COCO17_NAMES):
+        raise ValueError(f"this checkpoint reads the keypoint set {names[:3]}... ({assets.num_keypoints} keypoints); "
+                         "predict's inputs are COCO-17")
+
+
+def network_input(keypoints: np.ndarray, labelled: np.ndarray, crop: SquareCrop) -> np.ndarray:
+    """(B, K, 3) image px, (B, K) bool, crops (B,) -> (B, K, 3) float32 x_n, y_n, confidence (0 = missing)."""
+    xy = crop.to_normalized(keypoints[..., :2])
+    m = labelled.astype(np.float64)
+    return np.concatenate([xy * m[..., None], m[..., None]], -1).astype(np.float32)
+
+
+def recenter(joints: np.ndarray, vertices: np.ndarray, camera: np.ndarray, root: int):
+    """Move the root joint to the origin, keeping every projection: t' = t + root_xy.
+
+    (B, J, 3), (B, V, 3), (B, 3) -> the same, float32.
+    """
+    r = joints[:, root:root + 1]
+    cam = camera.astype(np.float64).copy()
+    cam[:, 1:] += r[:, 0, :2]
+    return (joints - r).astype(np.float32), (vertices - r).astype(np.float32), cam.astype(np.float32)
+
+
+def project_keypoints(vertices: np.ndarray, camera: np.ndarray, keypoint_regressor: np.ndarray,
+                      crop: SquareCrop) -> np.ndarray:
+    """(B, V, 3), (B, 3), (K, V), crops (B,) -> (B, K, 2) image pixels through the weak perspective."""
+    k3 = np.einsum("kv,bvc->bkc", keypoint_regressor, vertices.astype(np.float64))
+    cam = camera.astype(np.float64)
+    xn = cam[:, None, :1] * (k3[..., :2] + cam[:, None, 1:])
+    return crop.to_pixels(xn)
+
+
+class _CropReader:
+    """Image crops for the image branch; the last image stays decoded (persons of an image are adjacent)."""
+
+    def __init__(self, folder, size: int):
+        self.folder, self.size = folder, int(size)
+        self._last: Tuple[Optional[str], Optional[np.ndarray]] = (None, None)
+
+    def image(self, path) -> np.ndarray:
+        from .data.images import read_image
+
+        if self._last[0] != str(path):
+            self._last = (str(path), read_image(path))
+        return self._last[1]
+
+    def crop(self, path, crop: SquareCrop) -> np.ndarray:
+        from .data.images import crop_square, to_network
+
+        img = crop_square(self.image(path), float(crop.cx), float(crop.cy), float(crop.side), self.size)
+        return to_network(img)
+
+
+def _forward(task, kp_in: np.ndarray, images: Optional[np.ndarray]):
+    batch = {"keypoints_2d": torch.from_numpy(kp_in),
+             "has_image": torch.full((len(kp_in),), float(images is not None))}
+    if images is not None:
+        batch["image"] = torch.from_numpy(np.stack(images))
+    with torch.no_grad():
+        out = task.forward(task.model, batch)
+    return out.joints.float().numpy(), out.vertices.float().numpy(), out.camera.float().numpy()
+
+
+def predict_persons(task, persons: Persons, sel: Selection, cfg: PredictConfig = PredictConfig(),
+                    images=None, image_size: int = 224) -> Tuple[Predictions, List[Tuple[int, str]]]:
+    """Predict every selected person; returns (predictions, [(row, reason)] of persons left out).
+
+    ``images``: an :class:`train.data.image_folder.ImageFolder`, used when the network has
+    an image branch (persons whose image is missing or unreadable are left out and listed).
+    """
+    check_predictable(task)
+    use_image = images is not None and bool(getattr(getattr(task, "xcfg", None), "use_image", False))
+    task.model.eval()
+    kreg = task.assets.keypoint_regressor.numpy().astype(np.float64)
+    root = int(getattr(task, "root_index", 0))
+    rows = sel.index
+    crops = crop_from_box(sel.bbox, cfg.box_scale)
+    kp_in = network_input(persons.keypoints[rows], sel.labelled, crops)
+    reader = _CropReader(images, image_size) if use_image else None
+    failed: List[Tuple[int, str]] = []
+    out: Dict[str, List[np.ndarray]] = {k: [] for k in ("keep", "joints", "vertices", "camera", "kp2d")}
+    n, bs = len(rows), max(1, int(cfg.batch_size))
+    bar = None
+    if cfg.progress and n > bs:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n, unit="person", desc="predict", file=sys.stderr, dynamic_ncols=True, mininterval=1.0)
+    for start in range(0, n, bs):
+        idx = np.arange(start, min(n, start + bs))
+        imgs = None
+        if reader is not None:
+            idx, imgs = _batch_images(reader, images, persons, rows, crops, idx, failed)
+            if len(idx) == 0:
+                continue
+        j, v, c = _forward(task, kp_in[idx], imgs)
+        j, v, c = recenter(j, v, c, root)
+        out["keep"].append(idx)
+        out["joints"].append(j)
+        out["vertices"].append(v)
+        out["camera"].append(c)
+        out["kp2d"].append(project_keypoints(v, c, kreg, crops[idx]).astype(np.float32))
+        if bar is not None:
+            bar.update(len(idx))
+    if bar is not None:
+        bar.close()
+    keep = np.concatenate(out["keep"]) if out["keep"] else np.zeros(0, np.int64)
+    cat = lambda k, shape: np.concatenate(out[k]) if out[k] else np.zeros(shape, np.float32)  # noqa: E731
+    v_count, j_count = task.assets.num_vertices, task.assets.num_joints
+    preds = Predictions(
+        image_id=image_id_array([persons.image_id[i] for i in rows[keep]]),
+        person=persons.person[rows[keep]].astype(np.int64),
+        bbox=sel.bbox[keep].astype(np.float32),
+        joints_3d=cat("joints", (0, j_count, 3)),
+        vertices=cat("vertices", (0, v_count, 3)),
+        camera=cat("camera", (0, 3)),
+        keypoints_2d=cat("kp2d", (0, NUM_COCO, 2)),
+    )
+    return preds, failed
+
+
+def _batch_images(reader, folder, persons, rows, crops, idx, failed):
+    keep, imgs = [], []
+    for i in idx:
+        r = int(rows[i])
+        path = folder.find(persons.image_id[r], persons.image_file[r])
+        if path is None:
+            failed.append((r, "image not found"))
+            continue
+        try:
+            imgs.append(reader.crop(path, crops[i]))
+        except (OSError, ValueError) as e:
+            failed.append((r, f"image unreadable ({e})"))
+            continue
+        keep.append(i)
+    return np.asarray(keep, np.int64), imgs
