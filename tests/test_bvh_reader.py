@@ -5,7 +5,7 @@ from scipy.spatial.transform import Rotation
 
 from bvh_tools import CMU_CLIP, reference_fk, smpl_motion, tpose_frames, tpose_rig, write_bvh
 from synth.bvh.kinematics import forward_kinematics
-from synth.bvh.load import added_tpose_frame, load_bvh_smpl
+from synth.bvh.load import first_motion_frame, load_bvh_smpl
 from synth.bvh.reader import BvhError, read_bvh
 from synth.bvh.retarget import open_rest_joints
 
@@ -46,7 +46,7 @@ def test_cmu_clip_fk_and_tpose_frame():
     assert b.num_frames == 241 and len(b.end_parents) == 7
     _, ref = reference_fk(CMU_CLIP)
     np.testing.assert_allclose(forward_kinematics(b)[0], ref, atol=1e-9)
-    assert added_tpose_frame(b)
+    assert first_motion_frame(b) == 1
     m = load_bvh_smpl(CMU_CLIP)
     assert m.skeleton == "cmu-mb" and len(m.pose) == 240 and m.frame_index[0] == 1 and m.frame_index[-1] == 240
     assert m.fps == pytest.approx(120.0, rel=1e-4) and m.pose.dtype == np.float32 and m.trans.shape == (240, 3)
@@ -61,10 +61,20 @@ def test_tpose_frame_dropped_only_when_it_is_one(tmp_path, rest):
     with_t = write_bvh(tmp_path / "t.bvh", rig, rot, root, tpose_frame=True)
     m = load_bvh_smpl(with_t, _map(tmp_path, rig))
     assert len(m.pose) == 20 and list(m.frame_index[:2]) == [1, 2]
+    # blank frames after it (every channel 0: no data yet) are not motion either
+    lines = open(with_t).read().split("\n")
+    k = lines.index("MOTION") + 3
+    width = len(lines[k].split())
+    lines[k + 1:k + 1] = [" ".join(["0"] * width)] * 3
+    lines[k - 2] = "Frames: 24"
+    blank = tmp_path / "blank.bvh"
+    blank.write_text("\n".join(lines))
+    m = load_bvh_smpl(blank, _map(tmp_path, rig))
+    assert len(m.pose) == 20 and m.frame_index[0] == 4
     # a take that starts at rest is motion: frame 0 all zero, but frame 1 is as round
     rot[:2] = np.eye(3)
     still = write_bvh(tmp_path / "still.bvh", rig, rot, root)
-    assert not added_tpose_frame(read_bvh(still))
+    assert first_motion_frame(read_bvh(still)) == 0
     assert load_bvh_smpl(still, _map(tmp_path, rig)).frame_index[0] == 0
 
 

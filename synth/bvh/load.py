@@ -4,7 +4,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .kinematics import channel_layout
-from .reader import read_bvh
+from .reader import BvhError, read_bvh
 from .retarget import retarget
 from .skeletons import resolve
 
@@ -22,26 +22,31 @@ class BvhMotion:
     forward: str = "z"
 
 
-def added_tpose_frame(bvh):
-    """Whether frame 0 is the T-pose the cgspeed CMU conversions put before the motion.
+def first_motion_frame(bvh):
+    """Index of the first captured frame: after the cgspeed T-pose frame and blank frames, if any.
 
-    That frame has every root rotation exactly 0 and only whole-degree joint rotations
-    (the converter's straightening of the legs and arms), and the next frame is a
-    captured one (fractional degrees). A file whose motion starts at rest does not
-    match: its frame 1 is as round as frame 0.
+    The cgspeed CMU conversions put a T-pose before the motion: every root rotation
+    exactly 0 and only whole-degree joint rotations (the converter's straightening of
+    legs and arms), while the first captured frame after it has fractional degrees. Some
+    takes then hold blank frames, every channel exactly 0 (no data yet: the rig's rest
+    pose at the origin), which are not motion either. A take whose first frames are
+    at rest but as round as the rest of it keeps them.
     """
-    if bvh.num_frames < 2:
-        return False
     rot_cols = np.array([c for _, _, rc, _ in channel_layout(bvh) for c in rc], np.int64)
-    if rot_cols.size == 0:
-        return False
+    blank = np.all(bvh.motion == 0.0, axis=1)
     root_cols = channel_layout(bvh)[0][2]
-
-    def whole(row):
-        v = bvh.motion[row, rot_cols]
-        return bool(np.all(v == np.round(v)))
-
-    return bool(np.all(bvh.motion[0, root_cols] == 0.0)) and whole(0) and not whole(1)
+    first = 0
+    if rot_cols.size and bvh.num_frames > 1 and np.all(bvh.motion[0, root_cols] == 0.0):
+        v = bvh.motion[:, rot_cols]
+        whole = np.all(v == np.round(v), axis=1)
+        captured = np.nonzero(~blank[1:])[0]
+        if whole[0] and captured.size and not whole[1 + captured[0]]:
+            first = 1
+    while first < bvh.num_frames and blank[first]:
+        first += 1
+    if first == bvh.num_frames:
+        raise BvhError(f"{bvh.path}: line {bvh.motion_line}: no motion: every frame is blank or the T-pose")
+    return first
 
 
 def load_bvh_smpl(path, skeleton="auto", rest=None):
@@ -50,12 +55,12 @@ def load_bvh_smpl(path, skeleton="auto", rest=None):
     skeleton: "auto" (detect a built-in map from the joint names), "cmu-mb",
     "cmu-3dsmax", "cmu-daz", a YAML skeleton map path, or a ``SkeletonMap``.
     rest: (24, 3) SMPL rest joints to retarget onto (default: the open body's).
-    The cgspeed T-pose frame 0 is dropped when present (``frame_index`` then starts
-    at 1). Raises ``BvhError`` (a ``synth.amass.BadSequence``) naming the file and line.
+    The cgspeed T-pose frame 0 and blank frames after it are dropped when present
+    (``frame_index`` then starts at 1 or later). Raises ``BvhError`` (a ``synth.amass.BadSequence``) naming the file and line.
     """
     bvh = read_bvh(path)
     smap = resolve(skeleton, bvh.path, bvh.names)
-    first = 1 if added_tpose_frame(bvh) else 0
+    first = first_motion_frame(bvh)
     rows = np.arange(first, bvh.num_frames)
     r = retarget(bvh, smap, rows, rest)
     return BvhMotion(r.pose.astype(np.float32), r.trans.astype(np.float32), float(bvh.fps), rows.astype(np.int64),
