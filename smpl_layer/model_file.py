@@ -12,7 +12,7 @@ import numpy as np
 import scipy.sparse
 
 from .errors import BodyModelError
-from .pickle_compat import load_pickle
+from .pickle_compat import load_npz, load_pickle
 
 DATA_DIR = Path(__file__).resolve().parent / "data"
 GENDERS = ("neutral", "male", "female")
@@ -113,8 +113,7 @@ def _read_raw(p):
         if suffix == ".pkl":
             return load_pickle(p)
         if suffix == ".npz":
-            with np.load(p, allow_pickle=True) as z:
-                return {k: z[k] for k in z.files}
+            return load_npz(p)
     except (pickle.UnpicklingError, zipfile.BadZipFile, EOFError, OSError, ValueError, AttributeError,
             ImportError, KeyError, TypeError) as e:
         raise BodyModelError(f"{p}: cannot read model file ({type(e).__name__}: {e})") from e

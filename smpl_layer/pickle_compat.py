@@ -60,6 +60,18 @@ def _sparse_stub(fmt):
 _SPARSE_CLASSES = {f"{f}_matrix": _sparse_stub(f) for f in ("csc", "csr", "coo")}
 
 
+# What a model file's pickle may name besides the chumpy and scipy.sparse stand-ins: numpy
+# arrays, dtypes and scalars, and Python's plain data types.  Anything else (a function such
+# as os.system, builtins.eval or open) is refused: unpickling it would run code.
+_SAFE_GLOBALS = {
+    ("numpy._core.multiarray", "_reconstruct"), ("numpy._core.multiarray", "scalar"),
+    ("numpy._core.numeric", "_frombuffer"), ("numpy", "ndarray"), ("numpy", "dtype"),
+    ("copyreg", "_reconstructor"), ("builtins", "object"), ("builtins", "set"), ("builtins", "frozenset"),
+    ("builtins", "complex"), ("builtins", "slice"), ("builtins", "bytearray"),
+}
+_PY2_MODULES = {"copy_reg": "copyreg", "__builtin__": "builtins"}
+
+
 class _CompatUnpickler(pickle.Unpickler):
     def find_class(self, module, name):
         if module == "chumpy" or module.startswith("chumpy."):
@@ -69,6 +81,10 @@ class _CompatUnpickler(pickle.Unpickler):
         if module.startswith("numpy.core"):
             # numpy 2 moved numpy.core to numpy._core; old pickles name the former.
             module = "numpy._core" + module[len("numpy.core"):]
+        module = _PY2_MODULES.get(module, module)
+        if (module, name) not in _SAFE_GLOBALS and not module.startswith("numpy.dtypes"):
+            raise pickle.UnpicklingError(f"refused: the pickle asks for {module}.{name}, which a model file "
+                                         f"has no reason to hold (loading it could run code)")
         return super().find_class(module, name)
 
 
@@ -96,3 +112,25 @@ def load_pickle(path):
     if not isinstance(raw, dict):
         raise pickle.UnpicklingError(f"expected a dict at the top level, found {type(raw).__name__}")
     return {str(k): to_array(v) for k, v in raw.items()}
+
+
+def load_npz(path):
+    """An ``.npz`` model file as a dict of arrays; object arrays go through the same restricted unpickler."""
+    out = {}
+    with np.load(path, allow_pickle=False) as z:
+        for k in z.files:
+            try:
+                out[k] = z[k]
+            except ValueError as e:
+                if "allow_pickle" not in str(e):
+                    raise
+                with z.zip.open(k + ".npy") as f:
+                    version = np.lib.format.read_magic(f)
+                    read = np.lib.format.read_array_header_1_0 if version == (1, 0) else \
+                        np.lib.format.read_array_header_2_0
+                    read(f)
+                    obj = _CompatUnpickler(f, encoding="latin1").load()
+                if isinstance(obj, np.ndarray) and obj.dtype == object and obj.shape == ():
+                    obj = to_array(obj.item())  # e.g. a sparse J_regressor saved from an SMPL pickle
+                out[k] = obj
+    return out
