@@ -1,0 +1,89 @@
+"""Checkpoints load weights-only: a pickle that would run code is refused (and does not run); what the
+trainer writes loads that way, and its RNG states restore exactly."""
+import os
+import pickle
+import random
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from synth_helpers import scratch, tmp_path  # noqa: F401 - folders pytest's pruning cannot remove mid-run
+from train.checkpoint import (CheckpointError, load_checkpoint, model_spec, rng_state, save_checkpoint,
+                              set_rng_state)
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+class _CreatesFile:
+    """Unpickling this opens (creates) ``path`` for writing: what a hostile checkpoint could do."""
+
+    def __init__(self, path):
+        self.path = str(path)
+
+    def __reduce__(self):
+        return (open, (self.path, "w"))
+
+
+def _cli(*args):
+    env = dict(os.environ, PYTHONPATH=f"{ROOT}:{ROOT / 'tests'}", OMP_NUM_THREADS="1")
+    return subprocess.run([sys.executable, "-m", "tools.cli", *map(str, args)], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=240)
+
+
+def test_a_payload_that_would_create_a_file_is_refused(tmp_path):
+    target = tmp_path / "created_by_the_pickle"
+    evil = tmp_path / "shared.pt"
+    torch.save({"model": {}, "model_spec": {"kind": "xformer"}, "extra": _CreatesFile(target)}, evil)
+    for args in (["eval", evil, tmp_path], ["train", "--resume", evil, f"train.out_dir={tmp_path / 'run'}",
+                                            "data.train.m.kind=memory"]):
+        r = _cli(*args)
+        assert r.returncode == 2, r.stderr
+        assert str(evil) in r.stderr and "refused" in r.stderr and "open" in r.stderr
+        assert "--trust-checkpoint" in r.stderr and "Traceback" not in r.stderr
+        assert not target.exists()  # the payload never ran
+    with pytest.raises(CheckpointError, match="refused"):
+        load_checkpoint(evil)
+    assert not target.exists()
+    with pickle.loads(pickle.dumps(_CreatesFile(target))):  # the payload is real: unpickled, it creates the file
+        pass
+    assert target.exists()
+
+
+def test_what_the_trainer_writes_loads_weights_only_and_restores_rng(tmp_path):
+    torch.manual_seed(3)
+    np.random.seed(4)
+    random.seed(5)
+    np.random.normal(size=3)  # a cached Gaussian in numpy's legacy state
+    random.gauss(0, 1)        # and in python's
+    st = rng_state()
+    want = (torch.rand(4), np.random.normal(size=4), [random.gauss(0, 1) for _ in range(3)], random.random())
+    p = save_checkpoint(tmp_path / "c.pt", {"model": {"w": torch.ones(2)}, "rng": st, "step": 1,
+                                            "config": {"a": [1, 2], "b": "x"}, "best": {"value": float("inf")}})
+    raw = torch.load(p, weights_only=True)  # no global beyond what a weights-only load allows
+    assert raw["format_version"] == 2
+    torch.manual_seed(0)
+    np.random.seed(0)
+    random.seed(0)
+    set_rng_state(load_checkpoint(p)["rng"])
+    got = (torch.rand(4), np.random.normal(size=4), [random.gauss(0, 1) for _ in range(3)], random.random())
+    assert torch.equal(want[0], got[0]) and np.array_equal(want[1], got[1]) and want[2:] == got[2:]
+
+
+def test_old_format_needs_trust(tmp_path):
+    old = tmp_path / "old.pt"
+    torch.save({"model": {}, "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(),
+                                     "python": random.getstate()}, "format_version": 1}, old)
+    with pytest.raises(CheckpointError, match=r"old\.pt: refused: .*numpy.*--trust-checkpoint"):
+        load_checkpoint(old)
+    set_rng_state(load_checkpoint(old, trust=True)["rng"])  # format 1's tuples still restore
+
+
+def test_python_factory_spec_needs_trust(tmp_path):
+    ck = {"model": {}, "model_spec": {"kind": "python", "factory": "os:system", "args": {"command": "true"}}}
+    with pytest.raises(CheckpointError, match="os:system.*--trust-checkpoint"):
+        model_spec(ck, "x.pt")
+    assert model_spec(ck, "x.pt", trust=True)["factory"] == "os:system"
