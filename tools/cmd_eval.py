@@ -1,18 +1,23 @@
-"""`xformer eval CHECKPOINT DATA [DATA ...]`: MPJPE / PA-MPJPE / PVE (mm) of a checkpoint.
+"""`xformer eval [CHECKPOINT] DATA [DATA ...]`: MPJPE / PA-MPJPE / PVE (mm) of a checkpoint.
 
 Prints the keypoint branch, the image branch (samples with images) and the
 fused output, overall and per source (and per sequence with
 ``--per-sequence``), and writes everything as JSON (``--json``, default
 ``<checkpoint>.eval.json``).  DATA is a path (kind detected) or NAME=PATH.
+The field's ``.npz`` files are evaluated under ``--protocol`` (tools/eval_protocols.py).
 """
 import json
 import sys
 from pathlib import Path
 
+from tools.eval_protocols import add_protocol_arguments, run_protocols, wants_protocol
+
 
 def add_arguments(p):
-    p.add_argument("checkpoint", help="checkpoint file or run folder (uses checkpoints/best.pt, else last.pt)")
-    p.add_argument("data", nargs="+", help="data to evaluate on: PATH or NAME=PATH (mocap/images/coco)")
+    p.add_argument("checkpoint", help="checkpoint file, run folder (uses checkpoints/best.pt, else last.pt) or "
+                   "'default' (the shipped one, also used when only DATA is given)")
+    p.add_argument("data", nargs="*", help="data to evaluate on: PATH or NAME=PATH (mocap/images/coco shards, "
+                   "or the field's .npz files with --protocol)")
     p.add_argument("--json", default=None, help="where to write the results (default: next to the checkpoint)")
     p.add_argument("--batch-size", type=int, default=128)
     p.add_argument("--workers", type=int, default=0)
@@ -26,6 +31,7 @@ def add_arguments(p):
                         "keypoint branch (inference from the image alone) instead of the data's 2D keypoints")
     p.add_argument("--per-sequence", action="store_true", help="also report every source sequence")
     p.add_argument("--device", default="cpu")
+    add_protocol_arguments(p)
     p.add_argument("--skip-bad", action="store_true",
                    help="drop data files that fail the start-up check (listed, with the samples removed)")
     p.add_argument("--sha256", choices=("auto", "always", "never"), default="auto",
@@ -62,7 +68,30 @@ def _format(result):
     return "\n".join(lines)
 
 
+def _default_checkpoint(args):
+    """`xformer eval DATA`: the shipped checkpoint; its results go to the working folder, not the package."""
+    from train.checkpoint import CheckpointError
+    from train.weights import resolve_checkpoint
+
+    if not args.data:
+        args.checkpoint, args.data = "default", [args.checkpoint]
+    if args.checkpoint != "default":
+        return None
+    try:
+        args.checkpoint = str(resolve_checkpoint("default"))
+    except CheckpointError as e:
+        print(f"xformer eval: {e}", file=sys.stderr)
+        return 2
+    args.json = args.json or "default.eval.json"
+    return None
+
+
 def run(args):
+    rc = _default_checkpoint(args)
+    if rc is not None:
+        return rc
+    if wants_protocol(args):
+        return run_protocols(args)
     import torch
 
     from train.build import build_task

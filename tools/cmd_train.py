@@ -27,6 +27,8 @@ def add_arguments(p):
                    help="training sources (replace the config's): mocap=DIR:0.5 images=DIR:0.5 coco=DIR:0.2")
     p.add_argument("--val", nargs="+", metavar="NAME=PATH", default=None,
                    help="validation sources (the best checkpoint is chosen on these, never on test data)")
+    p.add_argument("--image-root", metavar="DIR",
+                   help="images of the .npz sources (the field's preprocessed files): their imgname paths start here")
     p.add_argument("--resume", nargs="?", const="auto", default=None, metavar="CHECKPOINT|auto",
                    help="continue from a checkpoint; 'auto' (the default without a value): the newest complete "
                         "checkpoint of train.out_dir, or a new run when there is none")
@@ -80,6 +82,11 @@ def run(args):
     except ConfigError as e:
         print(f"xformer train: {e}", file=sys.stderr)
         return 2
+    if args.image_root:
+        for split in (cfg.data.train, cfg.data.val):
+            for src in split.values():
+                if src.path.endswith(".npz") and not src.image_root:
+                    src.image_root = args.image_root
     if args.print_config:
         print(dump_config(cfg), end="")
         return 0

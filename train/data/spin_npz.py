@@ -107,7 +107,7 @@ def _shape_check(arr, key, path, shape, numeric=True):
         if not np.issubdtype(arr.dtype, np.number) and arr.dtype != bool:
             raise SpinFileError(f"{path}: key {key!r} should be numeric, found dtype {arr.dtype}")
         if not np.isfinite(arr).all():
-            bad = int(np.argwhere(~np.isfinite(arr.reshape(len(arr), -1)).any(1))[0, 0])
+            bad = int(np.argmax((~np.isfinite(arr.reshape(len(arr), -1))).any(1)))
             raise SpinFileError(f"{path}: key {key!r} holds NaN or inf (first at row {bad})")
     return arr
 
