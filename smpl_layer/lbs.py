@@ -1,17 +1,46 @@
 """Linear blend skinning, one pure function per step (smplx ``lbs.py`` order).
 
 Inside ``skin`` arrays are vertex-minor, ``(B, 3, V)``: the blend shapes and the
-skinning transforms of a whole sub-batch are each one large matrix product (BLAS
-stays busy, as opposed to B small products), and applying the transforms runs
-over long contiguous vertex rows.
+skinning transforms of a sub-batch are each large matrix products (BLAS stays busy,
+as opposed to B small products), and applying the transforms runs over long
+contiguous vertex rows.
+
+Bit-for-bit stability: every product is the same BLAS routine on the same operands
+as in the plain formulation (numpy's per-matrix dgemm / dgemv for the float64 3x3
+kinematics, sgemm for blend shapes and transforms), and every elementwise step keeps
+its order of operations; only the data movement around them is arranged for speed.
+That matters because generated datasets must not change by a bit when the layer gets
+faster: OpenBLAS chooses among kernels by the shape of a call (a one-row product is a
+gemv, small products take a direct kernel) and they round differently, so the
+products also keep their shapes.
 """
+import threading
+
 import numpy as np
 
 from .rotations import axis_angle_to_matrix
 
 BATCH_CHUNK = 64  # bodies per blend-shape product
 TRANSFORM_CHUNK = 8  # bodies per transform pass (measured best for 7k-13k vertex models)
+_EYE = np.eye(3)
 
+
+# ---- per-call scratch ---------------------------------------------------------
+
+_SCRATCH = threading.local()
+
+
+def _scratch(name, shape):
+    """A reused float32 work array (one per thread): large temporaries cost page faults every call."""
+    size = int(np.prod(shape))
+    buf = getattr(_SCRATCH, name, None)
+    if buf is None or buf.size < size:
+        buf = np.empty(max(size, 1), np.float32)
+        setattr(_SCRATCH, name, buf)
+    return buf[:size].reshape(shape)
+
+
+# ---- pose and shape ---------------------------------------------------------------
 
 def pose_to_rotmats(pose, num_joints):
     """pose: (B, J*3) axis-angle or (B, J, 3, 3). Returns (B, J, 3, 3) float64."""
@@ -20,20 +49,20 @@ def pose_to_rotmats(pose, num_joints):
     return axis_angle_to_matrix(pose.reshape(pose.shape[0], num_joints, 3).astype(np.float64))
 
 
-def pose_feature(rotmats):
-    """(B, J, 3, 3) -> (B, 9*(J-1)): the pose-corrective inputs R_j - I for j >= 1."""
-    B = rotmats.shape[0]
-    return (rotmats[:, 1:] - np.eye(3)).reshape(B, -1)
+def blend_coefficients(betas, rotmats=None):
+    """[1, R_j - I for j >= 1 (when rotmats is given), betas] as (B, 1 + 9(J-1) + n) float32.
 
-
-def blend_coefficients(betas, pose_feat):
-    """Stack [1, pose_feat, betas] into (B, 1+P+n) to multiply the fused blend matrix."""
-    B = betas.shape[0]
-    parts = [np.ones((B, 1), np.float32)]
-    if pose_feat is not None:
-        parts.append(pose_feat.astype(np.float32))
-    parts.append(betas.astype(np.float32))
-    return np.ascontiguousarray(np.concatenate(parts, axis=1))
+    betas (B, n); rotmats (B, J, 3, 3) float64 or None (a model without pose correctives).
+    The pose-corrective inputs are computed in float64 and rounded once, straight into place.
+    """
+    B, n = betas.shape
+    P = 0 if rotmats is None else 9 * (rotmats.shape[1] - 1)
+    coef = np.empty((B, 1 + P + n), np.float32)
+    coef[:, 0] = 1.0
+    if P:
+        np.subtract(rotmats[:, 1:], _EYE, out=coef[:, 1:1 + P].reshape(B, -1, 3, 3))
+    coef[:, 1 + P:] = betas
+    return coef
 
 
 def skinning_operands(v_template, shapedirs, posedirs, weights):
@@ -62,43 +91,79 @@ def rest_joints(betas, joint_template, joint_shapedirs):
     return joint_template[None].astype(np.float64) + (betas.astype(np.float64) @ joint_shapedirs[:, :n].T).reshape(-1, J, 3)
 
 
-def kinematic_levels(parents):
-    """Group joints by depth so forward kinematics runs one batched product per level."""
+# ---- forward kinematics -----------------------------------------------------------
+
+def kinematic_runs(parents):
+    """The kinematic tree as runs of joints, parents before children.
+
+    A run is consecutive joint ids of one depth whose parents are consecutive ids or one
+    shared joint, so forward kinematics multiplies array views (no gathers, no scatters).
+    Returns a list of (joints, parents) index pairs, slices where possible.
+    """
+    parents = np.asarray(parents)
     depth = np.zeros(len(parents), np.int64)
     for j in range(1, len(parents)):
         depth[j] = depth[parents[j]] + 1
-    return [np.nonzero(depth == d)[0] for d in range(1, depth.max() + 1)]
+    runs = []
+    for d in range(1, int(depth.max()) + 1):
+        ids = [int(j) for j in np.nonzero(depth == d)[0]]
+        run = [ids[0]]
+        for j in ids[1:]:
+            if j == run[-1] + 1 and _parent_step(parents, run + [j]) is not None:
+                run.append(j)
+            else:
+                runs.append(_run(parents, run))
+                run = [j]
+        runs.append(_run(parents, run))
+    return runs
 
 
-def forward_kinematics(rotmats, joints, parents, levels):
+def _parent_step(parents, run):
+    """0 when the run's joints share one parent, 1 when their parents are consecutive, else None."""
+    p = [int(parents[j]) for j in run]
+    for step in (0, 1):
+        if all(p[i] == p[0] + step * i for i in range(len(p))):
+            return step
+    return None
+
+
+def _run(parents, run):
+    p0 = int(parents[run[0]])
+    step = _parent_step(parents, run)
+    par = slice(p0, p0 + 1) if step == 0 else slice(p0, p0 + len(run))
+    return slice(run[0], run[-1] + 1), par
+
+
+def forward_kinematics(rotmats, joints, parents, runs, transforms=True):
     """Rigid transforms of the kinematic chain.
 
-    rotmats (B, J, 3, 3), joints (B, J, 3) rest joints, parents (J,).
-    Returns posed joints (B, J, 3) and skinning transforms (B, J, 3, 4) that map
-    rest-pose points to posed points (rest joint location removed), float64.
+    rotmats (B, J, 3, 3), joints (B, J, 3) rest joints, parents (J,), runs from
+    ``kinematic_runs``. Returns posed joints (B, J, 3) float64 and, when ``transforms``,
+    the skinning transforms that map rest-pose points to posed points (rest joint
+    location removed) as (B*12, J) float32, rows (body, row, column), ready for ``skin``.
     """
+    B, J = rotmats.shape[:2]
     rel = joints.copy()
     rel[:, 1:] -= joints[:, parents[1:]]
+    rel = rel[..., None]  # (B, J, 3, 1): the matrix-vector products below are BLAS gemv as before
     R = np.empty_like(rotmats)
-    t = np.empty_like(joints)
+    t = np.empty((B, J, 3, 1))
     R[:, 0] = rotmats[:, 0]
     t[:, 0] = rel[:, 0]
-    for idx in levels:
-        par = parents[idx]
+    for idx, par in runs:
         Rp = R[:, par]
-        R[:, idx] = Rp @ rotmats[:, idx]
-        t[:, idx] = (Rp @ rel[:, idx, :, None])[..., 0] + t[:, par]
-    A = np.empty(rotmats.shape[:2] + (3, 4))
-    A[..., :3] = R
-    A[..., 3] = t - (R @ joints[..., None])[..., 0]
-    return t, A
+        np.matmul(Rp, rotmats[:, idx], out=R[:, idx])
+        np.matmul(Rp, rel[:, idx], out=t[:, idx])
+        t[:, idx] += t[:, par]
+    if not transforms:
+        return t[..., 0], None
+    A = np.empty((B, 3, 4, J), np.float32)  # float64 -> float32 once, straight into the stacked layout
+    A[:, :, :3] = R.transpose(0, 2, 3, 1)
+    A[:, :, 3] = (t - R @ joints[..., None])[..., 0].transpose(0, 2, 1)
+    return t[..., 0], A.reshape(B * 12, J)
 
 
-def stacked_transforms(A):
-    """(B, J, 3, 4) -> (B*12, J) float32, so one product with Wt skins a whole batch."""
-    B, J = A.shape[:2]
-    return np.ascontiguousarray(A.transpose(0, 2, 3, 1).reshape(B * 12, J), dtype=np.float32)
-
+# ---- skinning ---------------------------------------------------------------------
 
 def skin(M, Wt, coef, A_stacked, batch_chunk=BATCH_CHUNK, transform_chunk=TRANSFORM_CHUNK):
     """Blend shapes + pose correctives + LBS for a batch.
@@ -108,17 +173,24 @@ def skin(M, Wt, coef, A_stacked, batch_chunk=BATCH_CHUNK, transform_chunk=TRANSF
     The blend product runs per ``batch_chunk`` bodies, so M (18 MB for SMPL) is read
     once per chunk; the per-vertex transforms (12 x V floats per body) are built and
     applied ``transform_chunk`` bodies at a time so they stay in cache: applying
-    them is memory-bound, not compute-bound.
+    them is memory-bound, not compute-bound. Both products keep these shapes whatever
+    the batch (cutting them into vertex blocks moved bits for some models).
     """
     B, K = coef.shape
     V = Wt.shape[1]
     out = np.empty((B, V, 3), np.float32)
     for s in range(0, B, batch_chunk):
         e = min(s + batch_chunk, B)
-        vp = (coef[s:e] @ M[:K]).reshape(e - s, 1, 3, V)
+        vp = np.matmul(coef[s:e], M[:K], out=_scratch("blend", (e - s, 3 * V))).reshape(e - s, 1, 3, V)
         for s2 in range(s, e, transform_chunk):
             e2 = min(s2 + transform_chunk, e)
-            T = (A_stacked[12 * s2:12 * e2] @ Wt).reshape(e2 - s2, 3, 4, V)
+            T = np.matmul(A_stacked[12 * s2:12 * e2], Wt, out=_scratch("transforms", (12 * (e2 - s2), V)))
+            T = T.reshape(e2 - s2, 3, 4, V)
             T[:, :, :3] *= vp[s2 - s:e2 - s]  # in place: rotation columns times rest coordinates
-            np.sum(T, axis=2, out=out[s2:e2].transpose(0, 2, 1))
+            # ((R0 x + R1 y) + R2 z) + t per coordinate, summed into contiguous rows (a reduction
+            # into the strided output costs 4x more), then interleaved by three strided copies
+            acc = np.sum(T, axis=2, out=_scratch("posed", (e2 - s2, 3, V)))
+            dst = out[s2:e2]
+            for k in range(3):
+                dst[:, :, k] = acc[:, k]
     return out

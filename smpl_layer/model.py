@@ -53,7 +53,7 @@ class BodyModel:
         self._joint_template = (data.J_regressor @ data.v_template.astype(np.float64))
         self._joint_shapedirs = np.einsum("jv,vcs->jcs", data.J_regressor.astype(np.float64),
                                           data.shapedirs.astype(np.float64)).reshape(3 * self.num_joints, -1)
-        self._levels = lbs.kinematic_levels(self.parents)
+        self._runs = lbs.kinematic_runs(self.parents)
         self._full = _SkinSubset(data)
         self._keypoint_sets = {"smpl24": KeypointSet("smpl24", list(SMPL_JOINTS), None, SMPL24_IN[self.model_type])}
         self._subsets = {}
@@ -140,20 +140,19 @@ class BodyModel:
             raise InputError(f"{self.name}: betas should be (B, n<={self.num_betas}), found {betas.shape}")
         return lbs.rest_joints(betas, self._joint_template, self._joint_shapedirs)
 
-    def _pose_chain(self, pose, betas):
+    def _pose_chain(self, pose, betas, transforms=True):
         rot = lbs.pose_to_rotmats(pose, self.num_joints)
-        joints, A = lbs.forward_kinematics(rot, self.rest_joints(betas), self.parents, self._levels)
+        joints, A = lbs.forward_kinematics(rot, self.rest_joints(betas), self.parents, self._runs, transforms)
         return rot, joints, A
 
     def _skin(self, subset, rot, betas, A):
         """Posed vertices (B, n, 3) of a precomputed subset; only the passed betas' columns are used."""
-        feat = lbs.pose_feature(rot) if self.posedirs is not None else None
-        coef = lbs.blend_coefficients(betas, feat)
-        return lbs.skin(subset.M, subset.Wt, coef, lbs.stacked_transforms(A))
+        coef = lbs.blend_coefficients(betas, rot if self.posedirs is not None else None)
+        return lbs.skin(subset.M, subset.Wt, coef, A)
 
     def __call__(self, pose, betas=None, trans=None, return_vertices=True):
         pose, betas, trans = self._inputs(pose, betas, trans)
-        rot, joints, A = self._pose_chain(pose, betas)
+        rot, joints, A = self._pose_chain(pose, betas, return_vertices)
         verts = None
         if return_vertices:
             verts = self._skin(self._full, rot, betas, A)
@@ -172,7 +171,7 @@ class BodyModel:
         """(B, K, 3) keypoints; skins only the vertices the regressor uses (exact: it is linear)."""
         kset = self.keypoint_set(keypoint_set)
         pose, betas, trans = self._inputs(pose, betas, trans)
-        rot, joints, A = self._pose_chain(pose, betas)
+        rot, joints, A = self._pose_chain(pose, betas, kset.regressor is not None)
         joints = joints.astype(np.float32)
         if kset.regressor is None:
             kp = joints[:, kset.joint_ids]

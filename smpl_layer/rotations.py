@@ -1,6 +1,10 @@
 """Rotation conversions (pure numpy, batched, float32-friendly)."""
 import numpy as np
 
+# where the components of (x, y, z) land in the row-major cross-product matrix
+_K_PLUS, _AA_PLUS = [2, 3, 7], [1, 2, 0]     # y, z, x
+_K_MINUS, _AA_MINUS = [1, 5, 6], [2, 0, 1]   # -z, -x, -y
+
 
 def axis_angle_to_matrix(aa):
     """Rodrigues' formula.
@@ -14,15 +18,26 @@ def axis_angle_to_matrix(aa):
     theta2 = np.sum(aa * aa, axis=-1, keepdims=True)
     theta = np.sqrt(theta2)
     small = theta2 < 1e-8
-    safe = np.where(small, 1.0, theta)
-    # sin(t)/t and (1-cos t)/t^2 with their series near 0.
-    a = np.where(small, 1.0 - theta2 / 6.0, np.sin(safe) / safe)
-    b = np.where(small, 0.5 - theta2 / 24.0, (1.0 - np.cos(safe)) / (safe * safe))
-    x, y, z = aa[..., 0], aa[..., 1], aa[..., 2]
-    zero = np.zeros_like(x)
-    K = np.stack([zero, -z, y, z, zero, -x, -y, x, zero], axis=-1).reshape(aa.shape[:-1] + (3, 3))
-    eye = np.eye(3, dtype=dtype)
-    return (eye + a[..., None] * K + b[..., None] * (K @ K)).astype(dtype, copy=False)
+    # sin(t)/t and (1-cos t)/t^2 with their series near 0 (the selection is skipped
+    # when no angle is small: same values, a third of the calls for one body)
+    if small.any():
+        safe = np.where(small, 1.0, theta)
+        a = np.where(small, 1.0 - theta2 / 6.0, np.sin(safe) / safe)
+        b = np.where(small, 0.5 - theta2 / 24.0, (1.0 - np.cos(safe)) / (safe * safe))
+    else:
+        a = np.sin(theta) / theta
+        b = (1.0 - np.cos(theta)) / (theta * theta)
+    # the cross-product matrix [[0, -z, y], [z, 0, -x], [-y, x, 0]], filled in two scatters
+    K = np.zeros(aa.shape[:-1] + (9,), dtype)
+    K[..., _K_PLUS] = aa[..., _AA_PLUS]
+    K[..., _K_MINUS] = -aa[..., _AA_MINUS]
+    K = K.reshape(aa.shape[:-1] + (3, 3))
+    R = a[..., None] * K
+    R += np.eye(3, dtype=dtype)
+    KK = K @ K
+    KK *= b[..., None]
+    R += KK
+    return R
 
 
 def matrix_to_axis_angle(R):
