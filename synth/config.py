@@ -12,7 +12,7 @@ import typing
 from dataclasses import dataclass, field
 from typing import List, Optional, Tuple
 
-from .typed_config import ConfigError, coerce, from_dict, to_dict, unknown_key
+from .typed_config import ConfigError, coerce, from_dict, to_dict, unknown_key, yaml_error
 
 PRIMITIVES = ("walk", "run", "squat", "reach", "wave", "sit", "kick", "turn")
 KEYPOINT_SETS = ("coco17", "smpl24", "h36m17")
@@ -147,7 +147,7 @@ def load_yaml(path):
     except OSError as e:
         raise ConfigError(f"{path}: cannot read config file ({e.strerror})") from e
     except yaml.YAMLError as e:
-        raise ConfigError(f"{path}: not valid YAML ({e})") from e
+        raise yaml_error(path, e) from None
     try:
         return from_dict(GenerateConfig, data or {})  # validated once the flags are applied
     except ConfigError as e:

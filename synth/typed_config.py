@@ -15,6 +15,15 @@ class ConfigError(ValueError):
     """A configuration value is invalid; the message names the key."""
 
 
+def yaml_error(path, e):
+    """A YAML parse error as one line: file, line, column and the problem."""
+    mark = getattr(e, "problem_mark", None)
+    where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
+    what = getattr(e, "problem", None) or (str(e).strip().splitlines() or [type(e).__name__])[0]
+    ctx = getattr(e, "context", None)
+    return ConfigError(f"{path}: not valid YAML ({where}{what}{'; ' + ctx if ctx else ''})")
+
+
 def _type_name(tp):
     return getattr(tp, "__name__", None) or str(tp).replace("typing.", "")
 

@@ -136,6 +136,9 @@ def run(args):
             result = evaluate(task, task.model, loader, device, names, per_sequence=args.per_sequence,
                               joint_subset=subset)
     except DataReadError as e:  # a file that broke after the start-up check
+        import gc
+
+        gc.collect()  # the error's traceback holds the loader: stop its workers now, not at exit
         print(f"xformer eval: {read_error_message(e)}; nothing written", file=sys.stderr)
         return 2
     result["checkpoint"] = str(ck_path)

@@ -93,12 +93,16 @@ def save_checkpoint(path, state: Dict[str, Any]) -> Path:
 
 
 def _refusal(e: Exception) -> Optional[str]:
-    """What a weights-only load refused, from torch's message (None: not a refusal)."""
-    msg = str(e)
-    if "Weights only load failed" not in msg:
-        return None
-    m = re.search(r"WeightsUnpickler error: (.+?)(?: was not an allowed global| Please use|\n|$)", msg)
-    return m.group(1).strip() if m else "an object a weights-only load does not allow"
+    """The global a weights-only load refused, from torch's message (None: not that refusal)."""
+    m = re.search(r"Unsupported global: GLOBAL (\S+)", str(e))
+    return m.group(1) if m else None
+
+
+def _first_line(e: Exception) -> str:
+    text = str(e)
+    m = re.search(r"WeightsUnpickler error: \s*(.+)", text)  # torch's long message: its one useful line
+    line = m.group(1) if m else (text.strip().splitlines() or [type(e).__name__])[0]
+    return line.strip()[:160]
 
 
 def load_checkpoint(path, map_location="cpu", trust: bool = False, mmap: bool = False) -> Dict[str, Any]:
@@ -120,9 +124,8 @@ def load_checkpoint(path, map_location="cpu", trust: bool = False, mmap: bool = 
         if why is not None:
             raise CheckpointError(f"{path}: refused: its pickle asks for {why}, which a weights-only load does "
                                   f"not allow (loading it could run code); {TRUST_HINT}") from None
-        detail = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         raise CheckpointError(f"{path}: cannot read checkpoint (truncated or not a torch checkpoint: "
-                              f"{detail[:160]})") from None
+                              f"{_first_line(e)})") from None
     if not isinstance(ckpt, dict) or "model" not in ckpt:
         raise CheckpointError(f"{path}: not an xformer checkpoint (no 'model' state)")
     return ckpt

@@ -22,7 +22,7 @@ from typing import Any, Dict, List, Optional, Tuple
 
 import yaml
 
-from synth.typed_config import ConfigError, from_dict, to_dict
+from synth.typed_config import ConfigError, from_dict, to_dict, yaml_error
 
 __all__ = [
     "ConfigError",
@@ -272,9 +272,13 @@ def load_config(path: Optional[str] = None, overrides: Optional[List[str]] = Non
         try:
             d = yaml.safe_load(p.read_text()) or {}
         except yaml.YAMLError as e:
-            raise ConfigError(f"{path}: not valid YAML ({e})") from None
+            raise yaml_error(path, e) from None
         if not isinstance(d, dict):
             raise ConfigError(f"{path}: the top level must be a mapping")
+        try:  # keys and types of the file alone, so that the message can name it
+            from_dict(RunConfig, d)
+        except ConfigError as e:
+            raise ConfigError(f"{path}: {e}") from None
     for split, specs in (("train", data_specs), ("val", val_specs)):
         if specs:
             d.setdefault("data", {})[split] = {}  # --data replaces the file's sources

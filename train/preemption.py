@@ -26,7 +26,7 @@ from typing import Iterable, List, Optional, Sequence
 
 import torch
 
-from .data.integrity import DataReadError
+from .data.integrity import DataReadError, read_error_message
 from .distributed import all_reduce_sum
 
 __all__ = ["STOP_SIGNALS", "EXIT_CODES", "Preempted", "StopSignals", "agree", "interruptible",
@@ -126,25 +126,28 @@ class _Interruptible:
             lens[dist.get_rank()] = n
             checked = int(all_reduce_sum(lens).min().item())
         it, i = iter(self.loader), 0
-        while True:
-            error = None
-            try:
-                batch = next(it)
-            except StopIteration:
-                return
-            except DataReadError as e:
-                error = e
-            if i < checked:  # one agreement per batch: a stop or a read error ends validation on every rank
-                flags = agree(self.stop.flags() + [float(error is not None)], self.device)
-                if flags[-1] > 0:
-                    raise error or DataReadError("validation data could not be read on another rank")
-                name = signal_name(flags[:-1])
-                if name:
-                    raise Preempted(name)
-            if error is not None:
-                raise error
-            yield batch
-            i += 1
+        try:
+            while True:
+                error = None
+                try:
+                    batch = next(it)
+                except StopIteration:
+                    return
+                except DataReadError as e:
+                    error = read_error_message(e)
+                if i < checked:  # one agreement per batch: a stop or a read error ends validation on every rank
+                    flags = agree(self.stop.flags() + [float(error is not None)], self.device)
+                    if flags[-1] > 0:
+                        raise DataReadError(error or "validation data could not be read on another rank")
+                    name = signal_name(flags[:-1])
+                    if name:
+                        raise Preempted(name)
+                if error is not None:
+                    raise DataReadError(error)
+                yield batch
+                i += 1
+        finally:
+            close_loader(it)
 
 
 def interruptible(loader, stop: StopSignals, device=None) -> Iterable:
@@ -152,8 +155,33 @@ def interruptible(loader, stop: StopSignals, device=None) -> Iterable:
     return _Interruptible(loader, stop, device)
 
 
+def close_loader(it) -> None:
+    """Shut a DataLoader iterator's workers down now (not whenever the iterator is collected).
+
+    An iterator kept alive by a traceback would otherwise still have workers when the
+    interpreter exits, and multiprocessing's exit handler waits for them.
+    """
+    shutdown = getattr(it, "_shutdown_workers", None)
+    if shutdown is not None:
+        shutdown()
+
+
+WORKER_GRACE_S = 20  # a worker that got SIGTERM ends by itself after this, if the main process never stops it
+
+
+def _worker_sigterm(signum, frame):
+    signal.alarm(WORKER_GRACE_S)  # SIGALRM's default action ends the process
+
+
 def ignore_stop_signals(worker_id: int = 0) -> None:
-    """DataLoader ``worker_init_fn``: workers leave the stop signals to the main process."""
+    """DataLoader ``worker_init_fn``: workers leave the stop signals to the main process.
+
+    A signal sent to every process of a job (Ctrl-C to the process group, SLURM's SIGTERM to
+    the step) must not kill a worker under the running step: the main process's SIGCHLD
+    check would raise wherever it is.  SIGINT and SIGUSR1 are ignored; SIGTERM (also what
+    multiprocessing sends leftover workers at interpreter exit) ends the worker after
+    :data:`WORKER_GRACE_S` seconds, by when the main process has shut it down itself.
+    """
     for n in STOP_SIGNALS:
         if hasattr(signal, n):
-            signal.signal(getattr(signal, n), signal.SIG_IGN)
+            signal.signal(getattr(signal, n), _worker_sigterm if n == "SIGTERM" else signal.SIG_IGN)

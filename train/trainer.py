@@ -40,7 +40,8 @@ from .data.integrity import DataReadError, read_error_message
 from .distributed import DistInfo, barrier, init_distributed, resolve_device
 from .logs import RunLogger
 from .optim import build_optimizer, build_scheduler
-from .preemption import EXIT_CODES, Preempted, StopSignals, agree, ignore_stop_signals, interruptible, signal_name
+from .preemption import (EXIT_CODES, Preempted, StopSignals, agree, close_loader, ignore_stop_signals, interruptible,
+                         signal_name)
 from .run_folder import take_run_lock
 from .task import Task
 
@@ -283,11 +284,13 @@ class Trainer:
             stopped, read_error = "data read error", read_error_message(e)
         except KeyboardInterrupt:
             stopped = "interrupted (Ctrl-C)"
+            close_loader(it)
             self.save("last")
             if bar is not None:
                 bar.close()
             self.logger.close()
             raise
+        close_loader(it)  # workers down before the checkpoint: nothing of theirs outlives the run
         if bar is not None:
             bar.close()
         if stopped == "done" or stopped == "time limit":
