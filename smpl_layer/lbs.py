@@ -14,6 +14,7 @@ faster: OpenBLAS chooses among kernels by the shape of a call (a one-row product
 gemv, small products take a direct kernel) and they round differently, so the
 products also keep their shapes.
 """
+import math
 import threading
 
 import numpy as np
@@ -32,7 +33,7 @@ _SCRATCH = threading.local()
 
 def _scratch(name, shape):
     """A reused float32 work array (one per thread): large temporaries cost page faults every call."""
-    size = int(np.prod(shape))
+    size = math.prod(shape)
     buf = getattr(_SCRATCH, name, None)
     if buf is None or buf.size < size:
         buf = np.empty(max(size, 1), np.float32)
@@ -165,11 +166,13 @@ def forward_kinematics(rotmats, joints, parents, runs, transforms=True):
 
 # ---- skinning ---------------------------------------------------------------------
 
-def skin(M, Wt, coef, A_stacked, batch_chunk=BATCH_CHUNK, transform_chunk=TRANSFORM_CHUNK):
+def skin(M, Wt, coef, A_stacked, trans=None, batch_chunk=BATCH_CHUNK, transform_chunk=TRANSFORM_CHUNK):
     """Blend shapes + pose correctives + LBS for a batch.
 
     M (K, 3V), Wt (J, V) from ``skinning_operands``; coef (B, K') uses M's
-    leading K' rows; A_stacked (B*12, J). Returns (B, V, 3) float32, no translation.
+    leading K' rows; A_stacked (B*12, J); trans (B, 3) float32 or None, added to the
+    skinned float32 vertices while they are interleaved (the same rounding as adding
+    it afterwards, one pass fewer). Returns (B, V, 3) float32.
     The blend product runs per ``batch_chunk`` bodies, so M (18 MB for SMPL) is read
     once per chunk; the per-vertex transforms (12 x V floats per body) are built and
     applied ``transform_chunk`` bodies at a time so they stay in cache: applying
@@ -192,5 +195,8 @@ def skin(M, Wt, coef, A_stacked, batch_chunk=BATCH_CHUNK, transform_chunk=TRANSF
             acc = np.sum(T, axis=2, out=_scratch("posed", (e2 - s2, 3, V)))
             dst = out[s2:e2]
             for k in range(3):
-                dst[:, :, k] = acc[:, k]
+                if trans is None:
+                    dst[:, :, k] = acc[:, k]
+                else:
+                    np.add(acc[:, k], trans[s2:e2, k:k + 1], out=dst[:, :, k])
     return out

@@ -145,23 +145,19 @@ class BodyModel:
         joints, A = lbs.forward_kinematics(rot, self.rest_joints(betas), self.parents, self._runs, transforms)
         return rot, joints, A
 
-    def _skin(self, subset, rot, betas, A):
+    def _skin(self, subset, rot, betas, A, trans=None):
         """Posed vertices (B, n, 3) of a precomputed subset; only the passed betas' columns are used."""
         coef = lbs.blend_coefficients(betas, rot if self.posedirs is not None else None)
-        return lbs.skin(subset.M, subset.Wt, coef, A)
+        return lbs.skin(subset.M, subset.Wt, coef, A, trans)
 
     def __call__(self, pose, betas=None, trans=None, return_vertices=True):
         pose, betas, trans = self._inputs(pose, betas, trans)
         rot, joints, A = self._pose_chain(pose, betas, return_vertices)
-        verts = None
-        if return_vertices:
-            verts = self._skin(self._full, rot, betas, A)
+        t = None if trans is None else trans.astype(np.float32)
+        verts = self._skin(self._full, rot, betas, A, t) if return_vertices else None
         joints = joints.astype(np.float32)
-        if trans is not None:
-            t = trans.astype(np.float32)[:, None]
-            joints += t
-            if verts is not None:
-                verts += t
+        if t is not None:
+            joints += t[:, None]
         return BodyOutput(verts, joints)
 
     def forward(self, *args, **kwargs):
