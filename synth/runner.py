@@ -183,7 +183,7 @@ def generate_shard(shard):
             out["gender"] = np.array([GENDER_CODES[x] for x in genders[sl]], np.int8)
             verts = out.pop("vertices", None)
             if cfg.vertices != "none":
-                out["vertices"] = verts.astype(cfg.vertices, copy=False)
+                out["vertices"] = verts  # float32: the writer rounds it to the stored dtype
             if render is not None:
                 out.update(_render(render, cfg, verts, bodies, genders[sl], out, keys[sl]))
             w.write(c0, out)
@@ -195,7 +195,7 @@ def generate_shard(shard):
         w.abort()
         raise
     return {"file": shard_name(shard), "index": int(shard), "first_sample": int(start),
-            "num_samples": int(stop - start), "sha256": sha256_file(path), "bytes": os.path.getsize(path),
+            "num_samples": int(stop - start), "sha256": w.sha256, "bytes": os.path.getsize(path),
             "seconds": time.perf_counter() - t0}
 
 

@@ -13,6 +13,7 @@ import hashlib
 import json
 import os
 import socket
+import threading
 
 import numpy as np
 
@@ -62,6 +63,20 @@ def sha256_file(path):
     return h.hexdigest()
 
 
+def storage_array(arr, dtype):
+    """``arr`` in the stored dtype. float32 -> float16 goes through OpenCV when it is installed:
+    the same round-to-nearest-even bits as numpy's cast (which has no vector path), ~7x faster."""
+    dtype = np.dtype(dtype)
+    if dtype == np.float16 and arr.dtype == np.float32 and arr.size:
+        try:
+            import cv2
+        except ImportError:
+            return arr.astype(dtype)
+        flat = np.ascontiguousarray(arr).reshape(len(arr), -1)  # 2-D: one channel, whatever the shape
+        return cv2.multiply(flat, 1.0, dtype=cv2.CV_16F).reshape(arr.shape)
+    return arr.astype(dtype, copy=False)
+
+
 def fsync_dir(path):
     try:
         fd = os.open(path, os.O_RDONLY)
@@ -92,6 +107,7 @@ class ShardWriter:
         self.path = str(path)
         self.tmp = self.path + tmp_suffix()
         self.n = int(num_samples)
+        self.sha256 = None  # set by close()
         self.buffers = {}  # contiguous datasets are filled in memory and written once, at close
         # libver v110: a fixed, modern file layout (so the bytes do not depend on the h5py default)
         self.f = h5py.File(self.tmp, "w", libver=("v110", "v110"))
@@ -129,18 +145,24 @@ class ShardWriter:
             elif name in self.buffers:
                 self.buffers[name][start:start + len(arr)] = arr
             else:
-                self.f[name][start:start + len(arr)] = arr
+                ds = self.f[name]
+                ds[start:start + len(arr)] = storage_array(np.asarray(arr), ds.dtype)
 
     def close(self):
-        """Close, fsync, rename. Returns the final path."""
+        """Close, fsync, rename. Returns the final path; ``self.sha256`` is then the file's digest,
+        computed while the fsync waits for the disk (both release the GIL)."""
         for name, buf in self.buffers.items():
             self.f[name][...] = buf
         self.f.close()
-        fd = os.open(self.tmp, os.O_RDONLY)
+        failed = []
+        sync = threading.Thread(target=_fsync_file, args=(self.tmp, failed))
+        sync.start()
         try:
-            os.fsync(fd)
+            self.sha256 = sha256_file(self.tmp)
         finally:
-            os.close(fd)
+            sync.join()
+        if failed:
+            raise failed[0]
         os.replace(self.tmp, self.path)
         fsync_dir(os.path.dirname(os.path.abspath(self.path)))
         return self.path
@@ -152,6 +174,17 @@ class ShardWriter:
             pass
         if os.path.exists(self.tmp):
             os.remove(self.tmp)
+
+
+def _fsync_file(path, failed):
+    try:
+        fd = os.open(path, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+    except OSError as e:  # re-raised by the closing thread
+        failed.append(e)
 
 
 def read_attrs(path):

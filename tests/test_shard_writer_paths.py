@@ -1,0 +1,55 @@
+"""The shard writer's fast paths give the bytes of the plain ones: the float16 rounding of
+vertices, the vertex write fused with it, and the digest hashed during the fsync."""
+import hashlib
+
+import h5py
+import numpy as np
+import pytest
+
+from synth.shards import ShardWriter, sha256_file, storage_array
+
+
+def _edge_float32(rng):
+    """Random bit patterns (all finite float32 ranges), every float16 value, its neighbours and the ties between."""
+    x = rng.integers(0, 2 ** 32, 400_000, dtype=np.uint64).astype(np.uint32).view(np.float32)
+    x = x[np.isfinite(x)]
+    h = np.arange(2 ** 16, dtype=np.uint32).astype(np.uint16).view(np.float16)
+    h = h[np.isfinite(h)].astype(np.float32)
+    ties = ((h[:-1].astype(np.float64) + h[1:]) / 2).astype(np.float32)
+    special = np.array([0.0, -0.0, 65504, 65519.996, 65520, -65520, 2 ** -24, 2 ** -25, 3 * 2 ** -26, 1e-30], np.float32)
+    return np.concatenate([x, h, np.nextafter(h, np.inf), np.nextafter(h, -np.inf), ties, special])
+
+
+def test_float16_rounding_is_numpys_to_the_bit(rng):
+    pytest.importorskip("cv2")
+    x = _edge_float32(rng)
+    x = x[: len(x) // 6 * 6].reshape(-1, 2, 3)  # a (N, V, 3) array, as vertices come
+    with np.errstate(over="ignore"):
+        want = x.astype(np.float16)
+    got = storage_array(x, np.float16)
+    assert got.dtype == np.float16 and got.shape == x.shape
+    assert got.view(np.uint16).tobytes() == want.view(np.uint16).tobytes()
+    assert storage_array(x, np.float32) is x  # no copy where nothing is converted
+
+
+def _write(path, verts, dtype, convert_before):
+    w = ShardWriter(path, {"x": 1}, len(verts), 17, ["seq"], vertices=(dtype, verts.shape[1]))
+    for c0 in range(0, len(verts), 7):
+        v = verts[c0:c0 + 7]
+        w.write(c0, {"vertices": v.astype(dtype) if convert_before else v,
+                     "keypoints_3d": np.full((len(v), 17, 3), c0, np.float32)})
+    w.close()
+    return w.sha256
+
+
+@pytest.mark.parametrize("dtype", ["float16", "float32"])
+def test_vertex_write_and_digest_give_the_plain_bytes(tmp_path, rng, dtype):
+    verts = rng.normal(0, 0.4, (30, 500, 3)).astype(np.float32)
+    fused = tmp_path / "fused.h5"
+    digest = _write(fused, verts, dtype, convert_before=False)
+    _write(tmp_path / "plain.h5", verts, dtype, convert_before=True)
+    assert fused.read_bytes() == (tmp_path / "plain.h5").read_bytes()
+    assert digest == sha256_file(fused) == hashlib.sha256(fused.read_bytes()).hexdigest()
+    with h5py.File(fused, "r") as f:
+        np.testing.assert_array_equal(f["vertices"][()], verts.astype(dtype))
+    assert not list(tmp_path.glob("*.tmp-*"))  # renamed into place
