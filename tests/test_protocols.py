@@ -118,7 +118,11 @@ def _h36m_file(tmp_path, persons, cams=CAMS):
     n = len(persons["image_id"])
     names = [f"images/S{9 + 2 * (k % 2)}_{['Directions', 'Eating'][k % 2]}_1.{cams[k % len(cams)]}_{k:06d}.jpg"
              for k in range(n)]
-    return write_spin_npz(tmp_path / "h36m.npz", persons, imgnames=names)
+    f = write_spin_npz(tmp_path / "h36m.npz", persons, imgnames=names)
+    d = dict(np.load(f))
+    d["S"][:, 13] = d["S"][:, 18] + [0, -0.1, 0, 0]  # a labelled LSP head top, 10 cm above the H36M head:
+    np.savez(f, **d)                                  # the evaluation must take 18, not 13
+    return f
 
 
 def _oracle(src, persons, joint_offset=None):

@@ -32,6 +32,12 @@ def test_reads_the_layout(tmp_path, persons):
     assert len(a) == 4 and a.S.shape == (4, 24, 4) and a.has_smpl.all()
     assert a.gender.tolist() == ["m", "f", "m", "f"]
     np.testing.assert_allclose(a.crops.side, 1.25 * persons["bbox"][:, 2:].max(1))
+    d = dict(np.load(f))
+    d.pop("part")  # a release without 2D: usable with its images only
+    np.savez(tmp_path / "nopart.npz", **d)
+    assert not read_spin_npz(tmp_path / "nopart.npz").has_part
+    with pytest.raises(SpinFileError, match="no 'part'.*--image-root"):
+        SpinNpzSource(tmp_path / "nopart.npz")
 
 
 @pytest.mark.parametrize("change, needle", [

@@ -41,13 +41,14 @@ def add_arguments(p):
 
 
 def _resolve_checkpoint(path):
-    p = Path(path)
-    if p.is_dir():
-        for name in ("best.pt", "last.pt"):
-            for cand in (p / "checkpoints" / name, p / name):
-                if cand.exists():
-                    return cand
-    return p
+    """A run folder -> its best.pt, else last.pt (train.weights.resolve_checkpoint); else the path."""
+    from train.checkpoint import CheckpointError
+    from train.weights import resolve_checkpoint
+
+    try:
+        return resolve_checkpoint(path)
+    except CheckpointError:
+        return Path(path)  # loading it names the problem
 
 
 def _format(result):

@@ -98,7 +98,8 @@ def recenter(joints: np.ndarray, vertices: np.ndarray, camera: np.ndarray, root:
 def project_keypoints(vertices: np.ndarray, camera: np.ndarray, keypoint_regressor: np.ndarray,
                       crop: SquareCrop) -> np.ndarray:
     """(B, V, 3), (B, 3), (K, V), crops (B,) -> (B, K, 2) image pixels through the weak perspective."""
-    k3 = np.einsum("kv,bvc->bkc", keypoint_regressor, vertices.astype(np.float64))
+    cols = np.flatnonzero(np.any(keypoint_regressor != 0, axis=0))  # a regressor reads few vertices
+    k3 = np.matmul(keypoint_regressor[:, cols], vertices[:, cols].astype(np.float64))
     cam = camera.astype(np.float64)
     xn = cam[:, None, :1] * (k3[..., :2] + cam[:, None, 1:])
     return crop.to_pixels(xn)

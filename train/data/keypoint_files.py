@@ -162,35 +162,32 @@ def _read_coco_annotations(data: dict, path) -> Persons:
         _fail(path, "annotations", "expected a list")
     b = _Builder(path, "coco-annotations")
     for i, a in enumerate(anns):
-        where = f"annotations[{i}]"
-        if not isinstance(a, dict):
-            _fail(path, where, "expected an object")
-        for key in ("image_id", "keypoints"):
-            if key not in a:
-                _fail(path, f"{where}.{key}", "missing")
-        iid = _image_id(a["image_id"], path, f"{where}.image_id")
-        kp = _coco_keypoints(a["keypoints"], path, f"{where}.keypoints")
+        iid, kp, box = _coco_entry(a, path, f"annotations[{i}]")
         kp[:, 2] = (kp[:, 2] > 0).astype(np.float64)  # v = 1 (occluded) and 2 (visible) are both labelled
-        box = _bbox(a["bbox"], path, f"{where}.bbox") if a.get("bbox") is not None else None
         b.add(iid, kp, box, 1.0, files.get(iid, ""), crowd=bool(a.get("iscrowd", 0)))
     return b.build()
+
+
+def _coco_entry(entry, path, where):
+    """(image id, (17, 3) keypoints, box or None) of one annotation / result object."""
+    if not isinstance(entry, dict):
+        _fail(path, where, "expected an object {image_id, keypoints, bbox, ...}")
+    for key in ("image_id", "keypoints"):
+        if key not in entry:
+            _fail(path, f"{where}.{key}", "missing")
+    iid = _image_id(entry["image_id"], path, f"{where}.image_id")
+    kp = _coco_keypoints(entry["keypoints"], path, f"{where}.keypoints")
+    box = _bbox(entry["bbox"], path, f"{where}.bbox") if entry.get("bbox") is not None else None
+    return iid, kp, box
 
 
 def _read_coco_results(data: list, path) -> Persons:
     b = _Builder(path, "coco-results")
     for i, r in enumerate(data):
-        where = f"[{i}]"
-        if not isinstance(r, dict):
-            _fail(path, where, "expected an object {image_id, keypoints, score, bbox}")
-        for key in ("image_id", "keypoints"):
-            if key not in r:
-                _fail(path, f"{where}.{key}", "missing")
-        iid = _image_id(r["image_id"], path, f"{where}.image_id")
-        kp = _coco_keypoints(r["keypoints"], path, f"{where}.keypoints")
-        box = _bbox(r["bbox"], path, f"{where}.bbox") if r.get("bbox") is not None else None
+        iid, kp, box = _coco_entry(r, path, f"[{i}]")
         score = r.get("score", 1.0)
         if isinstance(score, bool) or not isinstance(score, (int, float)) or not math.isfinite(score):
-            _fail(path, f"{where}.score", f"expected a finite number, found {score!r}")
+            _fail(path, f"[{i}].score", f"expected a finite number, found {score!r}")
         b.add(iid, kp, box, float(score))
     return b.build()
 

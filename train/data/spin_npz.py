@@ -9,6 +9,7 @@ imgname      (N,) str        image path relative to the dataset's image root
 center       (N, 2)          crop centre, image pixels
 scale        (N,)            crop side / 200 px
 part         (N, 24, 3)      2D keypoints in pixels + visibility, SPIN's 24-joint order
+                             (absent in some 3DPW releases: then images are needed)
 S            (N, 24, 4)      optional: 3D joints (metres, camera frame) + confidence
 pose, shape  (N, 72), (N,10) optional: SMPL parameters
 has_smpl     (N,)            optional: 1 where pose/shape are valid (default: 1 if present)
@@ -78,6 +79,7 @@ class SpinArrays:
     shape: Optional[np.ndarray] = None  # (N, 10)
     has_smpl: Optional[np.ndarray] = None  # (N,) bool
     gender: Optional[np.ndarray] = None    # (N,) 'm' | 'f' | 'n'
+    has_part: bool = True                  # False: the file holds no 2D (part is all unlabelled)
 
     def __len__(self):
         return len(self.imgname)
@@ -123,7 +125,7 @@ def read_spin_npz(path) -> SpinArrays:
         raise SpinFileError(f"{p}: a single array, not an .npz archive of named arrays")
     with z:
         keys = set(z.files)
-        missing = [k for k in ("imgname", "center", "scale", "part") if k not in keys]
+        missing = [k for k in ("imgname", "center", "scale") if k not in keys]
         if missing:
             raise SpinFileError(f"{p}: missing key(s) {missing}; the file has {sorted(keys)}")
         imgname = _get(z, "imgname", p)
@@ -135,8 +137,11 @@ def read_spin_npz(path) -> SpinArrays:
         scale = _shape_check(_get(z, "scale", p), "scale", p, (n,)).astype(np.float64)
         if (scale <= 0).any():
             raise SpinFileError(f"{p}: key 'scale' must be > 0 (row {int(np.argmax(scale <= 0))})")
-        part = _shape_check(_get(z, "part", p), "part", p, (n, 24, 3)).astype(np.float64)
-        out = SpinArrays(str(p), imgname, center, scale, part)
+        if "part" in keys:
+            part = _shape_check(_get(z, "part", p), "part", p, (n, 24, 3)).astype(np.float64)
+        else:  # some releases (3DPW) hold no 2D: every keypoint unlabelled
+            part = np.zeros((n, 24, 3))
+        out = SpinArrays(str(p), imgname, center, scale, part, has_part="part" in keys)
         if "S" in keys:
             s = _get(z, "S", p)
             if s.ndim == 3 and s.shape[1:] == (24, 3):  # no confidence column: all labelled
@@ -225,6 +230,9 @@ class SpinNpzSource:
         if (self.kp_map >= 0).sum() < 6:
             raise SpinFileError(f"{self.arrays.path}: only {(self.kp_map >= 0).sum()} of the network's keypoints "
                                 f"{names[:4]}... exist in SPIN's 24 joints")
+        if not self.arrays.has_part and not image_root:
+            raise SpinFileError(f"{self.arrays.path}: no 'part' (2D keypoints): the keypoint branch has no input; "
+                                "give the images (--image-root; with --decoded-keypoints it reads the heatmaps)")
         self.j_map = None if joint_names is None or self.arrays.S is None else name_mapping(joint_names)
         self.root_index = int(root_index)
         self.n = len(self.arrays) if not max_samples else min(int(max_samples), len(self.arrays))
@@ -276,7 +284,8 @@ class SpinNpzSource:
         i = int(index)
         inp = self.keypoint_input(i)[0]
         vis = inp[:, 2].copy()
-        s = make_sample(inp.copy(), inp[:, :2], vis, joints_3d=self.joints_target(i),
+        target = inp[:, :2] if self.arrays.has_part else None
+        s = make_sample(inp.copy(), target, vis if target is not None else None, joints_3d=self.joints_target(i),
                         sequence=f"{self.name}:{self.info[i].sequence}")
         if self.image_root is not None:
             c = self.crops[i]

@@ -1,0 +1,142 @@
+"""Throughput of `xformer predict` (keypoint branch) on this CPU: persons per second.
+
+    python benchmarks/bench_predict.py                     # open body model, 2000 persons
+    python benchmarks/bench_predict.py --persons 5000 --threads 1 --json out.json
+
+The network is the ``keypoint_mocap`` configuration (keypoint-only, open body model,
+COCO-17 input) with untrained weights: speed does not depend on the weights.  The input
+is a COCO results file (what MMPose writes, no boxes) of posed open-body persons.
+
+Rows: the whole command as a user runs it (a fresh ``xformer predict`` process: start-up,
+checkpoint load, reading, selection, the network, writing ``predictions.npz``), and, in
+this process, ``predict_persons`` (crop, network, re-projection) at several batch sizes
+with the reading and writing timed apart.  Best of ``--rounds`` (other jobs on the cores
+only make a round slower), as wall time and as CPU time of this process and its children
+(on a shared machine the wall time is inflated; with one thread the CPU time is what an
+idle core takes).  No peer here recovers meshes from 2D on a CPU; the network
+alone is compared against itself at batch 1 (``benchmarks/bench_infer.py`` times it in
+detail).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+
+def write_results(path: Path, n: int, seed: int = 0) -> Path:
+    """A COCO results list of ``n`` posed open-body persons (keypoints projected, scores 0.9)."""
+    from smpl_layer import BodyModel
+
+    body = BodyModel.load("open")
+    rng = np.random.default_rng(seed)
+    pose = rng.normal(0, 0.2, (n, 3 * body.num_joints)).astype(np.float32)
+    pose[:, :3] = 0
+    kp = body.keypoints(pose, keypoint_set="coco17") * np.array([1.0, -1.0, -1.0])
+    uv = rng.uniform(150, 500, (n, 1, 2)) + rng.uniform(120, 250, (n, 1, 1)) * kp[..., :2]
+    rows = [{"image_id": int(i // 3), "category_id": 1, "score": 0.9,
+             "keypoints": np.concatenate([uv[i], np.full((17, 1), 0.9)], 1).ravel().round(2).tolist()}
+            for i in range(n)]
+    path.write_text(json.dumps(rows))
+    return path
+
+
+def make_checkpoint(path: Path) -> Path:
+    import torch
+
+    from tools.cmd_train import resolve_config_path
+    from train.build import build_task, spec_from_config
+    from train.config import load_config
+    from train.weights import WEIGHTS_FORMAT
+
+    cfg = load_config(resolve_config_path("keypoint_mocap"))
+    spec = spec_from_config(cfg)
+    task = build_task(spec)
+    torch.save({"format": WEIGHTS_FORMAT, "model": task.model.state_dict(), "model_spec": spec,
+                "config_json": "{}", "card_json": "{}", "step": 0}, path)
+    return path
+
+
+def best_of(fn, rounds):
+    """(best wall seconds, best CPU seconds of this process and its children) over ``rounds``."""
+    import resource
+
+    def cpu():
+        own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+        return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+    wall = cpu_best = float("inf")
+    for _ in range(rounds):
+        t0, c0 = time.perf_counter(), cpu()
+        fn()
+        wall, cpu_best = min(wall, time.perf_counter() - t0), min(cpu_best, cpu() - c0)
+    return wall, cpu_best
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--persons", type=int, default=2000)
+    ap.add_argument("--batch-sizes", default="1,16,64,256")
+    ap.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--json", help="also write the numbers here")
+    a = ap.parse_args(argv)
+    import torch
+
+    from train.data.keypoint_files import read_keypoint_file, select_persons
+    from train.predict import PredictConfig, predict_persons
+    from train.weights import load_task
+
+    torch.set_num_threads(a.threads)
+    tmp = Path(tempfile.mkdtemp(prefix="bench_predict_"))
+    res = write_results(tmp / "results.json", a.persons)
+    ck = make_checkpoint(tmp / "weights.pt")
+    rows = []
+
+    env = dict(os.environ, PYTHONPATH=str(ROOT), OMP_NUM_THREADS=str(a.threads))
+    cmd = [sys.executable, "-m", "tools.cli", "predict", str(ck), "--keypoints", str(res), "--out",
+           str(tmp / "out"), "--no-progress", "--threads", str(a.threads)]
+
+    def command():
+        r = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=ROOT)
+        if r.returncode:
+            raise SystemExit(r.stderr)
+    rows.append(("xformer predict (whole process, batch 64)", *best_of(command, a.rounds)))
+
+    loaded = load_task(str(ck))
+    rows.append(("read + check the JSON", *best_of(lambda: read_keypoint_file(res), a.rounds)))
+    persons = read_keypoint_file(res)
+    sel = select_persons(persons)
+    for bs in (int(b) for b in a.batch_sizes.split(",")):
+        cfg = PredictConfig(batch_size=bs, progress=False)
+        rows.append((f"predict_persons, batch {bs}", *best_of(lambda: predict_persons(loaded.task, persons, sel, cfg),
+                                                               a.rounds)))
+    preds, _ = predict_persons(loaded.task, persons, sel, PredictConfig(progress=False))
+    rows.append(("write predictions.npz", *best_of(lambda: preds.save(tmp / "p.npz"), a.rounds)))
+
+    print(f"{a.persons} persons, open body model ({loaded.task.assets.num_vertices} vertices), keypoint branch, "
+          f"{a.threads} thread(s), load average {os.getloadavg()[0]:.1f}, torch {torch.__version__}")
+    print("per wall second (what this run saw) and per CPU second (what an idle core gives; all threads counted)")
+    print(f"{'':45s}{'persons/s':>11s}{'wall s':>9s}{'persons/CPU-s':>15s}{'CPU s':>8s}")
+    for label, wall, cpu in rows:
+        print(f"{label:45s}{a.persons / wall:11.0f}{wall:9.2f}{a.persons / max(cpu, 1e-9):15.0f}{cpu:8.2f}")
+    if a.json:
+        Path(a.json).write_text(json.dumps([{"row": r, "wall_s": w, "cpu_s": c, "persons": a.persons}
+                                            for r, w, c in rows], indent=1))
+    import shutil
+
+    shutil.rmtree(tmp, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
