@@ -124,8 +124,8 @@ def main():
                       f"{100 * r['worker'] / r['ref']:.0f}% | {r['wall']:,.0f} | {r['mbs_worker']:.1f} | "
                       f"{r['mbs_wall']:.1f} | {r['bytes']:,.0f} |")
         print()
-        print("| workers | source | stored | samples | wall samples/s | speed-up |")
-        print("|---|---|---|---|---|---|")
+        print("| workers | source | stored | samples | wall samples/s | speed-up | load average before / after |")
+        print("|---|---|---|---|---|---|---|")
         base = None
         for w in [int(x) for x in args.workers.split(",")]:
             cfg = GenerateConfig()
@@ -134,9 +134,11 @@ def main():
             cfg.num_samples = args.samples * max(1, w)
             cfg.source.procedural_sequences = max(8, cfg.num_samples // 40)
             cfg.samples_per_shard = max(512, cfg.num_samples // (4 * w))  # 4 shards per worker
+            before = os.getloadavg()[0]
             wall = max(r.samples_written / r.wall_seconds for r in (run_once(cfg, w) for _ in range(args.rounds)))
             base = base or wall
-            print(f"| {w} | procedural | joints only | {cfg.num_samples} | {wall:,.0f} | {wall / base:.2f}x |")
+            print(f"| {w} | procedural | joints only | {cfg.num_samples} | {wall:,.0f} | {wall / base:.2f}x | "
+                  f"{before:.1f} / {os.getloadavg()[0]:.1f} |")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     print()

@@ -1,8 +1,14 @@
-"""Body-layer throughput vs smplx, single-threaded: `python benchmarks/bench_smpl.py [--model PATH]`.
+"""Body-layer throughput vs smplx and vs the machine's limits, single-threaded:
+`python benchmarks/bench_smpl.py [--model PATH|open] [--batches 1,64,512]`.
 
-Prints bodies/s at batch 1, 64, 512 for the full mesh, joints only and the COCO
-keypoint subset; smplx (torch CPU, one thread) on the same model in the same run;
-FLOPs per body and the fraction of the measured single-core sgemm rate reached.
+Prints bodies/s at each batch for the full mesh, joints only and the COCO keypoint
+subset, next to, all measured in the same run: smplx (torch CPU, one thread) on the
+same model, the layer's previous implementation (tests/previous_layer.py), and the
+limit the path is held to. Batch > 1: the compute limit, the single-core sgemm rate
+divided by the layer's FLOPs per body. Batch 1, full mesh: the memory limit, the bare
+pose-corrective product ``feature (1, P) @ posedirs (P, 3V)`` (it reads the whole
+matrix once per body; for a model without pose correctives, the shape-blend product
+the layer cannot avoid).
 """
 import os
 
@@ -20,11 +26,21 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from smpl_layer import BodyModel  # noqa: E402
 from benchmarks.timing import best_rate as rate  # noqa: E402
+from previous_layer import PreviousLayer  # noqa: E402
 
 
 def sgemm_rate(n=2048):
     a = np.random.default_rng(0).random((n, n), dtype=np.float32)
     return rate(lambda: a @ a, 1) * 2 * n ** 3
+
+
+def matvec_rate(model, P, nb):
+    """Bare (1, P) @ (P, 3V) products per second on the model's own blend rows (P pose correctives,
+    or the nb shape directions and the template when it has none)."""
+    M = model._full.M
+    rows = np.ascontiguousarray(M[1:1 + P] if P else M[:1 + nb])
+    f = np.random.default_rng(0).normal(0, 0.1, (1, rows.shape[0])).astype(np.float32)
+    return rate(lambda: f @ rows, 1)
 
 
 def flops_full(V, J, K):
@@ -82,12 +98,18 @@ def main():
         model.add_keypoint_set("coco17", reg, [f"k{i}" for i in range(17)])
     n_sub = int(np.count_nonzero(np.any(model.keypoint_set("coco17").regressor != 0, axis=0)))
     peak = sgemm_rate()
+    memory = matvec_rate(model, P, nb)
+    prev = PreviousLayer(model)
     f_full = flops_full(V, J, 1 + P + nb)
     f_sub = flops_full(n_sub, J, 1 + P + nb) + 2 * 17 * n_sub * 3
-    print(f"model: V={V} J={J} posedirs={P} betas={nb}; keypoint subset {n_sub} vertices")
-    print(f"single-core sgemm (2048^3, float32): {peak / 1e9:.1f} GFLOP/s; FLOPs/body full {f_full / 1e6:.2f} M, "
-          f"subset {f_sub / 1e6:.3f} M")
-    hdr = f"{'path':<10} {'batch':>5} {'ours bodies/s':>14} {'smplx bodies/s':>15} {'ratio':>7} {'GFLOP/s':>8} {'% peak':>7}"
+    print(f"model: V={V} J={J} posedirs={P} betas={nb}; keypoint subset {n_sub} vertices; "
+          f"load average at start {open('/proc/loadavg').read().split()[0]}")
+    print(f"compute limit: single-core sgemm (2048^3, float32) {peak / 1e9:.1f} GFLOP/s over FLOPs/body "
+          f"full {f_full / 1e6:.2f} M = {peak / f_full:,.0f} bodies/s, subset {f_sub / 1e6:.3f} M")
+    what = f"feature (1, {P}) @ posedirs ({P}, {3 * V})" if P else f"shape blend (1, {1 + nb}) @ ({1 + nb}, {3 * V})"
+    print(f"memory limit (batch 1): bare {what}, float32: {memory:,.0f} products/s")
+    hdr = (f"{'path':<7} {'batch':>5} {'bodies/s':>10} {'previous':>9} {'smplx':>7} {'x smplx':>8} "
+           f"{'limit':>8} {'% limit':>8} {'us/call saved':>13}")
     print(hdr)
     print("-" * len(hdr))
     rng = np.random.default_rng(1)
@@ -97,14 +119,22 @@ def main():
         ref = smplx_runner(model, arrays, pose, betas)
         ref_rate = rate(ref, B) if ref else float("nan")
         rows = [
-            ("full", rate(lambda: model(pose, betas), B), f_full),
-            ("joints", rate(lambda: model(pose, betas, return_vertices=False), B), None),
-            ("coco17", rate(lambda: model.keypoints(pose, betas, keypoint_set="coco17"), B), f_sub),
+            ("full", lambda: model(pose, betas), lambda: prev(pose, betas),
+             memory if B == 1 else peak / f_full),
+            ("joints", lambda: model(pose, betas, return_vertices=False),
+             lambda: prev(pose, betas, return_vertices=False), None),
+            ("coco17", lambda: model.keypoints(pose, betas, keypoint_set="coco17"),
+             lambda: prev.keypoints(pose, betas, keypoint_set="coco17"), None if B == 1 else peak / f_sub),
         ]
-        for name, r, f in rows:
-            g = f"{r * f / 1e9:8.1f} {100 * r * f / peak:6.1f}%" if f else f"{'-':>8} {'-':>7}"
-            print(f"{name:<10} {B:>5} {r:>14,.0f} {ref_rate:>15,.0f} {r / ref_rate:>6.1f}x {g}")
-    print("smplx column: smplx.SMPL full forward (vertices + joints), torch CPU, 1 thread, no_grad.")
+        for name, ours, before, limit in rows:
+            r, r0 = rate(ours, B), rate(before, B)
+            lim = f"{limit:>8,.0f} {100 * r / limit:>7.1f}%" if limit else f"{'-':>8} {'-':>8}"
+            saved = 1e6 * B * (1 / r0 - 1 / r)
+            print(f"{name:<7} {B:>5} {r:>10,.0f} {r0:>9,.0f} {ref_rate:>7,.0f} {r / ref_rate:>7.1f}x {lim} "
+                  f"{saved:>13.1f}")
+    print("smplx: smplx.SMPL full forward (vertices + joints), torch CPU, 1 thread, no_grad; previous: the layer "
+          "before its speed-up, same path; us/call saved: previous minus ours, per call of the batch.")
+    print(f"load average at end {open('/proc/loadavg').read().split()[0]}")
     if P == 0:
         print("this model has no pose correctives: smplx is given zero posedirs and still multiplies them.")
 
