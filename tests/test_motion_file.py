@@ -174,10 +174,10 @@ def test_shipped_cmu_set():
     assert val == rule["val"] and 0.10 <= len(val) / len(ms.names) <= 0.15
     assert len({n.split("/")[0] for n in val}) == 8     # every subject has held-out clips
     assert set(val).isdisjoint(n for n, s in zip(ms.names, ms.split) if s == "train")
-    # whole clips at 30 fps: consecutive stored frames are 4 source frames apart, from the start of the take
+    # whole clips at 30 fps: consecutive stored frames are 4 source frames apart, never frame 0 (T-pose)
     for c in range(len(ms.names)):
         sf = ms.source_frame[ms.offsets[c]:ms.offsets[c + 1]]
-        assert sf[0] <= 1 and (np.diff(sf) == 4).all(), ms.names[c]
+        assert sf[0] >= 1 and (np.diff(sf) == 4).all(), ms.names[c]
     assert json.dumps(meta)  # plain JSON
 
 
