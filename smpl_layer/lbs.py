@@ -148,7 +148,7 @@ def forward_kinematics(rotmats, joints, parents, runs, transforms=True):
     rel[:, 1:] -= joints[:, parents[1:]]
     rel = rel[..., None]  # (B, J, 3, 1): the matrix-vector products below are BLAS gemv as before
     R = np.empty_like(rotmats)
-    t = np.empty((B, J, 3, 1))
+    t = np.empty((B, J, 3, 1), joints.dtype)
     R[:, 0] = rotmats[:, 0]
     t[:, 0] = rel[:, 0]
     for idx, par in runs:

@@ -109,6 +109,7 @@ class ShardWriter:
         self.n = int(num_samples)
         self.sha256 = None  # set by close()
         self.buffers = {}  # contiguous datasets are filled in memory and written once, at close
+        self.raw_chunks = set()  # one unfiltered chunk per sample: written as raw bytes
         # libver v110: a fixed, modern file layout (so the bytes do not depend on the h5py default)
         self.f = h5py.File(self.tmp, "w", libver=("v110", "v110"))
         for k, v in attrs.items():
@@ -135,6 +136,8 @@ class ShardWriter:
                               track_times=False)
         if chunks is None:
             self.buffers[name] = np.zeros((self.n,) + tail, dtype)
+        elif compression is None:
+            self.raw_chunks.add(name)
 
     def write(self, start, arrays):
         for name, arr in arrays.items():
@@ -144,9 +147,22 @@ class ShardWriter:
                     ds[start + i] = np.frombuffer(b, np.uint8)
             elif name in self.buffers:
                 self.buffers[name][start:start + len(arr)] = arr
+            elif name in self.raw_chunks:
+                self._write_raw_chunks(self.f[name], start, arr)
             else:
                 ds = self.f[name]
                 ds[start:start + len(arr)] = storage_array(np.asarray(arr), ds.dtype)
+
+    @staticmethod
+    def _write_raw_chunks(ds, start, arr):
+        """Each sample's bytes straight into its chunk: the file is the one h5py's slicing writes
+        (same chunk order, same places), without the selection machinery per chunk."""
+        data = np.ascontiguousarray(storage_array(np.asarray(arr), ds.dtype))
+        if data.shape[1:] != ds.shape[1:]:
+            raise ValueError(f"{ds.name}: samples of shape {ds.shape[1:]} expected, got {data.shape[1:]}")
+        zeros = (0,) * (data.ndim - 1)
+        for i in range(len(data)):
+            ds.id.write_direct_chunk((start + i,) + zeros, data[i])
 
     def close(self):
         """Close, fsync, rename. Returns the final path; ``self.sha256`` is then the file's digest,

@@ -1,5 +1,5 @@
 """The shard writer's fast paths give the bytes of the plain ones: the float16 rounding of
-vertices, the vertex write fused with it, and the digest hashed during the fsync."""
+vertices, their raw chunk writes, and the digest hashed during the fsync."""
 import hashlib
 
 import h5py
@@ -32,11 +32,14 @@ def test_float16_rounding_is_numpys_to_the_bit(rng):
     assert storage_array(x, np.float32) is x  # no copy where nothing is converted
 
 
-def _write(path, verts, dtype, convert_before):
+def _write(path, verts, dtype, plain):
+    """A shard of ``verts``; ``plain``: numpy's cast and h5py's slicing instead of the fast paths."""
     w = ShardWriter(path, {"x": 1}, len(verts), 17, ["seq"], vertices=(dtype, verts.shape[1]))
+    if plain:
+        w.raw_chunks.clear()
     for c0 in range(0, len(verts), 7):
         v = verts[c0:c0 + 7]
-        w.write(c0, {"vertices": v.astype(dtype) if convert_before else v,
+        w.write(c0, {"vertices": v.astype(dtype) if plain else v,
                      "keypoints_3d": np.full((len(v), 17, 3), c0, np.float32)})
     w.close()
     return w.sha256
@@ -46,8 +49,8 @@ def _write(path, verts, dtype, convert_before):
 def test_vertex_write_and_digest_give_the_plain_bytes(tmp_path, rng, dtype):
     verts = rng.normal(0, 0.4, (30, 500, 3)).astype(np.float32)
     fused = tmp_path / "fused.h5"
-    digest = _write(fused, verts, dtype, convert_before=False)
-    _write(tmp_path / "plain.h5", verts, dtype, convert_before=True)
+    digest = _write(fused, verts, dtype, plain=False)
+    _write(tmp_path / "plain.h5", verts, dtype, plain=True)
     assert fused.read_bytes() == (tmp_path / "plain.h5").read_bytes()
     assert digest == sha256_file(fused) == hashlib.sha256(fused.read_bytes()).hexdigest()
     with h5py.File(fused, "r") as f:
