@@ -1,5 +1,5 @@
 """A corpus of broken inputs, one case per way a file can be wrong, for every reader the CLI has: body model
-files, AMASS and BVH motion, configs, checkpoints, shards and manifests, COCO files.  Every case must end
+files, AMASS and BVH motion, configs, checkpoints, shards and manifests, COCO files, keypoint JSON.  Every case must end
 with exit code 2, an error naming the file and the problem, no traceback, and nothing written under a
 final name.  The broken files are written here, from good ones (nothing broken is shipped).
 
@@ -393,11 +393,33 @@ COCO = {
                                       or root / "val2017" / "000000000001.jpg"), ["image not found"]),
 }
 
-CASES = {**MODEL, **AMASS, **BVH_CASES, **CONFIGS, **CHECKPOINTS, **SHARDS, **COCO}
+def _keypoint_case(name, content):
+    def build(g, d):
+        bad = d / name
+        bad.write_text(content if isinstance(content, str) else json.dumps(content))
+        out = d / "pred"
+        return ["predict", g["ckpt"], "--keypoints", bad, "--out", out, "--no-progress"], bad, out
+    return build
+
+
+_KP = [100.0, 120.0, 0.9] * 17
+KEYPOINT_FILES = {
+    "keypoint JSON missing field": (_keypoint_case("results.json", [{"image_id": 1, "category_id": 1, "score": 0.9}]),
+                                    ["[0].keypoints", "missing"]),
+    "keypoint JSON wrong length": (_keypoint_case("results.json", [{"image_id": 1, "keypoints": _KP[:50]}]),
+                                   ["expected 51 numbers", "found 50"]),
+    "keypoint JSON non-numeric value": (_keypoint_case("results.json", [{"image_id": 1, "keypoints": _KP[:7] + ["x"]
+                                                                          + _KP[8:]}]), ["[7]", "finite number"]),
+    "keypoint JSON OpenPose wrong length": (_keypoint_case("000001_keypoints.json", {"people": [
+        {"pose_keypoints_2d": [1.0] * 74}]}), ["pose_keypoints_2d", "found 74"]),
+    "keypoint JSON bad syntax": (_keypoint_case("results.json", '[{"image_id": 1,'), ["not valid JSON"]),
+}
+
+CASES = {**MODEL, **AMASS, **BVH_CASES, **CONFIGS, **CHECKPOINTS, **SHARDS, **COCO, **KEYPOINT_FILES}
 
 
 def test_corpus_size():
-    assert len(CASES) == 53  # reported in docs/training.md
+    assert len(CASES) == 58  # reported in docs/training.md
 
 
 @pytest.mark.parametrize("name", list(CASES))
