@@ -108,6 +108,7 @@ class Trainer:
         self.scaler = torch.amp.GradScaler("cuda", enabled=self.use_amp and self.amp_dtype == torch.float16)
 
         self.step = 0
+        self._fit_start = 0
         self.samples_seen = 0
         self.best = {"metric": tc.best_metric, "value": math.inf, "step": -1}
         self.last_metrics: Dict = {}
@@ -235,7 +236,7 @@ class Trainer:
         it = iter(loader)
         self._bad_steps = 0
         t0 = time.time()
-        start_step = self.step
+        start_step = self._fit_start = self.step
         bar = None
         if self.dist.is_main and tc.progress:
             from tqdm import tqdm
@@ -316,6 +317,8 @@ class Trainer:
             return next(it), None
         except DataReadError as e:  # also when re-raised from a worker
             return None, read_error_message(e)
+        except OSError as e:  # a reader that does not name its file (h5py, cv2): still no bare traceback
+            return None, f"a data file could not be read ({read_error_message(e)})"
         except RuntimeError as e:
             if "DataLoader worker" not in str(e):
                 raise
@@ -324,7 +327,8 @@ class Trainer:
     def _stop_reason(self, t0: float, read_error: Optional[str]) -> Optional[str]:
         """Why to stop before this step, agreed by all ranks (one all-reduce under DDP), or None."""
         tc = self.cfg.train
-        time_up = tc.max_minutes > 0 and time.time() - t0 > 60.0 * tc.max_minutes
+        # the first step always runs: a budget smaller than the start-up still trains
+        time_up = tc.max_minutes > 0 and time.time() - t0 > 60.0 * tc.max_minutes and self.step > self._fit_start
         flags = [float(time_up), float(read_error is not None)] + self.stop.flags()
         if self.dist.enabled:
             flags = agree(flags, self._flag_device)
