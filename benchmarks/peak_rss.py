@@ -9,7 +9,6 @@ largest single process, the number of processes seen, and the wall time.  Sampli
 peaks shorter than the interval.  Exits with the command's exit code.
 """
 import argparse
-import os
 import subprocess
 import sys
 import time

@@ -3,6 +3,7 @@ done) or drops them with --skip-bad (saying how many samples went); a file that 
 named with the sample, and training stops with a checkpoint."""
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -113,7 +114,6 @@ def test_scan_names_the_damage(dataset, tmp_path, kind):
     damage(d / "shard-00001.h5")
     res = scan(d)
     assert [b.path for b in res.bad] == [str(d / "shard-00001.h5")]
-    import re
     assert re.search(reason, res.bad[0].reason), res.bad[0].reason
     assert [p for p, _ in res.shards] == [str(d / "shard-00000.h5"), str(d / "shard-00002.h5")]
     assert res.num_samples == 2 * SHARD
@@ -184,11 +184,20 @@ def _rows(p):
     return max(0, len(p.read_text().strip().splitlines()) - 1) if p.exists() else 0
 
 
-def _wait_rows(p, csv, n):
-    deadline = time.time() + 240
-    while _rows(csv) < n and p.poll() is None and time.time() < deadline:
-        time.sleep(0.02)
-    assert p.poll() is None, p.communicate()[1][-2000:]
+def _break_during_run(args, out, breaker):
+    """Start a training, run ``breaker()`` once it has logged 3 steps; (exit code, stderr)."""
+    p = _popen_train(args)
+    try:
+        deadline = time.time() + 240
+        while _rows(out / "train.csv") < 3 and p.poll() is None and time.time() < deadline:
+            time.sleep(0.02)
+        assert p.poll() is None, p.communicate()[1][-2000:]
+        breaker()
+        _, err = p.communicate(timeout=240)
+    finally:
+        if p.poll() is None:
+            p.send_signal(signal.SIGKILL)
+    return p.returncode, err
 
 
 STUB = ["model.name=python", "model.overrides={factory: 'train_stubs:slow_stub_task', args: {delay: 0.03}}",
@@ -199,16 +208,11 @@ STUB = ["model.name=python", "model.overrides={factory: 'train_stubs:slow_stub_t
 def test_shard_breaking_during_training_is_named_at_validation(dataset, tmp_path):
     val = _copy(dataset, tmp_path / "v")
     out = tmp_path / "run"
-    p = _popen_train(STUB + ["data.train.m.kind=memory", "data.train.m.num_samples=64", f"data.val.mocap.path={val}",
-                             "data.val.mocap.kind=mocap", "train.val_every=20", f"train.out_dir={out}"])
-    try:
-        _wait_rows(p, out / "train.csv", 3)
-        _poison_vertices(val / "shard-00001.h5")  # validation at step 20 reads it
-        _, err = p.communicate(timeout=240)
-    finally:
-        if p.poll() is None:
-            p.send_signal(signal.SIGKILL)
-    assert p.returncode == 2, err
+    rc, err = _break_during_run(STUB + ["data.train.m.kind=memory", "data.train.m.num_samples=64",
+                                        f"data.val.mocap.path={val}", "data.val.mocap.kind=mocap", "train.val_every=20",
+                                        f"train.out_dir={out}"],
+                                out, lambda: _poison_vertices(val / "shard-00001.h5"))  # validation at step 20 reads it
+    assert rc == 2, err
     assert "Traceback" not in err
     assert f"{val / 'shard-00001.h5'}: sample " in err and "NaN or inf in vertices" in err
     assert "checkpoint at step 20" in err and load_checkpoint(out)["step"] == 20
@@ -217,18 +221,15 @@ def test_shard_breaking_during_training_is_named_at_validation(dataset, tmp_path
 def test_image_breaking_during_training_stops_with_a_checkpoint(tmp_path):
     coco = write_coco(tmp_path / "coco", n_images=4)
     out = tmp_path / "run"
-    p = _popen_train(STUB + ["data.train.m.kind=memory", "data.train.m.num_samples=64", "data.train.m.weight=0.5",
-                             f"data.train.coco.path={coco}", "data.train.coco.weight=0.5", "data.image_size=32",
-                             "train.val_every=0", f"train.out_dir={out}"])
-    try:
-        _wait_rows(p, out / "train.csv", 3)
+    def overwrite_images():
         for img in (coco / "val2017").iterdir():
             img.write_bytes(b"not a JPEG any more")
-        _, err = p.communicate(timeout=240)
-    finally:
-        if p.poll() is None:
-            p.send_signal(signal.SIGKILL)
-    assert p.returncode == 2, err
+
+    rc, err = _break_during_run(STUB + ["data.train.m.kind=memory", "data.train.m.num_samples=64",
+                                        "data.train.m.weight=0.5", f"data.train.coco.path={coco}",
+                                        "data.train.coco.weight=0.5", "data.image_size=32", "train.val_every=0",
+                                        f"train.out_dir={out}"], out, overwrite_images)
+    assert rc == 2, err
     assert "Traceback" not in err
     assert str(coco / "val2017") in err and "of source 'coco' cannot be read" in err
     step = load_checkpoint(out)["step"]
