@@ -1,0 +1,64 @@
+"""The MLP lifter (:mod:`train.model.lifter`) as a trainer task: the peer of the keypoint branch.
+
+It is trained by the same trainer, on the same batches, with the joint term of
+:class:`train.losses.XFormerLoss` (L1 on root-aligned 3D joints, weight
+``loss.weights.joints``), checkpointed and evaluated like every task.  It has no
+mesh and no camera: ``predictions`` give joints only (no PVE).
+"""
+from __future__ import annotations
+
+from dataclasses import fields
+from typing import Dict
+
+from .config import ConfigError
+from .losses import LossWeights, masked_l1, root_align
+from .task import Task
+
+__all__ = ["LifterTask", "LIFTER_NAMES"]
+
+LIFTER_NAMES = ("mlp-lifter",)
+
+
+class LifterTask(Task):
+    def __init__(self, spec: Dict, body=None):
+        from train.build import flip_maps_for, load_body
+        from train.model import BodyAssets
+        from train.model.lifter import LifterConfig, MLPLifter
+
+        self.spec = dict(spec)
+        body = body if body is not None else load_body(spec.get("body_model", "open"))
+        kset = spec.get("keypoint_set", "coco17")
+        try:
+            assets = BodyAssets.from_body_model(body, kset)
+        except (KeyError, ValueError) as e:
+            raise ConfigError(f"model.keypoint_set {kset!r}: {e}") from None
+        try:
+            self.cfg = LifterConfig(**dict(spec.get("overrides") or {}))
+        except TypeError as e:
+            raise ConfigError(f"model.overrides for mlp-lifter: {e}") from None
+        weights = dict(spec.get("loss_weights") or {})
+        bad = sorted(set(weights) - {f.name for f in fields(LossWeights)})
+        if bad:
+            raise ConfigError(f"loss.weights: unknown term(s) {bad}")
+        self.joint_weight = float(weights.get("joints", LossWeights.joints))
+        self.root_index = assets.root_index
+        self.model = MLPLifter(self.cfg, assets.num_keypoints, assets.num_joints, self.root_index)
+        self.num_joints, self.num_keypoints = assets.num_joints, assets.num_keypoints
+        self.num_vertices = 0  # no mesh: the data pipeline need not read vertices
+        self.body_name = getattr(body, "name", "")
+        self.body_sha256 = getattr(body, "sha256", "")
+        self.flip_maps = flip_maps_for(assets, kset)
+
+    def forward(self, model, batch):
+        kp = batch["keypoints_2d"]
+        return model(kp[..., :2], kp[..., 2])
+
+    def loss(self, joints, batch):
+        b, j, _ = joints.shape
+        vis = batch["has_3d"][:, None].expand(b, j)
+        gt = root_align(batch["joints_3d"].to(joints.dtype), self.root_index)
+        lj = masked_l1(joints, gt, vis)
+        return self.joint_weight * lj, {"kp/joints": lj}
+
+    def predictions(self, joints):
+        return {"kp": {"joints": joints, "vertices": None}}
