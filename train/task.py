@@ -29,6 +29,9 @@ class Task:
     root_index: int = 0
     #: names of the flip-able joints etc., used by the data pipeline (optional)
     flip_maps = None
+    #: full-mesh indices of the vertices the loss reads from the data (None: no vertices);
+    #: batched readers load only these
+    vertex_index = None
     #: DDP must look for unused parameters (e.g. an image branch idle on image-less batches)
     ddp_find_unused: bool = False
 

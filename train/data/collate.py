@@ -12,41 +12,55 @@ from typing import Dict, List
 import numpy as np
 import torch
 
+from .mixing import SampleBatch
 from .sample import FLAG_KEYS
 
 __all__ = ["collate", "move_to"]
 
 
+def _rows(item) -> int:
+    return len(item["keypoints_2d"]) if isinstance(item, SampleBatch) else 1
+
+
 def collate(samples: List[Dict]) -> Dict:
+    """Samples (dicts) and/or :class:`~train.data.mixing.SampleBatch` blocks -> one batch of tensors."""
     keys: List[str] = []
     for s in samples:
         for k in s:
             if k not in keys:
                 keys.append(k)
+    total = sum(_rows(s) for s in samples)
     batch: Dict = {}
     for k in keys:
-        present = [s[k] for s in samples if k in s]
-        first = present[0]
+        holder = next(s for s in samples if k in s)
+        first = holder[k][0] if isinstance(holder, SampleBatch) else holder[k]
         if isinstance(first, str):
-            batch[k] = [str(s.get(k, "")) for s in samples]
+            names: List[str] = []
+            for s in samples:
+                if isinstance(s, SampleBatch):
+                    names += [str(x) for x in s[k]] if k in s else [""] * _rows(s)
+                else:
+                    names.append(str(s.get(k, "")))
+            batch[k] = names
             continue
         ref = np.asarray(first)
         rows = []
         for s in samples:
-            if k in s:
-                a = np.asarray(s[k])
-                if a.shape != ref.shape:
-                    raise ValueError(
-                        f"collate: {k!r} has shape {a.shape} in one sample and {ref.shape} in another "
-                        "(sources must share the keypoint set, joint count and body model)"
-                    )
-                rows.append(a)
+            n = _rows(s)
+            if isinstance(s, SampleBatch):
+                a = np.asarray(s[k]) if k in s else np.zeros((n,) + ref.shape, ref.dtype)
             else:
-                rows.append(np.zeros_like(ref))
-        batch[k] = torch.from_numpy(np.stack(rows))
+                a = (np.asarray(s[k]) if k in s else np.zeros_like(ref))[None]
+            if a.shape[1:] != ref.shape:
+                raise ValueError(
+                    f"collate: {k!r} has shape {a.shape[1:]} in one sample and {ref.shape} in another "
+                    "(sources must share the keypoint set, joint count and body model)"
+                )
+            rows.append(a)
+        batch[k] = torch.from_numpy(np.concatenate(rows) if len(rows) > 1 else np.ascontiguousarray(rows[0]))
     for k in FLAG_KEYS:
         if k not in batch:
-            batch[k] = torch.zeros(len(samples))
+            batch[k] = torch.zeros(total)
     return batch
 
 

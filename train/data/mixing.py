@@ -26,7 +26,11 @@ from typing import Iterator, List, Optional, Sequence, Tuple
 import numpy as np
 from torch.utils.data import Dataset, Sampler
 
-__all__ = ["MixturePlan", "MixtureSampler", "SequentialSampler", "MixedDataset", "largest_remainder"]
+__all__ = ["SampleBatch", "MixturePlan", "MixtureSampler", "SequentialSampler", "MixedDataset", "largest_remainder"]
+
+
+class SampleBatch(dict):
+    """Several samples of one source as (n, ...) arrays (and lists of strings); collate concatenates it."""
 
 
 def largest_remainder(weights: Sequence[float], total: int) -> np.ndarray:
@@ -165,6 +169,27 @@ class MixedDataset(Dataset):
 
     def __len__(self):
         return sum(self.sizes)
+
+    def __getitems__(self, keys):
+        """A training batch: sources with ``get_batch`` read their samples in one call
+        (one :class:`SampleBatch` each); the others, and evaluation keys, one by one."""
+        keys = list(keys)
+        srcs = np.fromiter((k[0] for k in keys), np.int64, len(keys))
+        if any(k[2] < 0 for k in keys):
+            return [self[k] for k in keys]
+        items: list = []
+        for s in np.unique(srcs):
+            sel = [k for k in keys if k[0] == s]
+            source = self.sources[int(s)]
+            if not hasattr(source, "get_batch"):
+                items += [self[k] for k in sel]
+                continue
+            index = np.fromiter((k[1] for k in sel), np.int64, len(sel))
+            pos = np.fromiter((k[2] for k in sel), np.int64, len(sel))
+            b = SampleBatch(source.get_batch(index, pos, int(sel[0][3])))
+            b["source"] = np.full(len(sel), s, np.int64)
+            items.append(b)
+        return items
 
     def __getitem__(self, key):
         s, i, pos, seed = key

@@ -140,7 +140,40 @@ class _ShardSource:
 
 
 class MocapSource(_ShardSource):
-    """Keypoint-only samples (has_image 0) from MoCap shards."""
+    """Keypoint-only samples (has_image 0) from MoCap shards.
+
+    Besides ``get``, training reads whole batches through ``get_batch``
+    (:mod:`train.data.batched`): arrays in memory, vectorised augmentation.
+    ``vertex_index`` (set by the data builder from the task) names the full-mesh
+    vertices the loss reads; None reads no vertices.
+    """
+
+    vertex_index = None
+    _arrays = None
+
+    def get_batch(self, index: np.ndarray, positions: np.ndarray, seed: int) -> Dict:
+        """Training samples ``index`` (n,) at stream ``positions`` (n,) as one dict of (n, ...) arrays."""
+        from .augment import FlipMaps, is_identity
+        from .batched import MocapArrays, augment_batch, draw_batch
+
+        fm = self.flip_maps or FlipMaps()
+        if self._arrays is None:
+            self._arrays = MocapArrays(self.ds, self.n, self.crop_size, self.clean_input,
+                                       self.vertex_index, None if fm.vertices is None else np.asarray(fm.vertices))
+        n = len(index)
+        draws = None
+        if not is_identity(self.augment):
+            draws = draw_batch(self.augment, seed, positions, len(self.keypoint_names), self.crop_size)
+        b = self._arrays.batch(index, draws.flip if draws is not None else np.zeros(n, bool))
+        if draws is not None:
+            augment_batch(b, draws, fm.keypoints, fm.joints)
+        names = self._arrays.sequence_names
+        b["sequence"] = [f"{self.name}:{names[i]}" for i in b.pop("sequence_id")]
+        ones = np.ones(n, np.float32)
+        b.update(has_image=np.zeros(n, np.float32), has_2d=ones, has_3d=ones.copy(), has_camera=ones.copy())
+        if "vertices" not in b:
+            b["has_vertices"] = np.zeros(n, np.float32)
+        return b
 
 
 class ImageShardSource(_ShardSource):
