@@ -409,7 +409,7 @@ def test_open_body_model_forward(tmp_path):
     with torch.no_grad():
         out = m(torch.randn(1, 3, IMG, IMG))
     assert out.vertices.shape == (1, body.num_vertices, 3)
-    assert m.num_coarse == -(-(-(-body.num_vertices // 4)) // 4)
+    assert m.num_coarse == 431  # the paper's coarse vertex count, on any mesh larger than it
 
 
 # --- overfitting -----------------------------------------------------------------------------------

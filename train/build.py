@@ -17,10 +17,12 @@ import importlib
 from dataclasses import fields
 from typing import Dict
 
+import numpy as np
 import torch
 
 from .config import ConfigError, RunConfig
 from .data.augment import COCO17_FLIP, SMPL24_FLIP, FlipMaps, flip_permutation_from_names, vertex_mirror_map
+from .lifter_task import LIFTER_NAMES
 from .task import Task
 
 __all__ = ["XFormerTask", "build_task", "spec_from_config", "load_body"]
@@ -30,6 +32,9 @@ def spec_from_config(cfg: RunConfig) -> Dict:
     m = cfg.model
     if m.name == "python":
         return {"kind": "python", **m.overrides}
+    if m.name in LIFTER_NAMES:
+        return {"kind": "lifter", "config": m.name, "overrides": dict(m.overrides), "body_model": m.body_model,
+                "keypoint_set": m.keypoint_set, "loss_weights": dict(cfg.loss.weights)}
     return {"kind": "xformer", "config": m.name, "overrides": dict(m.overrides), "body_model": m.body_model,
             "keypoint_set": m.keypoint_set, "loss_weights": dict(cfg.loss.weights),
             "decoded_input_prob": m.decoded_input_prob}
@@ -49,7 +54,7 @@ class XFormerTask(Task):
 
     def __init__(self, spec: Dict, body=None):
         from train.losses import LossWeights, XFormerLoss
-        from train.mesh_hierarchy import build_mesh_hierarchy
+        from train.mesh_hierarchy import HierarchyConfig, build_mesh_hierarchy
         from train.model import BodyAssets, XFormer, get_config
 
         self.spec = dict(spec)
@@ -63,7 +68,8 @@ class XFormerTask(Task):
             xcfg = get_config(spec.get("config", "keypoint-only"), **dict(spec.get("overrides") or {}))
         except (KeyError, TypeError, ValueError) as e:
             raise ConfigError(f"model: {e}") from None
-        hierarchy = build_mesh_hierarchy(assets.template_vertices, assets.faces)
+        hierarchy = build_mesh_hierarchy(assets.template_vertices, assets.faces,
+                                         HierarchyConfig(counts=xcfg.mesh_sizes) if xcfg.mesh_sizes else None)
         self.assets, self.hierarchy, self.xcfg = assets, hierarchy, xcfg
         self.model = XFormer(xcfg, assets, hierarchy)
         weights = dict(spec.get("loss_weights") or {})
@@ -74,6 +80,8 @@ class XFormerTask(Task):
         if "vertex_levels" in weights:
             weights["vertex_levels"] = tuple(weights["vertex_levels"])
         self.loss_fn = XFormerLoss.from_assets(assets, hierarchy, LossWeights(**weights))
+        idx = self.loss_fn.vertex_targets()
+        self.vertex_index = np.arange(assets.num_vertices) if idx is None else idx.numpy()
         self.root_index = assets.root_index
         self.ddp_find_unused = bool(xcfg.use_image)
         self.decoded_input_prob = float(spec.get("decoded_input_prob", 0.0))
@@ -83,7 +91,7 @@ class XFormerTask(Task):
         self.num_vertices = assets.num_vertices
         self.num_joints = assets.num_joints
         self.num_keypoints = assets.num_keypoints
-        self.flip_maps = _flip_maps(assets, kset)
+        self.flip_maps = flip_maps_for(assets, kset)
 
     def to(self, device):
         self.model.to(device)
@@ -103,7 +111,8 @@ class XFormerTask(Task):
         elif images is not None and self.eval_decoded_input and not model.training:
             use_dec = has_image  # inference from the image alone: decoded keypoints feed the keypoint branch
         return model(images=images, keypoints=kp[..., :2], keypoint_confidence=kp[..., 2],
-                     has_image=has_image, use_decoded_keypoints=use_dec)
+                     has_image=has_image, use_decoded_keypoints=use_dec,
+                     full_mesh=not model.training or self.loss_fn.needs_full_mesh)
 
     def targets(self, batch):
         from train.losses import Targets
@@ -141,7 +150,8 @@ class XFormerTask(Task):
         return preds
 
 
-def _flip_maps(assets, keypoint_set: str) -> FlipMaps:
+def flip_maps_for(assets, keypoint_set: str) -> FlipMaps:
+    """Left/right permutations of the keypoints and joints, and the template's vertex mirror map."""
     kn = assets.keypoint_names or []
     kperm = COCO17_FLIP if keypoint_set == "coco17" else (flip_permutation_from_names(kn) if kn else None)
     jn = assets.joint_names or []
@@ -159,6 +169,10 @@ def build_task(spec: Dict, body=None) -> Task:
     kind = spec.get("kind", "xformer")
     if kind == "xformer":
         return XFormerTask(spec, body)
+    if kind == "lifter":
+        from .lifter_task import LifterTask
+
+        return LifterTask(spec, body)
     if kind == "python":
         target = spec.get("factory", "")
         mod, _, fn = target.partition(":")

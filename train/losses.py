@@ -119,6 +119,8 @@ class XFormerLoss(nn.Module):
         heatmap_sigma: float = 2.0,
         offset_radius: float = 2.0,
         offset_region: str = "disk",
+        coarse_joint_regressor: Optional[torch.Tensor] = None,
+        coarse_keypoint_regressor: Optional[torch.Tensor] = None,
     ):
         super().__init__()
         if offset_region not in ("disk", "all"):
@@ -132,11 +134,22 @@ class XFormerLoss(nn.Module):
         self.num_levels = 1 + len(level_index)
         for i, idx in enumerate(level_index):
             self.register_buffer(f"level_index_{i + 1}", torch.as_tensor(idx, dtype=torch.long), persistent=False)
+        if len(level_index) > 1:  # positions of each coarser level's vertices within level 1 (nested selections)
+            pos_in_1 = {int(v): j for j, v in enumerate(torch.as_tensor(level_index[0]).tolist())}
+            for i, idx in enumerate(level_index[1:], start=2):
+                loc = torch.as_tensor([pos_in_1[int(v)] for v in torch.as_tensor(idx).tolist()], dtype=torch.long)
+                self.register_buffer(f"level_in_1_{i}", loc, persistent=False)
         if keypoint_regressor is not None:
             kr = torch.as_tensor(keypoint_regressor, dtype=torch.float32)
             self.register_buffer("keypoint_regressor", kr, persistent=False)
         else:
             self.keypoint_regressor = None
+        # the full-mesh regressors composed with the (linear) up-sampling: the same joints and
+        # keypoints from the coarse mesh, when a training step does not build the full mesh
+        for name, mat in (("coarse_joint_regressor", coarse_joint_regressor),
+                          ("coarse_keypoint_regressor", coarse_keypoint_regressor)):
+            self.register_buffer(name, None if mat is None else torch.as_tensor(mat, dtype=torch.float32),
+                                 persistent=False)
         levels = weights.vertex_levels
         self.vertex_levels = tuple(float(x) for x in levels) if levels is not None else (1.0,) * self.num_levels
         if len(self.vertex_levels) != self.num_levels:
@@ -144,14 +157,26 @@ class XFormerLoss(nn.Module):
 
     @classmethod
     def from_assets(cls, assets, hierarchy, weights: LossWeights = LossWeights(), **kw) -> "XFormerLoss":
+        up = torch.as_tensor(hierarchy.dense_from_coarsest())  # (V, Vc) float64
+
+        def compose(reg):
+            return None if reg is None else (torch.as_tensor(reg, dtype=torch.float64) @ up).float()
+
         return cls(
             assets.joint_regressor,
             [torch.as_tensor(i) for i in hierarchy.select_full[1:]],
             assets.keypoint_regressor,
             weights,
             root_index=assets.root_index,
+            coarse_joint_regressor=compose(assets.joint_regressor),
+            coarse_keypoint_regressor=compose(assets.keypoint_regressor),
             **kw,
         )
+
+    @property
+    def needs_full_mesh(self) -> bool:
+        """Whether a training step must build the full mesh (a full-level vertex term, or no composed regressors)."""
+        return bool(self.vertex_levels[0]) or self.coarse_joint_regressor is None
 
     # --- terms ------------------------------------------------------------------------
     def heatmap_terms(self, out, t: Targets) -> Tuple[torch.Tensor, torch.Tensor]:
@@ -181,33 +206,44 @@ class XFormerLoss(nn.Module):
         terms: Dict[str, torch.Tensor] = {}
         z = _zero(joints)
 
-        # L_V over all mesh levels
+        # L_V over all mesh levels; targets hold the full mesh or only level 1 (and coarser)
         if t.vertices is not None:
             has_v = _vis(t.has_vertices, (b,), joints) * rm
             lv = z
+            first = self._target_level(t.vertices.shape[1])
             for lvl, (wl, pred) in enumerate(zip(self.vertex_levels, branch.vertices)):
-                gt = t.vertices if lvl == 0 else t.vertices.index_select(1, getattr(self, f"level_index_{lvl}"))
+                if lvl < first or wl == 0:
+                    continue
+                if pred is None:
+                    raise ValueError(f"loss.weights.vertex_levels weights mesh level {lvl}, which was not computed")
+                gt = t.vertices if lvl == first else t.vertices.index_select(1, self._level_index(lvl, first))
                 mask = has_v[:, None].expand(b, pred.shape[1])
                 lv = lv + wl * masked_l1(pred, gt.to(pred.dtype), mask)
             terms["vertices"] = lv
         else:
             terms["vertices"] = z
 
+        # joints and keypoints regressed from the full mesh, or equally from the coarse one
         full = branch.vertices[0]
+        if full is None:
+            full = branch.vertices[-1]
+            jreg, kreg = self.coarse_joint_regressor, self.coarse_keypoint_regressor
+        else:
+            jreg, kreg = self.joint_regressor, self.keypoint_regressor
         # L_J and L_Jreg (root-aligned)
         if t.joints3d is not None:
             vis3 = _vis(t.joints3d_vis, (b, j), joints) * rm[:, None]
             gt = root_align(t.joints3d.to(joints.dtype), self.root_index)
             terms["joints"] = masked_l1(root_align(joints, self.root_index), gt, vis3)
-            reg = torch.einsum("jv,bvc->bjc", self.joint_regressor.to(full.dtype), full)
+            reg = torch.matmul(jreg.to(full.dtype), full)
             terms["joints_reg"] = masked_l1(root_align(reg, self.root_index), gt, vis3)
         else:
             terms["joints"] = terms["joints_reg"] = z
 
         # L_proj through the branch's weak-perspective camera
         lp = z
-        if t.keypoints2d is not None and self.keypoint_regressor is not None:
-            kp3d = torch.einsum("kv,bvc->bkc", self.keypoint_regressor.to(full.dtype), full)
+        if t.keypoints2d is not None and kreg is not None:
+            kp3d = torch.matmul(kreg.to(full.dtype), full)
             k = kp3d.shape[1]
             vis2 = _vis(t.keypoints2d_vis, (b, k), joints) * rm[:, None]
             lp = lp + masked_l1(project_weak_perspective(kp3d, branch.camera), t.keypoints2d.to(joints.dtype), vis2)
@@ -216,6 +252,31 @@ class XFormerLoss(nn.Module):
             lp = lp + masked_l1(project_weak_perspective(joints, branch.camera), t.joints2d.to(joints.dtype), visj)
         terms["proj"] = lp
         return terms
+
+    def _target_level(self, num_target: int) -> int:
+        """Which mesh level the vertex targets are (the full mesh, or level 1 read without the rest)."""
+        sizes = [int(self.joint_regressor.shape[1])] + [
+            int(getattr(self, f"level_index_{lvl}").numel()) for lvl in range(1, self.num_levels)]
+        for lvl in range(min(2, len(sizes))):
+            if sizes[lvl] == num_target:
+                if any(w for w in self.vertex_levels[:lvl]):
+                    raise ValueError(f"vertex targets hold mesh level {lvl} ({num_target} vertices) but "
+                                     f"loss.weights.vertex_levels {self.vertex_levels} weights a finer level")
+                return lvl
+        raise ValueError(f"vertex targets have {num_target} vertices; the mesh levels have {sizes}")
+
+    def _level_index(self, lvl: int, first: int) -> torch.Tensor:
+        """Indices of level ``lvl``'s vertices within the targets of level ``first``."""
+        idx = getattr(self, f"level_index_{lvl}")
+        if first == 0:
+            return idx
+        return getattr(self, f"level_in_1_{lvl}")
+
+    def vertex_targets(self) -> Optional[torch.Tensor]:
+        """Full-mesh indices of the vertices the loss reads: level 1 when the full level has weight 0."""
+        if self.vertex_levels[0] or self.num_levels < 2:
+            return None
+        return self.level_index_1
 
     def consistency_term(self, out) -> torch.Tensor:
         if not out.consistency:

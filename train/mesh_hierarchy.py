@@ -59,13 +59,28 @@ class HierarchyConfig:
     #: level l+1 keeps ceil(n_l / factors[l]) vertices: (4, 4) gives 6890 -> 1723 -> 431
     #: (SMPL) and 13348 -> 3337 -> 835 (open body); (4, 8) gives 13348 -> 3337 -> 418.
     factors: Tuple[int, ...] = (4, 4)
+    #: explicit vertex counts of the coarser levels (e.g. (1723, 431), the paper's SMPL
+    #: hierarchy, on any mesh); when given, ``factors`` is ignored
+    counts: Tuple[int, ...] = ()
     num_neighbors: int = 4     # non-zeros per row of each up-sampling matrix
     regularization: float = 0.01  # ridge pulling the fitted weights towards inverse-distance weights
 
     def __post_init__(self):
         object.__setattr__(self, "factors", tuple(int(f) for f in self.factors))
+        object.__setattr__(self, "counts", tuple(int(c) for c in self.counts))
         if not self.factors or min(self.factors) < 2 or self.num_neighbors < 1:
             raise ValueError(f"invalid hierarchy config {self}")
+        if self.counts and (min(self.counts) < 1 or any(a <= b for a, b in zip(self.counts, self.counts[1:]))):
+            raise ValueError(f"hierarchy counts must be positive and decreasing, got {self.counts}")
+
+    def level_sizes(self, num_vertices: int) -> Tuple[int, ...]:
+        """Vertex counts of the coarser levels for a mesh of ``num_vertices``."""
+        sizes = [num_vertices]
+        for i in range(len(self.counts) or len(self.factors)):
+            ratio = -(-sizes[-1] // (self.factors[i] if i < len(self.factors) else 4))  # ceil: 6890 -> 1723 -> 431
+            # a count at or above the finer level's size (a mesh smaller than SMPL) falls back to the ratio
+            sizes.append(self.counts[i] if self.counts and self.counts[i] < sizes[-1] else ratio)
+        return tuple(sizes[1:])
 
 
 @dataclass
@@ -127,6 +142,16 @@ class MeshHierarchy:
             (w.ravel(), (rows, idx.ravel())), shape=(self.sizes[level], self.sizes[level + 1])
         )
 
+    def dense_from_coarsest(self) -> np.ndarray:
+        """(V, Vc) float64 A with full = A @ coarsest, for the root-centred up-sampling of
+        :class:`train.model.heads.MeshUpsampler` (centre on the coarse mean, up-sample, add it back)."""
+        n_c = self.sizes[-1]
+        P = sp.identity(n_c, format="csr", dtype=np.float64)
+        for level in range(self.num_levels - 2, -1, -1):
+            P = self.upsampling_matrix(level).astype(np.float64) @ P
+        P = P.toarray()
+        return P - P.sum(axis=1, keepdims=True) / n_c + 1.0 / n_c
+
     # --- serialisation -------------------------------------------------------
     def to_npz(self, path: Union[str, Path]) -> None:
         path = Path(path)
@@ -187,7 +212,10 @@ def hierarchy_key(vertices: np.ndarray, faces: np.ndarray, config: HierarchyConf
     h.update(np.ascontiguousarray(faces, dtype=np.int64).tobytes())
     h.update(b"vertices:")
     h.update(np.ascontiguousarray(vertices, dtype=np.float32).tobytes())
-    h.update(json.dumps({"config": asdict(config), "version": _ALGORITHM_VERSION}, sort_keys=True).encode())
+    params = asdict(config)
+    if not params["counts"]:  # ratio-built hierarchies keep the keys they had before counts existed
+        del params["counts"]
+    h.update(json.dumps({"config": params, "version": _ALGORITHM_VERSION}, sort_keys=True).encode())
     return h.hexdigest()[:32]
 
 
@@ -306,8 +334,7 @@ def _compute(vertices: np.ndarray, faces: np.ndarray, cfg: HierarchyConfig, key:
     edges = _edges_from_faces(faces)
     sizes = [points.shape[0]]
     select, up_index, up_weight = [], [], []
-    for factor in cfg.factors:
-        n_keep = -(-sizes[-1] // factor)  # ceil: 6890 -> 1723 -> 431
+    for n_keep in cfg.level_sizes(points.shape[0]):
         sel, ui, uw, edges = _coarsen(points, edges, n_keep, cfg)
         select.append(sel)
         up_index.append(ui)

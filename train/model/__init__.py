@@ -35,11 +35,12 @@ def build_model(
     """Build an XFormer for ``assets``; the mesh hierarchy is built (and cached) if not given."""
     from dataclasses import replace
 
-    from train.mesh_hierarchy import build_mesh_hierarchy
+    from train.mesh_hierarchy import HierarchyConfig, build_mesh_hierarchy
 
     cfg = get_config(config) if isinstance(config, str) else config
     if overrides:
         cfg = replace(cfg, **overrides)
     if hierarchy is None:
-        hierarchy = build_mesh_hierarchy(assets.template_vertices, assets.faces, cache_dir=cache_dir)
+        hcfg = HierarchyConfig(counts=cfg.mesh_sizes) if cfg.mesh_sizes else None
+        hierarchy = build_mesh_hierarchy(assets.template_vertices, assets.faces, hcfg, cache_dir=cache_dir)
     return XFormer(cfg, assets, hierarchy)

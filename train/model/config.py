@@ -38,9 +38,23 @@ class XFormerConfig:
     gcn_blocks: int = 4            # SemGCN practice: 4 residual blocks
     #: feed the keypoint confidence as a third GCN input channel (x, y, conf).
     use_keypoint_confidence: bool = True
+    #: keypoint global feature: "mean" (paper: mean-pooling of the K features) or "concat"
+    #: (the K features side by side, so the global feature keeps which keypoint said what)
+    global_pool: str = "mean"
+    #: keep the K keypoint features as extra tokens (read by attention layers only)
+    keypoint_tokens: bool = True
+
+    #: centre the 2D keypoints and divide by their RMS radius before the GCN; the camera is
+    #: predicted in that frame and mapped back exactly (train/model/keypoint_norm.py)
+    normalize_input: bool = False
 
     #: Fourier octaves of the template-coordinate encoding of joint/vertex tokens (0 = raw xyz).
     template_octaves: int = 6
+
+    # --- mesh hierarchy ----------------------------------------------------------
+    #: vertex counts of the coarser mesh levels, finest first (the last one gives the coarse-vertex
+    #: tokens); () = every level keeps 1/4 of the one above (6890 -> 1723 -> 431 on SMPL)
+    mesh_sizes: Tuple[int, ...] = ()
 
     # --- transformer -----------------------------------------------------------
     d_model: int = 128
@@ -63,6 +77,8 @@ class XFormerConfig:
     learn_upsampling: bool = False
 
     def __post_init__(self):
+        object.__setattr__(self, "mesh_sizes", tuple(int(n) for n in self.mesh_sizes))
+        object.__setattr__(self, "decoder_channels", tuple(int(n) for n in self.decoder_channels))
         if self.d_model % self.num_heads:
             raise ValueError("d_model must be divisible by num_heads")
         if self.n_cross < 1:
@@ -88,14 +104,19 @@ class XFormerConfig:
     @classmethod
     def from_dict(cls, d: dict) -> "XFormerConfig":
         d = dict(d)
-        if "decoder_channels" in d:
-            d["decoder_channels"] = tuple(d["decoder_channels"])
+        for key in ("decoder_channels", "mesh_sizes"):
+            if key in d:
+                d[key] = tuple(d[key])
         return cls(**d)
 
 
+#: coarse mesh levels of the paper (SMPL: 6890 -> 1723 -> 431), as vertex counts on any body mesh
+PAPER_MESH_SIZES = (1723, 431)
+
+
 def small(**overrides) -> XFormerConfig:
-    """Ours-Small: MobileNetV3-Small, N_f=0, N_c=1, N_b=0, N_x=1."""
-    return replace(XFormerConfig(), **overrides)
+    """Ours-Small: MobileNetV3-Small, N_f=0, N_c=1, N_b=0, N_x=1, the paper's 431 coarse vertices."""
+    return replace(XFormerConfig(mesh_sizes=PAPER_MESH_SIZES), **overrides)
 
 
 def large(**overrides) -> XFormerConfig:
@@ -105,6 +126,7 @@ def large(**overrides) -> XFormerConfig:
     (pass ``backbone="timm:hrnet_w64"`` where timm is installed).
     """
     base = XFormerConfig(
+        mesh_sizes=PAPER_MESH_SIZES,
         backbone="mobilenet_v3_large",
         decoder_channels=(256, 128, 64),
         d_model=256,

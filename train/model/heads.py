@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from typing import List, Sequence, Tuple
+from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 import scipy.sparse as sp
@@ -125,13 +125,20 @@ class MeshUpsampler(nn.Module):
         y = mat @ x.transpose(0, 1).reshape(m, b * c)
         return y.reshape(n, b, c).transpose(0, 1)
 
-    def forward(self, coarse: torch.Tensor) -> Tuple[torch.Tensor, ...]:
-        """(B, Vc, 3) -> (full, ..., coarse): one tensor per level, finest first."""
+    def forward(self, coarse: torch.Tensor, finest: int = 0) -> Tuple[Optional[torch.Tensor], ...]:
+        """(B, Vc, 3) -> (full, ..., coarse): one tensor per level, finest first.
+
+        Levels finer than ``finest`` are not computed (None): training that reads no
+        full-mesh targets skips the largest product of the network.
+        """
         gather = self._use_gather(coarse)
         root = coarse.mean(dim=1, keepdim=True)
         x = coarse - root
-        levels: List[torch.Tensor] = [coarse]
+        levels: List[Optional[torch.Tensor]] = [coarse]
         for lvl in range(self.num_steps - 1, -1, -1):
+            if lvl < finest:
+                levels.append(None)
+                continue
             x = self._step(x, lvl, gather)
             levels.append(x + root)
         return tuple(reversed(levels))

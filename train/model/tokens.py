@@ -66,15 +66,20 @@ class KeypointTokenizer(nn.Module):
         gcn_blocks: int = 4,
         use_confidence: bool = True,
         octaves: int = 0,
+        global_pool: str = "mean",
+        keypoint_tokens: bool = True,
     ):
         super().__init__()
+        if global_pool not in ("mean", "concat"):
+            raise ValueError(f"global_pool must be 'mean' or 'concat', got {global_pool!r}")
         self.num_keypoints = num_keypoints
         self.use_confidence = use_confidence
+        self.global_pool = global_pool
         adj = adjacency_from_edges(num_keypoints, skeleton_edges)
         self.gcn = SemGCN(3 if use_confidence else 2, gcn_hidden, gcn_blocks, adj)
         feat = gcn_hidden + 2
-        self.template_tokens = TemplateTokens(feat, d_model, octaves)
-        self.keypoint_proj = nn.Linear(feat, d_model)
+        self.template_tokens = TemplateTokens(feat if global_pool == "mean" else feat * num_keypoints, d_model, octaves)
+        self.keypoint_proj = nn.Linear(feat, d_model) if keypoint_tokens else None
 
     def forward(
         self, keypoints: torch.Tensor, confidence: Optional[torch.Tensor], template: torch.Tensor
@@ -86,7 +91,10 @@ class KeypointTokenizer(nn.Module):
         else:
             x = keypoints
         f = torch.cat([self.gcn(x), keypoints], dim=-1)  # (B, K, hidden + 2)
-        tokens = self.template_tokens(f.mean(dim=1), template)
+        g = f.mean(dim=1) if self.global_pool == "mean" else f.flatten(1)  # concat: keypoint identity kept
+        tokens = self.template_tokens(g, template)
+        if self.keypoint_proj is None:
+            return tokens
         return torch.cat([tokens, self.keypoint_proj(f)], dim=1)
 
 

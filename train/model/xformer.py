@@ -13,6 +13,7 @@ from .config import XFormerConfig
 from .heads import BranchHead, MeshUpsampler
 from .heatmaps import decode_heatmaps
 from .keypoint_decoder import KeypointDecoder
+from .keypoint_norm import camera_from_normalized, normalize_keypoints
 from .tokens import ImageTokenizer, KeypointTokenizer
 from .xformer_block import ConsistencyPair, XFormerBlock
 
@@ -22,7 +23,7 @@ __all__ = ["XFormer", "XFormerOutput", "BranchOutput"]
 @dataclass
 class BranchOutput:
     joints: torch.Tensor                    # (B, J, 3)
-    vertices: Tuple[torch.Tensor, ...]      # per mesh level, finest first: (B, V, 3), (B, ~V/4, 3), (B, ~V/16, 3)
+    vertices: Tuple[Optional[torch.Tensor], ...]  # per mesh level, finest first: (B, V, 3), (B, V1, 3), (B, Vc, 3)
     camera: torch.Tensor                    # (B, 3) = (s > 0, tx, ty)
 
     @property
@@ -33,7 +34,7 @@ class BranchOutput:
 @dataclass
 class XFormerOutput:
     joints: torch.Tensor                    # fused (B, J, 3)
-    vertices: torch.Tensor                  # fused full mesh (B, V, 3)
+    vertices: Optional[torch.Tensor]        # fused full mesh (B, V, 3); None when not asked for
     camera: torch.Tensor                    # fused (B, 3)
     kp: BranchOutput                        # keypoint branch
     img: Optional[BranchOutput]             # image branch; rows without an image are zero
@@ -75,7 +76,7 @@ class XFormer(nn.Module):
         d = cfg.d_model
         self.keypoint_branch = KeypointTokenizer(
             assets.num_keypoints, assets.skeleton_edges, d, cfg.gcn_hidden, cfg.gcn_blocks,
-            cfg.use_keypoint_confidence, cfg.template_octaves,
+            cfg.use_keypoint_confidence, cfg.template_octaves, cfg.global_pool, cfg.keypoint_tokens,
         )
         self.blocks = nn.ModuleList([XFormerBlock(cfg, with_image=cfg.use_image) for _ in range(cfg.n_blocks)])
         self.kp_head = BranchHead(d, self.num_joints, self.num_coarse, cfg.cam_scale_init, cfg.template_residual)
@@ -95,9 +96,9 @@ class XFormer(nn.Module):
             self.backbone = self.keypoint_decoder = self.image_branch = self.img_head = None
 
     # ------------------------------------------------------------------------------
-    def _branch(self, head: BranchHead, tokens: torch.Tensor) -> BranchOutput:
+    def _branch(self, head: BranchHead, tokens: torch.Tensor, full_mesh: bool = True) -> BranchOutput:
         joints, coarse, cam = head(tokens, self.template)
-        return BranchOutput(joints, self.upsampler(coarse), cam)
+        return BranchOutput(joints, self.upsampler(coarse, 0 if full_mesh else 1), cam)
 
     def forward(
         self,
@@ -107,6 +108,7 @@ class XFormer(nn.Module):
         has_image: Optional[torch.Tensor] = None,
         use_decoded_keypoints: Optional[torch.Tensor] = None,
         need_consistency: Optional[bool] = None,
+        full_mesh: bool = True,
     ) -> XFormerOutput:
         """Run the network on a (possibly mixed) batch.
 
@@ -120,6 +122,8 @@ class XFormer(nn.Module):
             input is replaced by the decoded keypoints.  Decoded keypoints are
             detached: the decoder learns from L_map only.
         need_consistency: return (F_kp^MHA, F_kp^MLP) pairs for L_cons; default: in training mode.
+        full_mesh: False leaves the full mesh out (``vertices[0]`` and the fused vertices are None):
+            training steps whose loss reads only the coarser levels skip its up-sampling.
         """
         cfg = self.cfg
         if need_consistency is None:
@@ -175,7 +179,11 @@ class XFormer(nn.Module):
                 keypoint_confidence = torch.where(sel[:, None], dec_conf, keypoint_confidence)
 
         # --- tokens and XFormer blocks ---------------------------------------------------
-        f_kp = self.keypoint_branch(keypoints, keypoint_confidence, self.template)
+        if cfg.normalize_input:
+            kp_in, kp_centre, kp_scale = normalize_keypoints(keypoints, keypoint_confidence)
+        else:
+            kp_in = keypoints
+        f_kp = self.keypoint_branch(kp_in, keypoint_confidence, self.template)
         f_img = self.image_branch(feats[-1], self.template) if any_img else None
         consistency: List[ConsistencyPair] = []
         for block in self.blocks:
@@ -183,12 +191,14 @@ class XFormer(nn.Module):
             consistency.extend(cons)
 
         # --- heads, up-sampling and fusion ------------------------------------------------
-        kp_out = self._branch(self.kp_head, f_kp)
+        kp_out = self._branch(self.kp_head, f_kp, full_mesh)
+        if cfg.normalize_input:
+            kp_out.camera = camera_from_normalized(kp_out.camera, kp_centre, kp_scale)
         img_out = None
         lam = cfg.fusion_lambda
         joints, vertices, camera = kp_out.joints, kp_out.full_vertices, kp_out.camera
         if any_img:
-            img_out = self._branch(self.img_head, f_img)
+            img_out = self._branch(self.img_head, f_img, full_mesh)
             if not all_img:
                 img_out = BranchOutput(
                     _scatter_rows(img_out.joints, img_index, batch),
@@ -203,7 +213,7 @@ class XFormer(nn.Module):
                 w = torch.where(has_image, lam, 1.0).to(joints.dtype)[:, None]
                 w3 = w[:, :, None]
             joints = w3 * kp_out.joints + (1 - w3) * img_out.joints
-            vertices = w3 * kp_out.full_vertices + (1 - w3) * img_out.full_vertices
+            vertices = None if not full_mesh else w3 * kp_out.full_vertices + (1 - w3) * img_out.full_vertices
             camera = w * kp_out.camera + (1 - w) * img_out.camera
         return XFormerOutput(
             joints=joints,
