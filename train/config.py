@@ -102,7 +102,8 @@ class ModelConfig:
 class LossConfig:
     """Weights of the loss terms (see train/losses.py); empty = that module's defaults."""
 
-    weights: Dict[str, float] = field(default_factory=dict)
+    #: term -> weight; ``vertex_levels`` takes a list (one weight per mesh level, finest first)
+    weights: Dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass
@@ -122,6 +123,9 @@ class ScheduleConfig:
     min_lr_ratio: float = 0.01        # cosine floor as a fraction of lr
     step_every: int = 0               # step: decay every N steps
     gamma: float = 0.1
+    #: steps: the cosine spans train.max_steps (bit-reproducible); time: it spans
+    #: train.max_minutes of training (validation excluded), for fixed-time budgets
+    horizon: str = "steps"
 
 
 @dataclass
@@ -238,6 +242,10 @@ def validate(cfg: RunConfig) -> None:
         raise ConfigError("optim.lr must be > 0")
     if cfg.schedule.name not in ("cosine", "step", "constant"):
         raise ConfigError(f"schedule.name: {cfg.schedule.name!r} is not cosine, step or constant")
+    if cfg.schedule.horizon not in ("steps", "time"):
+        raise ConfigError(f"schedule.horizon: {cfg.schedule.horizon!r} is not steps or time")
+    if cfg.schedule.horizon == "time" and cfg.train.max_minutes <= 0:
+        raise ConfigError("schedule.horizon: time needs train.max_minutes > 0")
     if cfg.schedule.name == "step" and cfg.schedule.step_every < 1:
         raise ConfigError("schedule.step_every must be >= 1 for the step schedule")
     if cfg.train.max_steps < 1:

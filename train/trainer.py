@@ -102,7 +102,14 @@ class Trainer:
             self.model = model
         params = [p for p in model.parameters() if p.requires_grad]
         self.optimizer = build_optimizer(params, cfg.optim)
-        self.scheduler = build_scheduler(self.optimizer, cfg.schedule, tc.max_steps)
+        #: seconds spent in training steps (validation excluded), over all resumes: the clock of
+        #: the time-horizon schedule
+        self.train_seconds = 0.0
+        self._step_clock = None
+        progress = None
+        if cfg.schedule.horizon == "time":
+            progress = lambda: self._train_time() / (60.0 * tc.max_minutes)  # noqa: E731
+        self.scheduler = build_scheduler(self.optimizer, cfg.schedule, tc.max_steps, progress)
         self.use_amp = bool(tc.amp) and self.device.type == "cuda"
         self.amp_dtype = torch.bfloat16 if self.use_amp and torch.cuda.is_bf16_supported() else torch.float16
         self.scaler = torch.amp.GradScaler("cuda", enabled=self.use_amp and self.amp_dtype == torch.float16)
@@ -138,7 +145,11 @@ class Trainer:
             "best": dict(self.best),
             "metrics": dict(self.last_metrics),
             "world_size": self.dist.world_size,
+            "train_seconds": self._train_time(),
         }
+
+    def _train_time(self) -> float:
+        return self.train_seconds + (time.time() - self._step_clock if self._step_clock is not None else 0.0)
 
     def save(self, name: str = "last") -> Optional[Path]:
         path = None
@@ -152,6 +163,7 @@ class Trainer:
         ck = ckpt_io.load_checkpoint(path, map_location="cpu", trust=self.trust_checkpoint)
         load_resume_state(path, ck, self.raw_model, self.optimizer, self.scheduler, self.scaler)
         self.step, self.samples_seen = int(ck["step"]), int(ck["samples_seen"])
+        self.train_seconds = float(ck.get("train_seconds", 0.0))
         self.best = ck.get("best", self.best)
         old = ck.get("config", {})
         new = config_to_dict(self.cfg)
@@ -252,12 +264,15 @@ class Trainer:
                 if stop_at is not None and self.step >= stop_at:
                     stopped = "interrupted"
                     break
+                self._step_clock = time.time()  # data loading counts as training time
                 batch, read_error = self._next_batch(it)
                 why = self._stop_reason(t0, read_error)  # the same on every rank
                 if why:
                     stopped = why
                     break
                 row = self.train_step(batch)
+                self.train_seconds += time.time() - self._step_clock
+                self._step_clock = None
                 self.step += 1
                 self.samples_seen += global_batch
                 for k, v in row.items():
@@ -292,6 +307,7 @@ class Trainer:
             self.logger.close()
             raise
         close_loader(it)  # workers down before the checkpoint: nothing of theirs outlives the run
+        self._step_clock = None  # a stop before the step: its wait is not training time
         if bar is not None:
             bar.close()
         if stopped == "done" or stopped == "time limit":
