@@ -172,26 +172,52 @@ def bodies(which: str):
     return out
 
 
+def ready_keypoint_config():
+    """The model section of the ready config ``keypoint_mocap`` (the keypoint branch the demo trains)."""
+    try:
+        from tools.cmd_train import resolve_config_path
+        from train.config import load_config
+
+        return load_config(resolve_config_path("keypoint_mocap")).model
+    except Exception as e:  # noqa: BLE001 - the benchmark still times the presets
+        print(f"# keypoint_mocap config unavailable ({type(e).__name__}: {e})", file=sys.stderr)
+        return None
+
+
 def bench_body(name, assets, args, rows):
     torch.manual_seed(0)
-    hcfg = HierarchyConfig(factors=tuple(int(f) for f in args.factors.split(",")))
-    hier = build_mesh_hierarchy(assets.template_vertices, assets.faces, hcfg, cache_dir=args.cache_dir)
+
+    def hierarchy(cfg):
+        """The config's own vertex counts (``mesh_sizes``), or ``--factors`` when given."""
+        if args.factors:
+            hcfg = HierarchyConfig(factors=tuple(int(f) for f in args.factors.split(",")))
+        else:
+            hcfg = HierarchyConfig(counts=cfg.mesh_sizes) if cfg.mesh_sizes else None
+        return build_mesh_hierarchy(assets.template_vertices, assets.faces, hcfg, cache_dir=args.cache_dir)
+
+    def build(name, **overrides):
+        cfg = get_config(name, **overrides)
+        h = hierarchy(cfg)
+        return XFormer(cfg, assets, h).eval(), f"{h.sizes[0]}->{'->'.join(str(n) for n in h.sizes[1:])}"
+
     s = args.image_size
     x = torch.randn(1, 3, s, s)
     kp = torch.rand(1, assets.num_keypoints, 2) * 1.6 - 0.8
     conf = torch.ones(1, assets.num_keypoints)
-    full = XFormer(get_config("small"), assets, hier).eval()
-    kpo = XFormer(get_config("keypoint-only"), assets, hier).eval()
-    tokens = f"{hier.sizes[0]}->{'->'.join(str(n) for n in hier.sizes[1:])}"
+    (full, full_mesh), (kpo, kpo_mesh) = build("small"), build("keypoint-only")
     cases = [
-        ("backbone (MobileNetV3-S)", full.backbone, (x,)),
-        ("small (full model)", XFormerInference(full), (x,)),
-        ("keypoint-only", KeypointInference(kpo), (kp, conf)),
+        ("backbone (MobileNetV3-S)", full.backbone, (x,), full_mesh),
+        ("small (full model)", XFormerInference(full), (x,), full_mesh),
+        ("keypoint-only", KeypointInference(kpo), (kp, conf), kpo_mesh),
     ]
+    ready = ready_keypoint_config()
+    if ready is not None:
+        m, mesh = build(ready.name, **dict(ready.overrides))
+        cases.append(("keypoint branch (keypoint_mocap)", KeypointInference(m), (kp, conf), mesh))
     if args.large:
-        cases.append(("large (MobileNetV3-L)", XFormerInference(XFormer(get_config("large"), assets, hier).eval()),
-                      (x,)))
-    for label, module, inputs in cases:
+        large, large_mesh = build("large")
+        cases.append(("large (MobileNetV3-L)", XFormerInference(large), (x,), large_mesh))
+    for label, module, inputs, tokens in cases:
         row = {"body": name, "mesh": tokens, "model": label, "params_M": round(n_params(module), 3),
                "gflops": round(flops(module, inputs), 3)}
         row["eager_ms"], row["eager_cpu_ms"] = time_ms(module, inputs, args.repeats, args.warmup)
@@ -245,7 +271,8 @@ def main(argv=None):
     p.add_argument("--large", action="store_true", help="also time the large configuration")
     p.add_argument("--compile", action="store_true", help="also time torch.compile (minutes to compile)")
     p.add_argument("--no-onnx", dest="onnx", action="store_false", help="skip the ONNX export check")
-    p.add_argument("--factors", default="4,4", help="mesh hierarchy reduction per level (4,8: ~431 tokens on the open body)")
+    p.add_argument("--factors", default="", help="mesh hierarchy reduction per level instead of each config's "
+                   "vertex counts (e.g. 4,4: the ratio rule)")
     p.add_argument("--cache-dir", default=None, help="mesh hierarchy cache (default: the user cache dir)")
     p.add_argument("--json", default=None, help="write the rows to this file")
     args = p.parse_args(argv)

@@ -102,3 +102,19 @@ def test_eval_of_a_checkpoint_that_predicts_the_truth_is_zero(shards, tmp_path):
     assert res["count"] == 1
     assert res["mpjpe"] == pytest.approx(0, abs=1e-3) and res["pa_mpjpe"] == pytest.approx(0, abs=1e-3)
     assert res.get("pve") is None
+
+
+def test_unlabelled_joints_are_masked_not_nan():
+    task = build_task(SPEC)
+    joints = torch.randn(4, 24, 3) * 0.3
+    batch = {"keypoints_2d": torch.rand(4, 17, 3), "joints_3d": joints.clone(), "has_3d": torch.ones(4)}
+    batch["joints_3d"][1, 5] = float("nan")  # a joint the file does not label
+    pred = task.forward(task.model, batch)
+    loss, _ = task.loss(pred, batch)
+    assert torch.isfinite(loss)
+    gt = joints - joints[:, :1]
+    err = (pred - gt).abs().sum(-1)                       # (B, J) L1 over x, y, z
+    keep = torch.ones(4, 24)
+    keep[1, 5] = 0
+    expected = 1000 * (err * keep).sum() / (keep.sum() * 3)  # the mean over the labelled joints only
+    torch.testing.assert_close(loss, expected)

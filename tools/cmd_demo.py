@@ -1,39 +1,59 @@
 """`xformer demo`: the main job end to end on built-in defaults, from nothing.
 
 1. load the shipped open body model and print a summary;
-2. generate a procedural MoCap training set and a held-out validation set
-   (other seeds *and* other motion primitives);
-3. render an inspect sheet of the training data (when `xformer inspect` and
-   offscreen GL are available);
-4. train the keypoint branch (``keypoint_mocap``) for a few minutes on CPU;
-5. evaluate the best checkpoint on the held-out motions;
-6. print where everything was written.
-
-The defaults took 6.6 minutes on the 2-core development machine; ``--minutes`` and the
-sample counts scale it.
+2. generate a MoCap training set from the shipped CMU motions (training clips) and a
+   held-out set from other, whole clips (``--source procedural`` uses the procedural
+   primitives instead: held-out sets then hold other primitives);
+3. render an inspect sheet of the training data (when offscreen GL is available);
+4. train the keypoint branch (``keypoint_mocap``) for ``--minutes`` of CPU time;
+5. train the MLP lifter peer (``lifter_mocap``) on the same shards for the same time;
+6. evaluate both last checkpoints on the held-out motions and print them side by side.
 """
+import json
 import sys
 import time
 from pathlib import Path
 
-from smpl_layer import BodyModel, BodyModelError
-from tools.cmd_info import summarise
+from smpl_layer import BodyModelError
+from smpl_layer import BodyModel
 
 TRAIN_PRIMITIVES = "walk,run,squat,reach,wave"
 HELDOUT_PRIMITIVES = "sit,kick,turn"
-#: keypoint_mocap steps per second at batch 32 on one core here: sizes the cosine schedule to the budget
-#: (a slower machine stops at the time limit, a faster one earlier)
-STEPS_PER_S = 2.0
+#: label -> ready config; the keypoint branch first, its peer second
+RUNS = (("keypoint branch", "keypoint_mocap"), ("MLP lifter (peer)", "lifter_mocap"))
 
 
 def add_arguments(p):
     p.add_argument("--model", default="open", help="body model (default: the shipped open model)")
     p.add_argument("--out", default="demo_out", help="folder for everything the demo writes")
-    p.add_argument("--minutes", type=float, default=8.0, help="training time budget (default 8)")
+    p.add_argument("--source", choices=("cmu", "procedural"), default="cmu",
+                   help="motion: the shipped CMU clips (default) or the procedural primitives")
+    p.add_argument("--minutes", type=float, default=4.0,
+                   help="training time of each of the two networks (default 4)")
     p.add_argument("--train-samples", type=int, default=10000)
-    p.add_argument("--val-samples", type=int, default=500)
+    p.add_argument("--val-samples", type=int, default=1000)
     p.add_argument("--workers", type=int, default=2, help="generation worker processes")
+    p.add_argument("--no-peer", action="store_true", help="train the keypoint branch only")
     p.add_argument("--summary-only", action="store_true", help="only print the body model summary")
+
+
+def source_arguments(source):
+    """``xformer generate`` flags of the (training, held-out) sets of a demo source."""
+    if source == "cmu":
+        return ["--source", "cmu", "--split", "train"], ["--source", "cmu", "--split", "val"]
+    return (["--primitives", TRAIN_PRIMITIVES, "--procedural-seed", "1"],
+            ["--primitives", HELDOUT_PRIMITIVES, "--procedural-seed", "2"])
+
+
+def generation_commands(data, train_samples, val_samples, workers=2, extra=None, model="open"):
+    """The two ``xformer generate`` argument lists: training set (the paper's recipe) and held-out
+    set (other motions, other seed, no crop jitter: framed like the training data's mean)."""
+    train_src, val_src = extra if extra is not None else source_arguments("cmu")
+    gen = ["generate", "--model", model, "--workers", str(workers), "--quiet", "--samples-per-shard", "2048"]
+    data = Path(data)
+    return [gen + ["--out", str(data / "train"), "--num-samples", str(train_samples), "--seed", "1"] + train_src,
+            gen + ["--out", str(data / "val"), "--num-samples", str(val_samples), "--seed", "2",
+                   "--shift-px", "0", "--scale", "1", "1"] + val_src]
 
 
 def _step(title):
@@ -49,29 +69,56 @@ def _cli(argv):
         raise SystemExit(f"xformer demo: `xformer {' '.join(argv)}` failed with exit code {rc}")
 
 
+def comparison_table(results):
+    """{label: eval JSON} -> the side-by-side lines the demo prints (computed from the files)."""
+    lines = [f"   {'network':20s}{'params':>10s}{'samples':>10s}{'MPJPE':>9s}{'PA-MPJPE':>10s}{'PVE':>8s}"]
+    for label, r in results.items():
+        kp = r["eval"]["branches"]["kp"]
+        pve = f"{kp['pve']:8.1f}" if kp.get("pve") is not None else f"{'-':>8s}"
+        lines.append(f"   {label:20s}{r['params']:>10,d}{r['samples']:>10,d}{kp['mpjpe']:9.1f}"
+                     f"{kp['pa_mpjpe']:10.1f}{pve}")
+    (a, ra), (b, rb) = list(results.items())[:2]
+    ka, kb = ra["eval"]["branches"]["kp"], rb["eval"]["branches"]["kp"]
+    ahead = ka["mpjpe"] <= kb["mpjpe"] and ka["pa_mpjpe"] <= kb["pa_mpjpe"]
+    verdict = "ahead of" if ahead else "NOT ahead of"
+    lines.append(f"   the {a} is {verdict} the {b}: MPJPE {ka['mpjpe']:.1f} vs {kb['mpjpe']:.1f} mm, "
+                 f"PA-MPJPE {ka['pa_mpjpe']:.1f} vs {kb['pa_mpjpe']:.1f} mm (held-out clips, clean 2D)")
+    return lines
+
+
+def _run_summary(run_dir, ev):
+    from train.checkpoint import load_checkpoint
+
+    ck = load_checkpoint(run_dir / "checkpoints" / "last.pt", map_location="cpu")
+    params = sum(v.numel() for k, v in ck["model"].items()
+                 if not k.endswith(("running_mean", "running_var", "num_batches_tracked")))
+    return {"params": params, "samples": int(ck["samples_seen"]), "eval": json.loads(ev.read_text())}
+
+
 def run(args):
     try:
         model = BodyModel.load(args.model)
     except BodyModelError as e:
         print(f"xformer demo: {e}")
         return 2
+    from tools.cmd_info import summarise
+
     print(summarise(model))
     if args.summary_only:
         return 0
     from tools.cli import SUBCOMMANDS
 
     out = Path(args.out)
-    data, run_dir = out / "data", out / "runs" / "keypoint_mocap"
+    data = out / "data"
     t_all = time.time()
     written = {}
 
-    t = _step(f"generate {args.train_samples} training samples ({TRAIN_PRIMITIVES}) and "
-              f"{args.val_samples} held-out samples ({HELDOUT_PRIMITIVES}, other seeds)")
-    gen = ["generate", "--model", args.model, "--workers", str(args.workers), "--quiet", "--samples-per-shard", "2048"]
-    _cli(gen + ["--out", str(data / "train"), "--num-samples", str(args.train_samples), "--seed", "1",
-                "--procedural-seed", "1", "--primitives", TRAIN_PRIMITIVES])
-    _cli(gen + ["--out", str(data / "val"), "--num-samples", str(args.val_samples), "--seed", "2",
-                "--procedural-seed", "2", "--primitives", HELDOUT_PRIMITIVES, "--shift-px", "0", "--scale", "1", "1"])
+    what = "the shipped CMU motions (training clips / held-out clips)" if args.source == "cmu" else \
+        f"procedural motion ({TRAIN_PRIMITIVES} / held-out {HELDOUT_PRIMITIVES})"
+    t = _step(f"generate {args.train_samples} training and {args.val_samples} held-out samples from {what}")
+    for argv in generation_commands(data, args.train_samples, args.val_samples, args.workers,
+                                    source_arguments(args.source), args.model):
+        _cli(argv)
     written["training shards"] = data / "train"
     written["held-out shards"] = data / "val"
     print(f"   {time.time() - t:.0f} s")
@@ -86,30 +133,29 @@ def run(args):
             print(f"   skipped ({e})")
         print(f"   {time.time() - t:.0f} s")
 
-    t = _step(f"train the keypoint branch on MoCap (keypoint_mocap) for {args.minutes:g} min on CPU")
-    steps = max(50, int(args.minutes * 60 * STEPS_PER_S))
-    _cli(["train", "--config", "keypoint_mocap", "--data", f"mocap={data / 'train'}", "--val",
-          f"heldout={data / 'val'}", f"train.out_dir={run_dir}", f"train.max_minutes={args.minutes}",
-          f"model.body_model={args.model}", f"train.max_steps={steps}", "train.val_every=200",
-          "train.ckpt_every=200", "train.val_max_samples=300", "data.batch_size=32", "optim.lr=5e-4", "schedule.warmup_steps=100",
-          "data.augment.shift_px=20", "data.augment.scale_min=0.9", "data.augment.scale_max=1.1"])
-    print(f"   {time.time() - t:.0f} s")
+    results = {}
+    for label, config in RUNS[:1] if args.no_peer else RUNS:
+        run_dir = out / "runs" / config
+        t = _step(f"train the {label} ({config}) on the same shards for {args.minutes:g} min on CPU")
+        _cli(["train", "--config", config, "--data", f"mocap={data / 'train'}", "--val", f"heldout={data / 'val'}",
+              f"train.out_dir={run_dir}", f"train.max_minutes={args.minutes}", "train.max_steps=100000000",
+              "schedule.horizon=time", f"model.body_model={args.model}", "train.val_every=0", "train.ckpt_every=0"])
+        print(f"   {time.time() - t:.0f} s")
+        ev = run_dir / "eval_heldout.json"
+        _cli(["eval", str(run_dir / "checkpoints" / "last.pt"), f"heldout={data / 'val'}", "--json", str(ev),
+              "--clean-input"])
+        results[label] = _run_summary(run_dir, ev)
+        written[f"{label} run"] = run_dir
 
-    t = _step("evaluate the best checkpoint on the held-out motions (clean 2D input)")
-    ev = run_dir / "eval_heldout.json"
-    _cli(["eval", str(run_dir), f"heldout={data / 'val'}", "--json", str(ev), "--clean-input"])
-    print(f"   {time.time() - t:.0f} s")
-
-    written.update({
-        "run folder": run_dir,
-        "checkpoints": run_dir / "checkpoints",
-        "training log (CSV)": run_dir / "train.csv",
-        "validation log (CSV)": run_dir / "val.csv",
-        "prediction plots": run_dir / "predictions_step*.png",
-        "evaluation (JSON)": ev,
-    })
+    t = _step("held-out motions, last checkpoints, clean 2D input")
+    if len(results) > 1:
+        print("\n".join(comparison_table(results)))
+    (out / "comparison.json").write_text(json.dumps(
+        {k: {"params": v["params"], "samples": v["samples"], "kp": v["eval"]["branches"]["kp"]}
+         for k, v in results.items()}, indent=1))
+    written["comparison (JSON)"] = out / "comparison.json"
     print(f"\n== done in {(time.time() - t_all) / 60:.1f} min; written:")
     for k, v in written.items():
-        print(f"   {k:22s} {v}")
+        print(f"   {k:26s} {v}")
     sys.stdout.flush()
     return 0

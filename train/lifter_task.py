@@ -10,6 +10,8 @@ from __future__ import annotations
 from dataclasses import fields
 from typing import Dict
 
+import torch
+
 from .config import ConfigError
 from .losses import LossWeights, masked_l1, root_align
 from .task import Task
@@ -54,9 +56,10 @@ class LifterTask(Task):
         return model(kp[..., :2], kp[..., 2])
 
     def loss(self, joints, batch):
-        b, j, _ = joints.shape
-        vis = batch["has_3d"][:, None].expand(b, j)
-        gt = root_align(batch["joints_3d"].to(joints.dtype), self.root_index)
+        gt = batch["joints_3d"].to(joints.dtype)
+        # NaN joints carry no label (the field's npz files): masked like absent samples
+        vis = batch["has_3d"][:, None].to(joints.dtype) * torch.isfinite(gt).all(-1).to(joints.dtype)
+        gt = root_align(gt, self.root_index)
         lj = masked_l1(joints, gt, vis)
         return self.joint_weight * lj, {"kp/joints": lj}
 

@@ -1,30 +1,44 @@
 # The keypoint branch alone, trained on MoCap shards only (`xformer generate` output).
 # The first thing to run:
-#   xformer generate --out data/mocap/train ...      (and a held-out set for validation)
+#   xformer generate --source cmu --split train --out data/mocap/train      (and --split val for validation)
 #   xformer train --config keypoint_mocap --data mocap=data/mocap/train --val mocap=data/mocap/val
-# The keypoint-only model's weights initialise the full model later (model.init_from).
+# The keypoint-only model's weights initialise the full model later (model.init_from; give the
+# full model the same model.overrides). Every choice below is measured in docs/results.md.
 model:
   name: keypoint-only        # keypoint branch + modality switch, no backbone
   body_model: open           # must be the body model the shards were generated with
   keypoint_set: coco17
+  overrides:
+    mesh_sizes: [216, 54]    # 24 joint + 54 coarse-vertex tokens (the paper's 431 cost 4x more per sample)
+    normalize_input: true    # root-centred, scale-normalised 2D; the camera is mapped back exactly
+    global_pool: concat      # the K GCN features side by side, not their mean
+    keypoint_tokens: true
+    gcn_hidden: 64
+    gcn_blocks: 2
+    d_model: 64
+    num_heads: 4
+    n_back: 1                # one self-attention layer: joint tokens read the keypoint tokens
+loss:
+  weights:
+    vertex_levels: [0, 1, 1] # L_V on the two coarse levels: a step never builds the 13k-vertex mesh
 data:
   train:
     mocap: {path: data/mocap/train, kind: mocap, weight: 1.0}
   val:
-    mocap: {path: data/mocap/val, kind: mocap, clean_input: true}   # held-out motions, clean 2D
-  augment:                   # on top of the shards' own jitter (paper recipe); off by default
+    mocap: {path: data/mocap/val, kind: mocap, clean_input: true}   # held-out clips, clean 2D
+  augment:                   # on top of the shards' own jitter (paper recipe)
     flip_prob: 0.5
-  batch_size: 64
-  val_batch_size: 256
+  batch_size: 128
+  val_batch_size: 512
   num_workers: 0
 optim:
   name: adam                 # the paper: Adam
-  lr: 3.0e-4
+  lr: 3.0e-3
   weight_decay: 0.0
   grad_clip: 1.0
 schedule:
   name: cosine
-  warmup_steps: 200
+  warmup_steps: 50
   min_lr_ratio: 0.05
 train:
   max_steps: 20000

@@ -1,0 +1,152 @@
+"""Lifting benchmark: the XFormer keypoint branch against the MLP lifter of Martinez et al.
+(ICCV 2017), trained by the same trainer on the same shards, for the same wall-clock budget
+and, separately, for the same number of samples; both evaluated on the same held-out shards.
+
+    python benchmarks/bench_lifting.py                      # demo-sized data, made here (a few minutes)
+    python benchmarks/bench_lifting.py --train DIR --val heldout=DIR --minutes 4 --samples 200000
+
+Every run is a fresh ``xformer train`` process (``--threads`` intra-op threads, no periodic
+validation, the cosine spanning the budget: ``schedule.horizon=time`` for the timed runs),
+then ``xformer eval`` of its last checkpoint (never a checkpoint picked on the held-out set)
+with clean 2D input.  Prints one table and writes ``OUT/lifting.json``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+#: model label -> its ready config (train/configs)
+MODELS = {"keypoint branch": "keypoint_mocap", "MLP lifter": "lifter_mocap"}
+
+
+def _cli(args, threads, log):
+    env = dict(os.environ, PYTHONPATH=str(ROOT), OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads))
+    with open(log, "a") as f:
+        f.write("$ xformer " + " ".join(args) + "\n")
+        f.flush()
+        r = subprocess.run([sys.executable, "-m", "tools.cli"] + args, cwd=ROOT, env=env, stdout=f,
+                           stderr=subprocess.STDOUT, text=True)
+    if r.returncode:
+        raise SystemExit(f"bench_lifting: `xformer {' '.join(args)}` failed ({r.returncode}); see {log}")
+
+
+def make_data(out: Path, train_samples: int, val_samples: int, threads: int, log: Path, source_args):
+    """The demo's recipe: training and held-out shards (held-out motions, clean framing)."""
+    from tools.cmd_demo import generation_commands
+
+    for args in generation_commands(out, train_samples, val_samples, min(2, threads), source_args):
+        _cli(args, threads, log)
+    return out / "train", {"heldout": out / "val"}
+
+
+def train_run(label, train_dir, val, out, threads, log, minutes=0.0, samples=0, extra=(), run_name=None):
+    """One `xformer train` run; the budget is ``minutes`` of training or ``samples`` samples.
+
+    ``train_dir``: a shard folder, or a list of ``NAME=DIR[:WEIGHT]`` training sources.
+    """
+    from tools.cmd_train import resolve_config_path
+    from train.config import load_config
+
+    cfg_name = MODELS[label]
+    batch = load_config(resolve_config_path(cfg_name)).data.batch_size
+    run_dir = out / ("time" if minutes else "samples") / (run_name or cfg_name)
+    data = list(train_dir) if isinstance(train_dir, (list, tuple)) else [f"mocap={train_dir}"]
+    # no validation during the run: the budget is training alone, and nothing is picked on held-out data
+    args = ["train", "--config", cfg_name, "--data", *data, f"train.out_dir={run_dir}",
+            "train.val_every=0", "train.ckpt_every=0", "train.num_visualize=0", "train.progress=false",
+            "data.num_workers=0", "data.val={}"]
+    if minutes:
+        args += [f"train.max_minutes={minutes}", "train.max_steps=100000000", "schedule.horizon=time"]
+    else:
+        args += [f"train.max_steps={max(1, samples // batch)}"]
+    t0 = time.time()
+    _cli(args + list(extra), threads, log)
+    wall = time.time() - t0
+    from train.checkpoint import load_checkpoint
+
+    ck = load_checkpoint(run_dir / "checkpoints" / "last.pt", map_location="cpu")
+    params = sum(v.numel() for k, v in ck["model"].items() if not k.endswith(("running_mean", "running_var",
+                                                                               "num_batches_tracked")))
+    seen, secs = int(ck["samples_seen"]), float(ck.get("train_seconds", 0.0)) or wall
+    res = {"model": label, "config": cfg_name, "params": params, "samples": seen, "train_s": secs,
+           "samples_per_s": seen / max(secs, 1e-9), "process_s": wall}
+    ev = run_dir / "eval.json"
+    _cli(["eval", str(run_dir / "checkpoints" / "last.pt"), *[f"{k}={v}" for k, v in val.items()],
+          "--json", str(ev), "--clean-input"], threads, log)
+    sources = json.loads(ev.read_text())["sources"]
+    res["eval"] = {name: {k: d["kp"].get(k) for k in ("mpjpe", "pa_mpjpe", "pve")} for name, d in sources.items()}
+    return res
+
+
+def format_table(rows, title):
+    names = sorted({n for r in rows for n in r["eval"]})
+    w = max(18, max(len(r["model"]) for r in rows) + 2)
+    head = f"{'model':{w}s}{'params':>10s}{'samples/s':>11s}{'samples':>10s}{'train s':>9s}"
+    for n in names:
+        head += f"  {n + ' MPJPE / PA / PVE (mm)':>32s}"
+    lines = [title, head]
+    for r in rows:
+        line = (f"{r['model']:{w}s}{r['params']:>10,d}{r['samples_per_s']:>11,.0f}{r['samples']:>10,d}"
+                f"{r['train_s']:>9.0f}")
+        for n in names:
+            e = r["eval"].get(n, {})
+            pve = f"{e['pve']:.1f}" if e.get("pve") is not None else "-"
+            line += f"  {e.get('mpjpe', float('nan')):>14.1f} / {e.get('pa_mpjpe', float('nan')):5.1f} / {pve:>6s}"
+        lines.append(line)
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--train", help="training shards (default: demo-sized data made under OUT/data)")
+    p.add_argument("--val", nargs="*", default=[], metavar="NAME=DIR", help="held-out shards")
+    p.add_argument("--minutes", type=float, default=2.0, help="training budget per model, same-time runs")
+    p.add_argument("--samples", type=int, default=100000, help="samples per model, same-sample runs (0: skip)")
+    p.add_argument("--threads", type=int, default=2, help="intra-op threads of every run")
+    p.add_argument("--train-samples", type=int, default=10000, help="size of the data made here")
+    p.add_argument("--val-samples", type=int, default=500)
+    p.add_argument("--source", default="cmu", help="motion of the data made here: cmu (default) | procedural")
+    p.add_argument("--out", default="bench_lifting_out")
+    a = p.parse_args(argv)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    log = out / "log.txt"
+    if a.train:
+        train_dir = Path(a.train)
+        val = dict(v.split("=", 1) if "=" in v else (Path(v).name, v) for v in a.val)
+    else:
+        from tools.cmd_demo import source_arguments
+
+        train_dir, val = make_data(out / "data", a.train_samples, a.val_samples, a.threads, log,
+                                   source_arguments(a.source))
+    if not val:
+        raise SystemExit("bench_lifting: give --val NAME=DIR (held-out shards)")
+    load = os.getloadavg()
+    report = {"threads": a.threads, "minutes": a.minutes, "samples": a.samples, "loadavg_before": load,
+              "train": str(train_dir), "val": {k: str(v) for k, v in val.items()}}
+    tables = []
+    if a.minutes > 0:
+        rows = [train_run(label, train_dir, val, out, a.threads, log, minutes=a.minutes) for label in MODELS]
+        report["same_time"] = rows
+        tables.append(format_table(rows, f"same wall-clock budget: {a.minutes:g} min of training each, "
+                                         f"{a.threads} threads"))
+    if a.samples > 0:
+        rows = [train_run(label, train_dir, val, out, a.threads, log, samples=a.samples) for label in MODELS]
+        report["same_samples"] = rows
+        tables.append(format_table(rows, f"same number of samples: {a.samples:,d} each"))
+    report["loadavg_after"] = os.getloadavg()
+    (out / "lifting.json").write_text(json.dumps(report, indent=1))
+    print(f"load average before / after: {load[0]:.2f} / {report['loadavg_after'][0]:.2f} "
+          f"({os.cpu_count()} cores); held-out input: clean 2D; metrics of last.pt")
+    print("\n\n".join(tables))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
