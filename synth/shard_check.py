@@ -154,7 +154,8 @@ def _check_content(f, rec, required, optional, finite, ref):
                 f"({len(ref['names'])}, crop {ref['crop']})"), n
     absent = [d for d in required if d not in f]
     if absent:
-        return f"missing dataset(s) {absent}", n
+        hint = " (a keypoint shard, not an image shard)" if "images" in absent else ""
+        return f"missing dataset(s) {absent}{hint}", n
     for name in list(required) + [d for d in optional if d in f]:
         ds = f[name]
         want = _expected_shape(name, n, k, ds, ref)
