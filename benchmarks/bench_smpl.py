@@ -25,8 +25,15 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from smpl_layer import BodyModel  # noqa: E402
-from benchmarks.timing import best_rate as rate  # noqa: E402
+from benchmarks.timing import best_rate  # noqa: E402
 from previous_layer import PreviousLayer  # noqa: E402
+
+
+TIMING = {"rounds": 5}
+
+
+def rate(fn, items):
+    return best_rate(fn, items, rounds=TIMING["rounds"])
 
 
 def sgemm_rate(n=2048):
@@ -84,7 +91,10 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--model", help="an SMPL file to benchmark (default: a random SMPL-sized model with posedirs)")
     ap.add_argument("--batches", default="1,64,512")
+    ap.add_argument("--rounds", type=int, default=TIMING["rounds"],
+                    help="best of this many timing rounds (more on a busy machine)")
     args = ap.parse_args()
+    TIMING["rounds"] = args.rounds
     model, arrays = make_model(args.model)
     if model.model_type != "smpl":
         sys.exit("bench_smpl: give an SMPL (24-joint) model")

@@ -85,11 +85,11 @@ def skinning_operands(v_template, shapedirs, posedirs, weights):
 def rest_joints(betas, joint_template, joint_shapedirs):
     """Shaped rest joints without building vertices (J_regressor is linear).
 
-    betas (B, n), joint_template (J, 3), joint_shapedirs (J*3, S) -> (B, J, 3) float64.
+    betas (B, n), joint_template (J, 3) float64, joint_shapedirs (J*3, S) float64 -> (B, J, 3) float64.
     """
     n = betas.shape[1]
     J = joint_template.shape[0]
-    return joint_template[None].astype(np.float64) + (betas.astype(np.float64) @ joint_shapedirs[:, :n].T).reshape(-1, J, 3)
+    return joint_template[None] + (betas.astype(np.float64) @ joint_shapedirs[:, :n].T).reshape(-1, J, 3)
 
 
 # ---- forward kinematics -----------------------------------------------------------
@@ -160,7 +160,7 @@ def forward_kinematics(rotmats, joints, parents, runs, transforms=True):
         return t[..., 0], None
     A = np.empty((B, 3, 4, J), np.float32)  # float64 -> float32 once, straight into the stacked layout
     A[:, :, :3] = R.transpose(0, 2, 3, 1)
-    A[:, :, 3] = (t - R @ joints[..., None])[..., 0].transpose(0, 2, 1)
+    np.subtract(t[..., 0], (R @ joints[..., None])[..., 0], out=A[:, :, 3].transpose(0, 2, 1))
     return t[..., 0], A.reshape(B * 12, J)
 
 

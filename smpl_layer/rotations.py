@@ -1,9 +1,11 @@
 """Rotation conversions (pure numpy, batched, float32-friendly)."""
 import numpy as np
 
-# where the components of (x, y, z) land in the row-major cross-product matrix
-_K_PLUS, _AA_PLUS = [2, 3, 7], [1, 2, 0]     # y, z, x
-_K_MINUS, _AA_MINUS = [1, 5, 6], [2, 0, 1]   # -z, -x, -y
+# (x, y, z) @ _CROSS = the row-major cross-product matrix [[0, -z, y], [z, 0, -x], [-y, x, 0]]:
+# each entry is one product by +-1 plus exact zeros, so the product is exact whatever its order
+_CROSS = np.zeros((3, 9))
+_CROSS[0, 5], _CROSS[0, 7], _CROSS[1, 2], _CROSS[1, 6], _CROSS[2, 1], _CROSS[2, 3] = -1, 1, 1, -1, -1, 1
+_CONST = {np.dtype(t): (_CROSS.astype(t), np.eye(3, dtype=t)) for t in (np.float32, np.float64)}
 
 
 def axis_angle_to_matrix(aa):
@@ -15,11 +17,12 @@ def axis_angle_to_matrix(aa):
     aa = np.asarray(aa)
     dtype = aa.dtype if aa.dtype in (np.float32, np.float64) else np.float64
     aa = aa.astype(dtype, copy=False)
-    theta2 = np.sum(aa * aa, axis=-1, keepdims=True)
+    cross, eye = _CONST[np.dtype(dtype)]
+    theta2 = np.add.reduce(aa * aa, axis=-1, keepdims=True)
     theta = np.sqrt(theta2)
     small = theta2 < 1e-8
     # sin(t)/t and (1-cos t)/t^2 with their series near 0 (the selection is skipped
-    # when no angle is small: same values, a third of the calls for one body)
+    # when no angle is small: the same values in a third of the calls)
     if small.any():
         safe = np.where(small, 1.0, theta)
         a = np.where(small, 1.0 - theta2 / 6.0, np.sin(safe) / safe)
@@ -27,13 +30,9 @@ def axis_angle_to_matrix(aa):
     else:
         a = np.sin(theta) / theta
         b = (1.0 - np.cos(theta)) / (theta * theta)
-    # the cross-product matrix [[0, -z, y], [z, 0, -x], [-y, x, 0]], filled in two scatters
-    K = np.zeros(aa.shape[:-1] + (9,), dtype)
-    K[..., _K_PLUS] = aa[..., _AA_PLUS]
-    K[..., _K_MINUS] = -aa[..., _AA_MINUS]
-    K = K.reshape(aa.shape[:-1] + (3, 3))
+    K = (aa @ cross).reshape(aa.shape[:-1] + (3, 3))
     R = a[..., None] * K
-    R += np.eye(3, dtype=dtype)
+    R += eye  # (the sign of a zero in K cannot reach R: adding the identity turns -0 into +0)
     KK = K @ K
     KK *= b[..., None]
     R += KK
