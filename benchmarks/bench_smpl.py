@@ -25,29 +25,29 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from smpl_layer import BodyModel  # noqa: E402
-from benchmarks.timing import best_rate  # noqa: E402
+from benchmarks.timing import best_rates  # noqa: E402
 from previous_layer import PreviousLayer  # noqa: E402
 
 
 TIMING = {"rounds": 5}
 
 
-def rate(fn, items):
-    return best_rate(fn, items, rounds=TIMING["rounds"])
+SGEMM_N = 2048
 
 
-def sgemm_rate(n=2048):
-    a = np.random.default_rng(0).random((n, n), dtype=np.float32)
-    return rate(lambda: a @ a, 1) * 2 * n ** 3
+def sgemm_call():
+    """One 2048^3 float32 product (2 * 2048^3 FLOPs): the core's compute rate."""
+    a = np.random.default_rng(0).random((SGEMM_N, SGEMM_N), dtype=np.float32)
+    return lambda: a @ a
 
 
-def matvec_rate(model, P, nb):
-    """Bare (1, P) @ (P, 3V) products per second on the model's own blend rows (P pose correctives,
-    or the nb shape directions and the template when it has none)."""
+def matvec_call(model, P, nb):
+    """One bare (1, P) @ (P, 3V) product on the model's own blend rows (P pose correctives, or
+    the nb shape directions and the template when it has none): reading them is the batch-1 limit."""
     M = model._full.M
     rows = np.ascontiguousarray(M[1:1 + P] if P else M[:1 + nb])
     f = np.random.default_rng(0).normal(0, 0.1, (1, rows.shape[0])).astype(np.float32)
-    return rate(lambda: f @ rows, 1)
+    return lambda: f @ rows
 
 
 def flops_full(V, J, K):
@@ -107,44 +107,54 @@ def main():
             reg[k, rng.choice(V, 12, replace=False)] = 1 / 12
         model.add_keypoint_set("coco17", reg, [f"k{i}" for i in range(17)])
     n_sub = int(np.count_nonzero(np.any(model.keypoint_set("coco17").regressor != 0, axis=0)))
-    peak = sgemm_rate()
-    memory = matvec_rate(model, P, nb)
+    sgemm, matvec = sgemm_call(), matvec_call(model, P, nb)
+    sgemm_flops = 2 * SGEMM_N ** 3
     prev = PreviousLayer(model)
     f_full = flops_full(V, J, 1 + P + nb)
     f_sub = flops_full(n_sub, J, 1 + P + nb) + 2 * 17 * n_sub * 3
     print(f"model: V={V} J={J} posedirs={P} betas={nb}; keypoint subset {n_sub} vertices; "
-          f"load average at start {open('/proc/loadavg').read().split()[0]}")
-    print(f"compute limit: single-core sgemm (2048^3, float32) {peak / 1e9:.1f} GFLOP/s over FLOPs/body "
-          f"full {f_full / 1e6:.2f} M = {peak / f_full:,.0f} bodies/s, subset {f_sub / 1e6:.3f} M")
+          f"load average at start {os.getloadavg()[0]:.2f}")
+    print(f"compute limit (batch > 1): single-core sgemm ({SGEMM_N}^3, float32) rate over the layer's FLOPs/body: "
+          f"full mesh {f_full / 1e6:.2f} M, subset {f_sub / 1e6:.3f} M")
     what = f"feature (1, {P}) @ posedirs ({P}, {3 * V})" if P else f"shape blend (1, {1 + nb}) @ ({1 + nb}, {3 * V})"
-    print(f"memory limit (batch 1): bare {what}, float32: {memory:,.0f} products/s")
+    print(f"memory limit (batch 1, full mesh): bare {what}, float32, products/s")
+    print("each row times the layer, its previous implementation, smplx and the limit in interleaved rounds")
     hdr = (f"{'path':<7} {'batch':>5} {'bodies/s':>10} {'previous':>9} {'smplx':>7} {'x smplx':>8} "
-           f"{'limit':>8} {'% limit':>8} {'us/call saved':>13}")
+           f"{'limit':>8} {'% limit':>8} {'GFLOP/s':>8} {'us/call saved':>13}")
     print(hdr)
     print("-" * len(hdr))
     rng = np.random.default_rng(1)
     for B in [int(b) for b in args.batches.split(",")]:
         pose = rng.normal(0, 0.4, (B, 3 * J)).astype(np.float32)
         betas = rng.normal(0, 1, (B, nb)).astype(np.float32)
-        ref = smplx_runner(model, arrays, pose, betas)
-        ref_rate = rate(ref, B) if ref else float("nan")
+        ref = smplx_runner(model, arrays, pose, betas) or (lambda: None)
+        smplx_rate = None
         rows = [
             ("full", lambda: model(pose, betas), lambda: prev(pose, betas),
-             memory if B == 1 else peak / f_full),
+             (matvec, 1.0) if B == 1 else (sgemm, sgemm_flops / f_full)),
             ("joints", lambda: model(pose, betas, return_vertices=False),
              lambda: prev(pose, betas, return_vertices=False), None),
             ("coco17", lambda: model.keypoints(pose, betas, keypoint_set="coco17"),
-             lambda: prev.keypoints(pose, betas, keypoint_set="coco17"), None if B == 1 else peak / f_sub),
+             lambda: prev.keypoints(pose, betas, keypoint_set="coco17"),
+             None if B == 1 else (sgemm, sgemm_flops / f_sub)),
         ]
         for name, ours, before, limit in rows:
-            r, r0 = rate(ours, B), rate(before, B)
-            lim = f"{limit:>8,.0f} {100 * r / limit:>7.1f}%" if limit else f"{'-':>8} {'-':>8}"
+            fns = [ours, before] + ([ref] if smplx_rate is None else []) + ([limit[0]] if limit else [])
+            calls = best_rates(fns, 1, rounds=TIMING["rounds"])
+            r, r0 = calls[0] * B, calls[1] * B
+            if smplx_rate is None:  # smplx always computes the full mesh: timed once per batch
+                smplx_rate = calls[2] * B
+            lim = f"{'-':>8} {'-':>8} {'-':>8}"
+            if limit:
+                cap = calls[-1] * limit[1]
+                flops = f_full if name == "full" else f_sub
+                lim = f"{cap:>8,.0f} {100 * r / cap:>7.1f}% {r * flops / 1e9:>8.1f}"
             saved = 1e6 * B * (1 / r0 - 1 / r)
-            print(f"{name:<7} {B:>5} {r:>10,.0f} {r0:>9,.0f} {ref_rate:>7,.0f} {r / ref_rate:>7.1f}x {lim} "
+            print(f"{name:<7} {B:>5} {r:>10,.0f} {r0:>9,.0f} {smplx_rate:>7,.0f} {r / smplx_rate:>7.1f}x {lim} "
                   f"{saved:>13.1f}")
     print("smplx: smplx.SMPL full forward (vertices + joints), torch CPU, 1 thread, no_grad; previous: the layer "
           "before its speed-up, same path; us/call saved: previous minus ours, per call of the batch.")
-    print(f"load average at end {open('/proc/loadavg').read().split()[0]}")
+    print(f"load average at end {os.getloadavg()[0]:.2f}")
     if P == 0:
         print("this model has no pose correctives: smplx is given zero posedirs and still multiplies them.")
 
