@@ -121,3 +121,15 @@ def test_mixed_dataset_batches_collate_like_samples(shards, mirror):
     full = collate(evals)
     assert full["vertices"].shape == (2, 13348, 3)
     torch.testing.assert_close(full["joints_3d"][0], batch["joints_3d"][0])
+
+
+def test_joints_only_shards_train_without_meshes(tmp_path, mirror):
+    out = tmp_path / "joints_only"
+    env = dict(os.environ, PYTHONPATH=str(ROOT), OMP_NUM_THREADS="1")
+    r = subprocess.run([sys.executable, "-m", "tools.cli", "generate", "--out", str(out), "--num-samples", "16",
+                        "--seed", "5", "--quiet", "--vertices", "none"], cwd=ROOT, env=env, capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    src = _source(out, mirror, np.arange(10), flip_prob=0.5)
+    b = src.get_batch(np.arange(16), np.arange(16), seed=0)
+    assert "vertices" not in b and (b["has_vertices"] == 0).all() and b["joints_3d"].shape == (16, 24, 3)

@@ -129,6 +129,14 @@ def augment_batch(b: Dict[str, np.ndarray], d: BatchDraws, keypoint_perm: Option
     return b
 
 
+def _all_have_vertices(h5py, shards) -> bool:
+    for shard in shards:
+        with h5py.File(shard, "r") as f:
+            if "vertices" not in f:
+                return False
+    return True
+
+
 class MocapArrays:
     """The arrays of a MoCap source that training reads, in memory (one copy per process).
 
@@ -162,6 +170,8 @@ class MocapArrays:
             self._pos_mirror = (None if self.vertex_mirror is None
                                 else np.searchsorted(cols, self.vertex_mirror[self.vertex_index]))
         self.sequence_names: List[str] = []
+        if cols is not None and not _all_have_vertices(h5py, ds.shards):
+            cols = None  # joints-only shards (`--vertices none`): the samples carry no mesh
         left = self.n
         for shard in ds.shards:
             if left <= 0:
