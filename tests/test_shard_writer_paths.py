@@ -56,3 +56,10 @@ def test_vertex_write_and_digest_give_the_plain_bytes(tmp_path, rng, dtype):
     with h5py.File(fused, "r") as f:
         np.testing.assert_array_equal(f["vertices"][()], verts.astype(dtype))
     assert not list(tmp_path.glob("*.tmp-*"))  # renamed into place
+
+
+def test_file_digest_of_empty_and_small_files(tmp_path):
+    for data in (b"", b"x", bytes(range(256)) * 5000):
+        p = tmp_path / "f.bin"
+        p.write_bytes(data)
+        assert sha256_file(p) == hashlib.sha256(data).hexdigest()
