@@ -65,7 +65,8 @@ def measure(cfg, layer, rounds):
     """Interleaved rounds of (layer rate, generation run), so both see the same machine load.
 
     Per-worker rate: the median over shards of samples / seconds inside the worker (the first
-    shard of a worker pays its warm-up). Returns the best round by ratio.
+    shard of a worker pays its warm-up). Each figure is its best over the rounds; the ratio is
+    of the two bests (not the best of the per-round ratios, which noise would bias upwards).
     """
     best = None
     for _ in range(rounds):
@@ -76,8 +77,7 @@ def measure(cfg, layer, rounds):
                "mbs_worker": res.bytes_written / res.worker_seconds / 1e6,
                "mbs_wall": res.bytes_written / res.wall_seconds / 1e6,
                "bytes": res.bytes_written / res.samples_written, "n": res.samples_written}
-        if best is None or row["worker"] / row["ref"] > best["worker"] / best["ref"]:
-            best = row
+        best = row if best is None else {k: max(best[k], row[k]) for k in row}  # rates: higher is better
     return best
 
 
@@ -144,7 +144,7 @@ def main():
     print()
     print("per-worker: median over shards of samples / time inside the worker on the shard (motion source, sample "
           "math, body forward, HDF5 writes, fsync, sha256); wall: the whole `run` (spawning workers, AMASS scan, "
-          "manifest); each row is the best of --rounds interleaved (layer, generation) rounds.")
+          "manifest); each figure is its best over --rounds interleaved (layer, generation) rounds.")
 
 
 if __name__ == "__main__":
