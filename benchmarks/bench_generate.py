@@ -85,7 +85,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--model", default="open", help="body model (default: the shipped open model)")
     ap.add_argument("--samples", type=int, default=8192, help="joints-only samples per run (default 8192)")
-    ap.add_argument("--vertex-samples", type=int, default=1024, help="vertices-float16 samples per run")
+    ap.add_argument("--vertex-samples", type=int, default=2048, help="vertices-float16 samples per run")
     ap.add_argument("--workers", default="1,2", help="worker counts for the scaling rows")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--no-amass", action="store_true")
@@ -111,7 +111,10 @@ def main():
                 cfg.vertices = stored
                 n = args.vertex_samples if stored != "none" else args.samples
                 cfg.num_samples = n
-                cfg.samples_per_shard = max(64, n // 4)
+                # three shards per run (the median skips the first one's warm-up), at most the default
+                # 4096 samples: a shard's fixed cost (creating the file, its fsync and rename, ~40 ms
+                # here) then weighs about as in real runs
+                cfg.samples_per_shard = max(64, min(4096, -(-n // 3)))
                 # about one pass over the motion (~40 frames per procedural sequence at 10 fps), as in
                 # real use: spreading a few samples over many sequences would bill the source per sample
                 cfg.source.procedural_sequences = max(8, n // 40)
