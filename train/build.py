@@ -25,7 +25,7 @@ from .data.augment import COCO17_FLIP, SMPL24_FLIP, FlipMaps, flip_permutation_f
 from .lifter_task import LIFTER_NAMES
 from .task import Task
 
-__all__ = ["XFormerTask", "build_task", "spec_from_config", "load_body"]
+__all__ = ["XFormerTask", "build_task", "spec_from_config", "load_body", "body_and_assets", "flip_maps_for"]
 
 
 def spec_from_config(cfg: RunConfig) -> Dict:
@@ -49,21 +49,28 @@ def load_body(name: str):
         raise ConfigError(f"model.body_model: cannot load {name!r}: {e}") from None
 
 
+def body_and_assets(spec: Dict, body=None):
+    """(body model, keypoint set name, BodyAssets) of a spec; config errors name the key."""
+    from train.model import BodyAssets
+
+    body = body if body is not None else load_body(spec.get("body_model", "open"))
+    kset = spec.get("keypoint_set", "coco17")
+    try:
+        return body, kset, BodyAssets.from_body_model(body, kset)
+    except (KeyError, ValueError) as e:
+        raise ConfigError(f"model.keypoint_set {kset!r}: {e}") from None
+
+
 class XFormerTask(Task):
     """XFormer (full or keypoint-only) + XFormerLoss, fed from trainer batches."""
 
     def __init__(self, spec: Dict, body=None):
         from train.losses import LossWeights, XFormerLoss
         from train.mesh_hierarchy import HierarchyConfig, build_mesh_hierarchy
-        from train.model import BodyAssets, XFormer, get_config
+        from train.model import XFormer, get_config
 
         self.spec = dict(spec)
-        body = body if body is not None else load_body(spec.get("body_model", "open"))
-        kset = spec.get("keypoint_set", "coco17")
-        try:
-            assets = BodyAssets.from_body_model(body, kset)
-        except (KeyError, ValueError) as e:
-            raise ConfigError(f"model.keypoint_set {kset!r}: {e}") from None
+        body, kset, assets = body_and_assets(spec, body)
         try:
             xcfg = get_config(spec.get("config", "keypoint-only"), **dict(spec.get("overrides") or {}))
         except (KeyError, TypeError, ValueError) as e:

@@ -23,17 +23,11 @@ LIFTER_NAMES = ("mlp-lifter",)
 
 class LifterTask(Task):
     def __init__(self, spec: Dict, body=None):
-        from train.build import flip_maps_for, load_body
-        from train.model import BodyAssets
+        from train.build import body_and_assets, flip_maps_for
         from train.model.lifter import LifterConfig, MLPLifter
 
         self.spec = dict(spec)
-        body = body if body is not None else load_body(spec.get("body_model", "open"))
-        kset = spec.get("keypoint_set", "coco17")
-        try:
-            assets = BodyAssets.from_body_model(body, kset)
-        except (KeyError, ValueError) as e:
-            raise ConfigError(f"model.keypoint_set {kset!r}: {e}") from None
+        body, kset, assets = body_and_assets(spec, body)
         try:
             self.cfg = LifterConfig(**dict(spec.get("overrides") or {}))
         except TypeError as e:

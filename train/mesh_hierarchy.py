@@ -30,7 +30,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import List, Optional, Tuple, Union
@@ -163,18 +162,10 @@ class MeshHierarchy:
             arrays[f"up_index_{i}"] = ix
             arrays[f"up_weight_{i}"] = w
         arrays["meta"] = np.asarray(json.dumps({"key": self.key, "config": asdict(self.config)}))
-        # atomic write: a killed writer never leaves a truncated cache entry
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez(f, **arrays)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        from .atomic_io import atomic_open
+
+        with atomic_open(path) as f:  # a killed writer never leaves a truncated cache entry
+            np.savez(f, **arrays)
 
     @classmethod
     def from_npz(cls, path: Union[str, Path]) -> "MeshHierarchy":
