@@ -8,24 +8,17 @@ writes, sha256 alongside the fsync. Rejected (they change bits, or gain nothing)
 kinematics in float32, forward kinematics as one 3x4 homogeneous product per run, the
 transform pass cut into vertex blocks.
 """
-import os
-
-for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ[_v] = "1"  # before numpy is imported
+import single_thread  # noqa: F401 - first: one BLAS thread before numpy is imported
 
 import argparse  # noqa: E402
+import os  # noqa: E402
 import shutil  # noqa: E402
-import sys  # noqa: E402
 import tempfile  # noqa: E402
 import threading  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
-
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests"))
 
 from smpl_layer import BodyModel, lbs  # noqa: E402
 from smpl_layer.lbs import _scratch  # noqa: E402

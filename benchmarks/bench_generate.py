@@ -8,22 +8,15 @@ start-up and the manifest); MB/s written; the ratio to the layer's single-core
 throughput on the path generation uses (full mesh for float16, keypoint-subset skinning
 for joints-only). Then worker scaling (wall clock). Timings are best of --rounds.
 """
-import os
-
-for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ[_v] = "1"  # before numpy is imported
+import single_thread  # noqa: F401 - first: one BLAS thread before numpy is imported
 
 import argparse  # noqa: E402
+import os  # noqa: E402
 import shutil  # noqa: E402
-import sys  # noqa: E402
 import tempfile  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
-
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests"))
 
 from benchmarks.timing import best_rate  # noqa: E402
 from synth import runner  # noqa: E402

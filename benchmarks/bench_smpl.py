@@ -10,20 +10,16 @@ pose-corrective product ``feature (1, P) @ posedirs (P, 3V)`` (it reads the whol
 matrix once per body; for a model without pose correctives, the shape-blend product
 the layer cannot avoid).
 """
-import os
-
-for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ[_v] = "1"  # before numpy / torch are imported
+import single_thread  # noqa: F401 - first: one BLAS thread before numpy / torch are imported
 
 import argparse  # noqa: E402
+import os  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from smpl_layer import BodyModel  # noqa: E402
 from benchmarks.timing import best_rates  # noqa: E402
 from previous_layer import PreviousLayer  # noqa: E402

@@ -11,24 +11,16 @@ source, the body layer, the float16 rounding, the HDF5 writes and the close (fsy
 the sha256 alongside) timed by wrapping those functions; "sample math" is the rest of
 ``make_samples`` (orientation, camera fit, jitter, noise), us per sample.
 """
-import os
-
-for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ[_v] = "1"  # before numpy is imported
+import single_thread  # noqa: F401 - first: one BLAS thread before numpy is imported
 
 import argparse  # noqa: E402
+import os  # noqa: E402
 import shutil  # noqa: E402
-import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 from collections import defaultdict  # noqa: E402
-from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
-
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests"))
 
 
 def load_average():
