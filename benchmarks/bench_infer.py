@@ -1,4 +1,4 @@
-"""Single-thread CPU inference latency of the XFormer network (issue 6).
+"""Single-thread CPU inference latency of the XFormer network.
 
     python benchmarks/bench_infer.py                 # SMPL-sized mesh + the open body model
     python benchmarks/bench_infer.py --body smpl-sized --repeats 50 --json out.json
@@ -16,8 +16,7 @@ up-sampling is not counted).  If ``onnx`` and ``onnxruntime`` are installed,
 the full model (and the keypoint-only one) is exported, run by onnxruntime
 on one thread and compared with PyTorch.
 
-Targets (issue 6): small < 30 ms/frame, keypoint-only < 3 ms.  The paper
-reports ~27 ms (37.6 fps) with OpenVINO on one i7-8700 thread.
+The paper reports ~27 ms (37.6 fps) with OpenVINO on one i7-8700 thread.
 
 ``smpl-sized`` is a synthetic 6890-vertex mesh (13776 faces, like SMPL):
 its hierarchy is 6890 -> 1723 -> 431, the paper's token count.  ``open`` is

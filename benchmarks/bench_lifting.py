@@ -68,13 +68,11 @@ def train_run(label, train_dir, val, out, threads, log, minutes=0.0, samples=0, 
     t0 = time.time()
     _cli(args + list(extra), threads, log)
     wall = time.time() - t0
-    from train.checkpoint import load_checkpoint
+    from tools.cmd_demo import trained_run
 
-    ck = load_checkpoint(run_dir / "checkpoints" / "last.pt", map_location="cpu")
-    params = sum(v.numel() for k, v in ck["model"].items() if not k.endswith(("running_mean", "running_var",
-                                                                               "num_batches_tracked")))
-    seen, secs = int(ck["samples_seen"]), float(ck.get("train_seconds", 0.0)) or wall
-    res = {"model": label, "config": cfg_name, "params": params, "samples": seen, "train_s": secs,
+    run = trained_run(run_dir)
+    seen, secs = run["samples"], run["train_s"] or wall
+    res = {"model": label, "config": cfg_name, "params": run["params"], "samples": seen, "train_s": secs,
            "samples_per_s": seen / max(secs, 1e-9), "process_s": wall}
     ev = run_dir / "eval.json"
     _cli(["eval", str(run_dir / "checkpoints" / "last.pt"), *[f"{k}={v}" for k, v in val.items()],

@@ -1,6 +1,6 @@
 """AMASS motion files: SMPL+H ``*_poses.npz`` and SMPL-X ``*_stageii.npz``.
 
-Robust to the variants of the releases (see ../shared/reference/FACTS.md, section 2):
+Robust to the variants of the releases:
 ``gender`` as str, bytes or a 0-d array; ``mocap_framerate`` or ``mocap_frame_rate``,
 non-integer; ``dmpls`` missing; 16 or 10 betas. Shape files (``shape.npz``,
 ``*_stagei.npz``) are not sequences and are skipped silently.
@@ -176,8 +176,8 @@ def to_smpl_pose(poses):
 def z_up_to_y_up(root_orient, trans, rest_pelvis=None):
     """Rotate a z-up sequence to y-up about the origin, root orientation and translation together.
 
-    The body's pelvis sits at J0 + trans, so trans' = R (trans + J0) - J0 (FACTS.md
-    section 1); ``rest_pelvis`` is J0 (3,) of the body the sequence was fitted with,
+    The body's pelvis sits at J0 + trans, so trans' = R (trans + J0) - J0 (a rotation
+    about the origin, not the pelvis); ``rest_pelvis`` is J0 (3,) of the body the sequence was fitted with,
     zero when unknown (then only trans is off, by (R - I) J0; root orientation is exact).
     """
     j0 = np.zeros(3) if rest_pelvis is None else np.asarray(rest_pelvis, np.float64)

@@ -97,7 +97,7 @@ class GenerateConfig:
     num_samples: Optional[int] = None   # None: every subsampled frame of the source once
     samples_per_shard: int = 4096
     vertices: str = "float16"           # none | float16 | float32
-    silhouettes: bool = False           # needs synth.render (issue 5)
+    silhouettes: bool = False           # needs synth.render (offscreen EGL)
     images: str = "none"                # none | rgb (needs synth.render)
     background_dir: Optional[str] = None  # images: folder of background photos (else synthetic only)
     source: SourceConfig = field(default_factory=SourceConfig)

@@ -1,4 +1,4 @@
-"""One chunk of samples: body parameters in, every stored array out (the recipe of issue 4).
+"""One chunk of samples: body parameters in, every stored array out (the paper's recipe).
 
 1. canonical orientation: the root's heading is removed and the y-up body is turned
    to face the camera (``geometry.canonical_transform``); the random rotation

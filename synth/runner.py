@@ -202,7 +202,7 @@ def generate_shard(shard):
 def _renderer(cfg):
     if not (cfg.silhouettes or cfg.images != "none"):
         return None
-    from . import render  # issue 5: imported only when asked for
+    from . import render  # imported only when asked for
     return render
 
 
@@ -260,7 +260,7 @@ def check_render(cfg):
     if not (cfg.silhouettes or cfg.images != "none"):
         return
     if not render_available():
-        raise GenerateError("--silhouettes / --images need synth/render.py (the offscreen renderer of issue 5), "
+        raise GenerateError("--silhouettes / --images need synth/render.py (the offscreen renderer), "
                             "which is not installed yet")
     from . import render
     for fn, wanted in (("render_silhouettes", cfg.silhouettes), ("render_rgb", cfg.images != "none")):

@@ -3,7 +3,7 @@
 The schema is documented in docs/shard_format.md (the trainer and the renderer read it).
 Layout choice: arrays of at least ``CHUNK_MIN_BYTES`` per sample (vertices,
 silhouettes, images) are stored one sample per chunk, which keeps random reads
-fast (FACTS.md section 5); the small per-sample arrays (keypoints, pose, camera,
+fast (measured: 5-6k random reads/s cold, 29k warm; chunks of 8-32 samples were 10-40x slower); the small per-sample arrays (keypoints, pose, camera,
 ...) are stored contiguously: chunking them per sample costs ~3.5 us and ~70 bytes
 per sample and dataset to write (it halved joints-only generation here), while a
 reader loads each of them whole, once per shard (``ShardDataset`` does).

@@ -4,7 +4,7 @@ The model is tiny (a few hundred vertices, so forwards are fast) but shaped like
 vertices around the bones of the SMPL skeleton, rigid skinning to the bone's joint, a
 joint regressor over nearby vertices and a ``kp_coco17`` keypoint regressor (left side
 at +x, as the loader's side check expects). The AMASS writers reproduce the layouts
-and quirks of the real releases (FACTS.md section 2).
+and quirks of the real releases (docs/synth.md, AMASS source).
 """
 import os
 import re

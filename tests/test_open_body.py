@@ -1,4 +1,4 @@
-"""Checks on the shipped open body model (smpl_layer/data/open_body_*.npz), issue 3.
+"""Checks on the shipped open body model (smpl_layer/data/open_body_*.npz).
 
 All but the last test need only numpy/scipy (+ smplx/torch for the smplx
 equivalence); the regeneration test needs the ``build-model`` extra (anny).

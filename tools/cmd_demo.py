@@ -86,13 +86,14 @@ def comparison_table(results):
     return lines
 
 
-def _run_summary(run_dir, ev):
+def trained_run(run_dir):
+    """Parameters (without BatchNorm statistics), samples seen and training seconds of a run's last.pt."""
     from train.checkpoint import load_checkpoint
 
-    ck = load_checkpoint(run_dir / "checkpoints" / "last.pt", map_location="cpu")
+    ck = load_checkpoint(Path(run_dir) / "checkpoints" / "last.pt", map_location="cpu")
     params = sum(v.numel() for k, v in ck["model"].items()
                  if not k.endswith(("running_mean", "running_var", "num_batches_tracked")))
-    return {"params": params, "samples": int(ck["samples_seen"]), "eval": json.loads(ev.read_text())}
+    return {"params": params, "samples": int(ck["samples_seen"]), "train_s": float(ck.get("train_seconds", 0.0))}
 
 
 def run(args):
@@ -144,7 +145,7 @@ def run(args):
         ev = run_dir / "eval_heldout.json"
         _cli(["eval", str(run_dir / "checkpoints" / "last.pt"), f"heldout={data / 'val'}", "--json", str(ev),
               "--clean-input"])
-        results[label] = _run_summary(run_dir, ev)
+        results[label] = dict(trained_run(run_dir), eval=json.loads(ev.read_text()))
         written[f"{label} run"] = run_dir
 
     t = _step("held-out motions, last checkpoints, clean 2D input")

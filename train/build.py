@@ -5,7 +5,7 @@ A spec is a plain dict, stored in every checkpoint so that ``xformer eval`` /
 
 * ``{"kind": "xformer", "config": "keypoint-only", "overrides": {...},
   "body_model": "open", "keypoint_set": "coco17", "loss_weights": {...}}``
-  - the XFormer of issue 6 (train/model), its losses (train/losses.py);
+  - the XFormer network (train/model), its losses (train/losses.py);
 * ``{"kind": "python", "factory": "package.module:function", "args": {...}}``
   - any callable returning a :class:`train.task.Task` (custom networks, tests).
 

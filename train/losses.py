@@ -157,10 +157,13 @@ class XFormerLoss(nn.Module):
 
     @classmethod
     def from_assets(cls, assets, hierarchy, weights: LossWeights = LossWeights(), **kw) -> "XFormerLoss":
-        up = torch.as_tensor(hierarchy.dense_from_coarsest())  # (V, Vc) float64
+        # composed regressors only for losses that can skip the full mesh: the dense (V, Vc)
+        # up-sampling is start-up work the others never use
+        coarse = weights.vertex_levels is not None and not weights.vertex_levels[0]
+        up = torch.as_tensor(hierarchy.dense_from_coarsest()) if coarse else None  # (V, Vc) float64
 
         def compose(reg):
-            return None if reg is None else (torch.as_tensor(reg, dtype=torch.float64) @ up).float()
+            return None if reg is None or up is None else (torch.as_tensor(reg, dtype=torch.float64) @ up).float()
 
         return cls(
             assets.joint_regressor,

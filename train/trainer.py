@@ -253,7 +253,9 @@ class Trainer:
         if self.dist.is_main and tc.progress:
             from tqdm import tqdm
 
-            bar = tqdm(total=tc.max_steps, initial=self.step, desc="train", dynamic_ncols=True,
+            # a time-horizon run ends on the clock: its step count has no total
+            total = None if self.cfg.schedule.horizon == "time" else tc.max_steps
+            bar = tqdm(total=total, initial=self.step, desc="train", dynamic_ncols=True,
                        file=sys.stderr, mininterval=1.0)
         stopped = "done"
         read_error = None

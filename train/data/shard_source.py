@@ -171,8 +171,6 @@ class MocapSource(_ShardSource):
         b["sequence"] = [f"{self.name}:{names[i]}" for i in b.pop("sequence_id")]
         ones = np.ones(n, np.float32)
         b.update(has_image=np.zeros(n, np.float32), has_2d=ones, has_3d=ones.copy(), has_camera=ones.copy())
-        if "vertices" not in b:
-            b["has_vertices"] = np.zeros(n, np.float32)
         return b
 
 

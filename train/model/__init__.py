@@ -1,4 +1,4 @@
-"""The XFormer network (issue 6): modules, configurations and a builder.
+"""The XFormer network (Qian et al., IJCAI 2023): modules, configurations and a builder.
 
     from train.model import BodyAssets, build_model
     assets = BodyAssets.from_body_model(BodyModel.load("open"))
