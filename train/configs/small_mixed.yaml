@@ -3,10 +3,26 @@
 #   xformer train --config small_mixed --data images=data/images:0.5 mocap=data/mocap/train:0.5 \
 #       --val images=data/images_val
 # Initialise the keypoint side from a keypoint_mocap run with model.init_from=RUN/checkpoints/best.pt
+# Ours-Small as shipped: the keypoint branch of keypoint_mocap (the same model.xformer fields, so
+# its checkpoint loads; measured in docs/results.md) plus the MobileNetV3-Small image branch on
+# the same 24 joint + 54 coarse-vertex tokens. d_model, num_heads, mesh_sizes, n_back and
+# keypoint_tokens shape the image side too (token width, cross-modal heads, its coarse tokens,
+# its self-attention layers, what its cross-modal attention reads); the image branch's accuracy
+# at these sizes is not measured (docs/model.md).
 model:
   name: small
   body_model: open
   keypoint_set: coco17
+  xformer:                   # keypoint_mocap's fields on top of the small preset
+    mesh_sizes: [216, 54]
+    normalize_input: true
+    global_pool: concat
+    keypoint_tokens: false
+    gcn_hidden: 64
+    gcn_blocks: 2
+    d_model: 64
+    num_heads: 4
+    n_back: 0
 data:
   train:
     images: {path: data/images, kind: images, weight: 0.5}
