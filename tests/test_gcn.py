@@ -12,6 +12,11 @@ def written_out(conv, x):
     return (a * eye) @ (x @ conv.weight[0]) + (a * (1 - eye)) @ (x @ conv.weight[1]) + conv.bias
 
 
+def apply(conv, x):
+    """The layer on (B, K, C) features (it works node-major, on (K, B, C))."""
+    return conv(x.transpose(0, 1).contiguous()).transpose(0, 1)
+
+
 def conv_and_input():
     torch.manual_seed(0)
     conv = SemGraphConv(3, 8, adjacency_from_edges(5, torch.tensor([[0, 1], [1, 2], [2, 3], [1, 4]])))
@@ -23,8 +28,8 @@ def conv_and_input():
 
 def test_matches_formula_and_trains():
     conv, x = conv_and_input()
-    torch.testing.assert_close(conv(x), written_out(conv, x), atol=1e-6, rtol=1e-6)
-    conv(x).square().sum().backward()
+    torch.testing.assert_close(apply(conv, x), written_out(conv, x), atol=1e-6, rtol=1e-6)
+    apply(conv, x).square().sum().backward()
     assert conv.edge_logits.grad[conv.mask].abs().sum() > 0  # the edge weights learn
     assert conv.edge_logits.grad[~conv.mask].abs().sum() == 0  # non-edges stay out
 
@@ -32,12 +37,12 @@ def test_matches_formula_and_trains():
 def test_inference_cache_follows_the_weights():
     conv, x = conv_and_input()
     with torch.no_grad():
-        first = conv(x)
-        torch.testing.assert_close(conv(x), first)  # from the cache
+        first = apply(conv, x)
+        torch.testing.assert_close(apply(conv, x), first)  # from the cache
         conv.edge_logits.add_(torch.randn(5, 5))   # an optimiser step or a load_state_dict
-        torch.testing.assert_close(conv(x), written_out(conv, x), atol=1e-6, rtol=1e-6)
+        torch.testing.assert_close(apply(conv, x), written_out(conv, x), atol=1e-6, rtol=1e-6)
         conv.weight.mul_(1.5)
-        torch.testing.assert_close(conv(x), written_out(conv, x), atol=1e-6, rtol=1e-6)
-        assert not torch.allclose(conv(x), first)
+        torch.testing.assert_close(apply(conv, x), written_out(conv, x), atol=1e-6, rtol=1e-6)
+        assert not torch.allclose(apply(conv, x), first)
         conv.load_state_dict({k: v.clone() for k, v in conv_and_input()[0].state_dict().items()})
-        torch.testing.assert_close(conv(x), first)
+        torch.testing.assert_close(apply(conv, x), first)

@@ -345,28 +345,51 @@ def test_heatmap_encode_decode_round_trip():
 def test_semgcn_uses_skeleton_neighbours_only():
     edges = torch.tensor([[0, 1], [1, 2]])
     conv = SemGraphConv(2, 4, adjacency_from_edges(4, edges))
-    x = torch.randn(1, 4, 2)
-    y = conv(x)
+    x = torch.randn(4, 1, 2)  # node-major (K, B, C)
+    y = conv(x).transpose(0, 1)
     x2 = x.clone()
-    x2[0, 3] += 5.0  # node 3 has no neighbours
-    y2 = conv(x2)
+    x2[3, 0] += 5.0  # node 3 has no neighbours
+    y2 = conv(x2).transpose(0, 1)
     assert torch.allclose(y[0, :3], y2[0, :3]) and not torch.allclose(y[0, 3], y2[0, 3])
 
 
-def test_upsampler_sparse_and_gather_agree_and_are_equivariant(hier):
-    up = MeshUpsampler([torch.as_tensor(i) for i in hier.up_index], [torch.as_tensor(w) for w in hier.up_weight])
-    x = torch.randn(2, hier.sizes[-1], 3, requires_grad=True)
+def _dense_upsampling(up_index, up_weight, coarse):
+    """x_l = U_l (x_{l+1} - r) + r with dense U_l (float64): the up-sampling written out."""
+    x = coarse.double()
+    root = x.mean(dim=1, keepdim=True)
+    levels = [x]
+    for idx, w in zip(reversed(up_index), reversed(up_weight)):
+        idx, w = torch.as_tensor(idx), torch.as_tensor(w, dtype=torch.float64)
+        u = torch.zeros(idx.shape[0], levels[-1].shape[1], dtype=torch.float64)
+        u.index_put_((torch.arange(idx.shape[0])[:, None].expand_as(idx), idx), w, accumulate=True)
+        levels.append(torch.einsum("nm,bmc->bnc", u, levels[-1] - root) + root)
+    return levels[::-1]
+
+
+@pytest.mark.parametrize("affine", [True, False])
+@pytest.mark.parametrize("batch", [1, 2, 9])  # CSR below MeshUpsampler.BAG_MIN_COLUMNS, embedding_bag above
+def test_upsampler_paths_match_the_dense_formula_and_are_equivariant(hier, affine, batch):
+    up_weight = [torch.as_tensor(w) for w in hier.up_weight]
+    if not affine:  # rows no longer sum to one: translation must still pass through exactly
+        gen = torch.Generator().manual_seed(1)
+        up_weight = [w * (1.0 + 0.2 * torch.rand(w.shape, generator=gen)) for w in up_weight]
+    up = MeshUpsampler([torch.as_tensor(i) for i in hier.up_index], up_weight)
+    assert up._path(torch.zeros(batch, 1, 3)) == ("csr" if 3 * batch < up.BAG_MIN_COLUMNS else "bag")
+    x = torch.randn(batch, hier.sizes[-1], 3, requires_grad=True)
+    ref = _dense_upsampling(hier.up_index, up_weight, x.detach())
     a = up(x)
     up.learnable = True  # forces the gather path
     b = up(x)
     up.learnable = False
-    for u, v in zip(a, b):
-        assert torch.allclose(u, v, atol=1e-6)
+    for u, v, r in zip(a, b, ref):
+        assert torch.allclose(u.double(), r, atol=2e-6) and torch.allclose(v.double(), r, atol=2e-6)
     assert [t.shape[1] for t in a] == list(hier.sizes)
     t = torch.tensor([1.0, -2.0, 3.0])
     assert torch.allclose(up(x + t)[0], a[0] + t, atol=1e-5)
-    a[0].sum().backward()
-    assert x.grad is not None and torch.isfinite(x.grad).all()
+    # gradients of the fast path equal the gather path's
+    g_fast, = torch.autograd.grad(a[0].square().sum() + a[1].sum(), x)
+    g_gather, = torch.autograd.grad(b[0].square().sum() + b[1].sum(), x)
+    assert torch.allclose(g_fast, g_gather, rtol=1e-4, atol=1e-4)
 
 
 # --- tracing -------------------------------------------------------------------------------------

@@ -9,6 +9,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from .linear import Linear
+
 __all__ = ["MultiHeadAttention", "FeedForward", "SelfAttentionLayer"]
 
 
@@ -20,10 +22,10 @@ class MultiHeadAttention(nn.Module):
         if d_model % num_heads:
             raise ValueError("d_model must be divisible by num_heads")
         self.num_heads = num_heads
-        self.q_proj = nn.Linear(d_model, d_model)
-        self.k_proj = nn.Linear(d_model, d_model)
-        self.v_proj = nn.Linear(d_model, d_model)
-        self.out_proj = nn.Linear(d_model, d_model)
+        self.q_proj = Linear(d_model, d_model)
+        self.k_proj = Linear(d_model, d_model)
+        self.v_proj = Linear(d_model, d_model)
+        self.out_proj = Linear(d_model, d_model)
         self.dropout = dropout
 
     def _split(self, x: torch.Tensor) -> torch.Tensor:
@@ -41,7 +43,7 @@ class MultiHeadAttention(nn.Module):
 
 class FeedForward(nn.Sequential):
     def __init__(self, d_model: int, hidden: int, dropout: float = 0.0):
-        super().__init__(nn.Linear(d_model, hidden), nn.GELU(), nn.Dropout(dropout), nn.Linear(hidden, d_model))
+        super().__init__(Linear(d_model, hidden), nn.GELU(), nn.Dropout(dropout), Linear(hidden, d_model))
 
 
 class SelfAttentionLayer(nn.Module):

@@ -11,6 +11,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from .linear import Linear
+
 __all__ = ["BranchHead", "MeshUpsampler", "project_weak_perspective"]
 
 
@@ -36,9 +38,9 @@ class BranchHead(nn.Module):
         self.num_joints = num_joints
         self.num_coarse = num_coarse
         self.template_residual = template_residual
-        self.joint_fc = nn.Linear(d_model, 3)
-        self.vertex_fc = nn.Linear(d_model, 3)
-        self.cam_fc = nn.Linear(d_model, 3)
+        self.joint_fc = Linear(d_model, 3)
+        self.vertex_fc = Linear(d_model, 3)
+        self.cam_fc = Linear(d_model, 3)
         for fc in (self.joint_fc, self.vertex_fc, self.cam_fc):
             nn.init.normal_(fc.weight, std=1e-3)
             nn.init.zeros_(fc.bias)
@@ -58,23 +60,31 @@ class BranchHead(nn.Module):
 
 
 class MeshUpsampler(nn.Module):
-    """Fixed sparse (k non-zeros per row) up-sampling coarse -> ... -> full, applied root-relative.
+    """Fixed sparse (k non-zeros per row) up-sampling coarse -> ... -> full.
 
     ``up_index[l]`` / ``up_weight[l]`` (n_l, k) map level l+1 to level l (level 0 =
     full mesh), as built by :func:`train.model.mesh_hierarchy.compute_mesh_hierarchy`.
-    The coarse mesh is centred on its mean before up-sampling and moved back
-    after, so matrices whose rows do not sum to one stay translation equivariant.
+    Each step is ``x_l = U_l x_{l+1} + (1 - U_l 1) r`` with ``r`` the coarse mean: up-sampling
+    the mesh centred on its mean and moving it back, so matrices whose rows do not sum to
+    one stay translation equivariant.  The hierarchy's own float32 weights sum to one per row
+    within float32 rounding, so for float32 input the correction (at most two float32 roundings
+    of ``r``) is left out; a broadcast add over the full mesh cost as much as the product.
 
-    Computed as a CSR sparse matmul (about 10x faster on CPU than a gather);
-    while tracing / exporting, or with learnable weights, as an equivalent
-    gather + weighted sum.
+    Three equivalent ways to compute a step, each the fastest where it is used (1 thread,
+    the 13,348-vertex open mesh): a CSR product with int32 indices (no index conversion per
+    call) for up to ``BAG_MIN_COLUMNS`` columns (batch x 3), an ``embedding_bag`` weighted
+    sum above it (3x faster than CSR at batch 128), and a gather + weighted sum while
+    tracing / exporting or with learnable weights.
     """
+
+    BAG_MIN_COLUMNS = 24  # batch 8 and up: embedding_bag; below: CSR
 
     def __init__(self, up_index: Sequence[torch.Tensor], up_weight: Sequence[torch.Tensor], learnable: bool = False):
         super().__init__()
         self.num_steps = len(up_index)
         self.learnable = learnable
         self._csr_shapes = {}
+        self._max_offset = []
         for lvl, (idx, w) in enumerate(zip(up_index, up_weight)):
             idx = torch.as_tensor(idx, dtype=torch.long)
             w = torch.as_tensor(w, dtype=torch.float32)
@@ -83,8 +93,13 @@ class MeshUpsampler(nn.Module):
                 self.register_parameter(f"weight_{lvl}", nn.Parameter(w.clone()))
             else:
                 self.register_buffer(f"weight_{lvl}", w, persistent=False)
-            # canonical CSR (sorted, unique columns, no explicit zeros) of the same matrix
             n, k = idx.shape
+            # 1 - row sum, per row: the weight of the coarse mean (zero for affine rows)
+            offset = (1.0 - w.double().sum(dim=1)).float()[:, None]
+            self.register_buffer(f"offset_{lvl}", offset, persistent=False)
+            self._max_offset.append(float(offset.abs().max()) if n else 0.0)
+            self.register_buffer(f"bag_offsets_{lvl}", torch.arange(0, n * k, k, dtype=torch.long), persistent=False)
+            # canonical CSR (sorted, unique columns, no explicit zeros) of the same matrix
             m = int(idx.max()) + 1 if idx.numel() else 0
             csr = sp.csr_matrix(
                 (w.numpy().ravel(), (np.repeat(np.arange(n), k), idx.numpy().ravel())), shape=(n, m)
@@ -97,20 +112,24 @@ class MeshUpsampler(nn.Module):
         self._csr_cache = {}
 
     def _register_csr(self, name: str, csr) -> None:
-        self.register_buffer(f"crow_{name}", torch.as_tensor(csr.indptr, dtype=torch.long), persistent=False)
-        self.register_buffer(f"col_{name}", torch.as_tensor(csr.indices, dtype=torch.long), persistent=False)
+        # int32 indices: with int64 ones the CPU kernel converts them on every call
+        self.register_buffer(f"crow_{name}", torch.as_tensor(csr.indptr.astype(np.int32)), persistent=False)
+        self.register_buffer(f"col_{name}", torch.as_tensor(csr.indices.astype(np.int32)), persistent=False)
         self.register_buffer(f"val_{name}", torch.as_tensor(csr.data, dtype=torch.float32), persistent=False)
         self._csr_shapes[name] = csr.shape
 
-    def _use_gather(self, x: torch.Tensor) -> bool:
+    def _path(self, x: torch.Tensor) -> str:
+        """"gather", "csr" or "bag" for a (B, m, 3) input."""
         if x.device.type not in ("cpu", "cuda"):  # no CSR matmul there
-            return True
+            return "gather"
         if self.learnable or torch.jit.is_scripting() or torch.jit.is_tracing():
-            return True
+            return "gather"
         if torch.onnx.is_in_onnx_export():
-            return True
+            return "gather"
         compiler = getattr(torch, "compiler", None)
-        return bool(compiler is not None and compiler.is_compiling())
+        if compiler is not None and compiler.is_compiling():
+            return "gather"
+        return "bag" if x.shape[0] * x.shape[2] >= self.BAG_MIN_COLUMNS else "csr"
 
     def _csr(self, name: str, dtype: torch.dtype) -> torch.Tensor:
         """The fixed matrix of step ``name`` ("0", "1", ...) as a torch CSR tensor, built once per
@@ -127,22 +146,22 @@ class MeshUpsampler(nn.Module):
             self._csr_cache[key] = mat
         return mat
 
-    @staticmethod
-    def _csr_apply(mat: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
-        """(n, m) CSR @ each (m, c) slice of x (B, m, c) -> (B, n, c)."""
+    def _step(self, x: torch.Tensor, lvl: int, path: str) -> torch.Tensor:
+        """U_l x: (B, m, c) -> (B, n_l, c)."""
         b, m, c = x.shape
-        y = mat @ x.transpose(0, 1).reshape(m, b * c)
-        return y.reshape(mat.shape[0], b, c).transpose(0, 1)
-
-    def _step(self, x: torch.Tensor, lvl: int, gather: bool) -> torch.Tensor:
-        b, m, c = x.shape
-        if gather:
-            idx = getattr(self, f"index_{lvl}")
+        idx = getattr(self, f"index_{lvl}")
+        if path == "gather":
             w = getattr(self, f"weight_{lvl}").to(x.dtype)
             n, k = idx.shape
             g = x.index_select(1, idx.reshape(-1)).reshape(b, n, k, c)
             return torch.einsum("bnkc,nk->bnc", g, w)
-        return self._csr_apply(self._csr(str(lvl), x.dtype), x)
+        table = x.transpose(0, 1).reshape(m, b * c)  # a view at batch 1
+        if path == "csr":
+            y = self._csr(str(lvl), x.dtype) @ table
+        else:
+            y = F.embedding_bag(idx.reshape(-1), table, getattr(self, f"bag_offsets_{lvl}"), mode="sum",
+                                per_sample_weights=getattr(self, f"weight_{lvl}").reshape(-1).to(x.dtype))
+        return y.reshape(idx.shape[0], b, c).transpose(0, 1)
 
     def forward(self, coarse: torch.Tensor, finest: int = 0) -> Tuple[Optional[torch.Tensor], ...]:
         """(B, Vc, 3) -> (full, ..., coarse): one tensor per level, finest first.
@@ -150,14 +169,18 @@ class MeshUpsampler(nn.Module):
         Levels finer than ``finest`` are not computed (None): training that reads no
         full-mesh targets skips the largest product of the network.
         """
-        gather = self._use_gather(coarse)
-        root = coarse.mean(dim=1, keepdim=True)
-        x = coarse - root
+        path = self._path(coarse)
+        eps = torch.finfo(coarse.dtype).eps
+        has_offset = [d > 2.0 * eps for d in self._max_offset]
+        root = coarse.mean(dim=1, keepdim=True) if any(has_offset) else None
+        x = coarse
         levels: List[Optional[torch.Tensor]] = [coarse]
         for lvl in range(self.num_steps - 1, -1, -1):
             if lvl < finest:
                 levels.append(None)
                 continue
-            x = self._step(x, lvl, gather)
-            levels.append(x + root)
+            x = self._step(x, lvl, path)
+            if has_offset[lvl]:
+                x = torch.addcmul(x, getattr(self, f"offset_{lvl}").to(x.dtype), root)
+            levels.append(x)
         return tuple(reversed(levels))

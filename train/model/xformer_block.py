@@ -30,6 +30,7 @@ from torch import nn
 
 from .attention import FeedForward, MultiHeadAttention, SelfAttentionLayer
 from .config import XFormerConfig
+from .linear import Linear
 
 __all__ = ["ModalitySwitch", "CrossModalLayer", "XFormerBlock", "ConsistencyPair"]
 
@@ -42,7 +43,7 @@ class ModalitySwitch(nn.Module):
 
     def __init__(self, d_model: int, hidden: int):
         super().__init__()
-        self.mlp = nn.Sequential(nn.Linear(d_model, hidden), nn.GELU(), nn.Linear(hidden, d_model))
+        self.mlp = nn.Sequential(Linear(d_model, hidden), nn.GELU(), Linear(hidden, d_model))
 
     def forward(self, f_kp: torch.Tensor) -> torch.Tensor:
         return self.mlp(f_kp)
