@@ -9,9 +9,13 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from .linear import Linear
+__all__ = ["MultiHeadAttention", "FeedForward", "SelfAttentionLayer", "dropped"]
 
-__all__ = ["MultiHeadAttention", "FeedForward", "SelfAttentionLayer"]
+
+def dropped(drop: nn.Dropout, x: torch.Tensor) -> torch.Tensor:
+    """``drop(x)`` while training with p > 0, else ``x`` without a call (batch-1 inference is
+    bound by the number of calls, not by their arithmetic)."""
+    return drop(x) if drop.training and drop.p > 0 else x
 
 
 class MultiHeadAttention(nn.Module):
@@ -22,10 +26,10 @@ class MultiHeadAttention(nn.Module):
         if d_model % num_heads:
             raise ValueError("d_model must be divisible by num_heads")
         self.num_heads = num_heads
-        self.q_proj = Linear(d_model, d_model)
-        self.k_proj = Linear(d_model, d_model)
-        self.v_proj = Linear(d_model, d_model)
-        self.out_proj = Linear(d_model, d_model)
+        self.q_proj = nn.Linear(d_model, d_model)
+        self.k_proj = nn.Linear(d_model, d_model)
+        self.v_proj = nn.Linear(d_model, d_model)
+        self.out_proj = nn.Linear(d_model, d_model)
         self.dropout = dropout
 
     def _split(self, x: torch.Tensor) -> torch.Tensor:
@@ -43,7 +47,11 @@ class MultiHeadAttention(nn.Module):
 
 class FeedForward(nn.Sequential):
     def __init__(self, d_model: int, hidden: int, dropout: float = 0.0):
-        super().__init__(Linear(d_model, hidden), nn.GELU(), nn.Dropout(dropout), Linear(hidden, d_model))
+        super().__init__(nn.Linear(d_model, hidden), nn.GELU(), nn.Dropout(dropout), nn.Linear(hidden, d_model))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        fc1, act, drop, fc2 = self._modules.values()
+        return fc2(dropped(drop, act(fc1(x))))
 
 
 class SelfAttentionLayer(nn.Module):
@@ -64,5 +72,5 @@ class SelfAttentionLayer(nn.Module):
             kv = x
         else:
             kv = context if context_only else torch.cat([x, context], dim=1)
-        x = self.norm1(x + self.drop(self.attn(x, kv)))
-        return self.norm2(x + self.drop(self.ffn(x)))
+        x = self.norm1(x + dropped(self.drop, self.attn(x, kv)))
+        return self.norm2(x + dropped(self.drop, self.ffn(x)))

@@ -11,8 +11,6 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from .linear import Linear
-
 __all__ = ["BranchHead", "MeshUpsampler", "project_weak_perspective"]
 
 
@@ -38,9 +36,9 @@ class BranchHead(nn.Module):
         self.num_joints = num_joints
         self.num_coarse = num_coarse
         self.template_residual = template_residual
-        self.joint_fc = Linear(d_model, 3)
-        self.vertex_fc = Linear(d_model, 3)
-        self.cam_fc = Linear(d_model, 3)
+        self.joint_fc = nn.Linear(d_model, 3)
+        self.vertex_fc = nn.Linear(d_model, 3)
+        self.cam_fc = nn.Linear(d_model, 3)
         for fc in (self.joint_fc, self.vertex_fc, self.cam_fc):
             nn.init.normal_(fc.weight, std=1e-3)
             nn.init.zeros_(fc.bias)

@@ -21,7 +21,6 @@ import torch
 from torch import nn
 
 from .gcn import SemGCN, adjacency_from_edges
-from .linear import Linear
 
 __all__ = ["fourier_features", "TemplateTokens", "KeypointTokenizer", "ImageTokenizer"]
 
@@ -47,8 +46,8 @@ class TemplateTokens(nn.Module):
     def __init__(self, global_dim: int, d_model: int, octaves: int = 0):
         super().__init__()
         self.octaves = octaves
-        self.global_proj = Linear(global_dim, d_model)
-        self.coord_proj = Linear(3 + 6 * octaves, d_model, bias=False)
+        self.global_proj = nn.Linear(global_dim, d_model)
+        self.coord_proj = nn.Linear(3 + 6 * octaves, d_model, bias=False)
         self._cache = None
 
     def _positions(self, template: torch.Tensor) -> torch.Tensor:
@@ -90,7 +89,7 @@ class KeypointTokenizer(nn.Module):
         self.gcn = SemGCN(3 if use_confidence else 2, gcn_hidden, gcn_blocks, adj)
         feat = gcn_hidden + 2
         self.template_tokens = TemplateTokens(feat if global_pool == "mean" else feat * num_keypoints, d_model, octaves)
-        self.keypoint_proj = Linear(feat, d_model) if keypoint_tokens else None
+        self.keypoint_proj = nn.Linear(feat, d_model) if keypoint_tokens else None
 
     def forward(
         self, keypoints: torch.Tensor, confidence: Optional[torch.Tensor], template: torch.Tensor
@@ -117,7 +116,7 @@ class ImageTokenizer(nn.Module):
         self.template_tokens = TemplateTokens(in_channels, d_model, octaves)
         self.grid_tokens = grid_tokens
         if grid_tokens:
-            self.grid_proj = Linear(in_channels + 2, d_model)
+            self.grid_proj = nn.Linear(in_channels + 2, d_model)
 
     @staticmethod
     def grid_coordinates(h: int, w: int, like: torch.Tensor) -> torch.Tensor:

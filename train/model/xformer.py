@@ -165,8 +165,8 @@ class XFormer(nn.Module):
                 raise ValueError("has_image marks rows with images but no images were given")
             n_img = int(has_image.sum()) if images is not None else 0
             all_img = n_img == batch
-        index = None if all_img else torch.nonzero(has_image).flatten()
-        return _ImageRows(batch, has_image, n_img, index)
+        index = None if all_img or n_img == 0 else torch.nonzero(has_image).flatten()
+        return _ImageRows(batch, has_image, n_img, index, all_img)
 
     def _image_side(self, images, rows: "_ImageRows"):
         """Backbone features and the keypoint decoder's heatmaps / offsets of the image rows."""
@@ -247,16 +247,13 @@ class XFormer(nn.Module):
 
 @dataclass
 class _ImageRows:
-    """The rows of a batch that have an image: ``index`` of them (None when all do)."""
+    """The rows of a batch that have an image: ``index`` of them (None when all or none do)."""
 
     batch: int
     has_image: torch.Tensor      # (B,) bool
     n_img: int
-    index: Optional[torch.Tensor]
-
-    @property
-    def all_img(self) -> bool:
-        return self.index is None
+    index: Optional[torch.Tensor]  # None when every row or no row has an image
+    all_img: bool
 
     @property
     def any_img(self) -> bool:

@@ -28,9 +28,8 @@ from typing import List, Optional, Tuple
 import torch
 from torch import nn
 
-from .attention import FeedForward, MultiHeadAttention, SelfAttentionLayer
+from .attention import FeedForward, MultiHeadAttention, SelfAttentionLayer, dropped
 from .config import XFormerConfig
-from .linear import Linear
 
 __all__ = ["ModalitySwitch", "CrossModalLayer", "XFormerBlock", "ConsistencyPair"]
 
@@ -43,7 +42,7 @@ class ModalitySwitch(nn.Module):
 
     def __init__(self, d_model: int, hidden: int):
         super().__init__()
-        self.mlp = nn.Sequential(Linear(d_model, hidden), nn.GELU(), Linear(hidden, d_model))
+        self.mlp = nn.Sequential(nn.Linear(d_model, hidden), nn.GELU(), nn.Linear(hidden, d_model))
 
     def forward(self, f_kp: torch.Tensor) -> torch.Tensor:
         return self.mlp(f_kp)
@@ -74,8 +73,8 @@ class CrossModalLayer(nn.Module):
         self.image_side = _CrossImageSide(cfg) if with_image else None
 
     def _kp_out(self, f_kp: torch.Tensor, mix: torch.Tensor) -> torch.Tensor:
-        x = self.kp_norm1(f_kp + self.drop(mix))
-        return self.kp_norm2(x + self.drop(self.kp_ffn(x)))
+        x = self.kp_norm1(f_kp + dropped(self.drop, mix))
+        return self.kp_norm2(x + dropped(self.drop, self.kp_ffn(x)))
 
     def forward(
         self,
@@ -92,8 +91,8 @@ class CrossModalLayer(nn.Module):
         kp_sub = f_kp if img_index is None else f_kp.index_select(0, img_index)
         kp_mha = s.kp_attn(kp_sub, f_img)     # eq. 2
         img_mha = s.img_attn(f_img, kp_sub)   # eq. 1
-        x = s.img_norm1(f_img + self.drop(img_mha))
-        f_img_out = s.img_norm2(x + self.drop(s.img_ffn(x)))
+        x = s.img_norm1(f_img + dropped(self.drop, img_mha))
+        f_img_out = s.img_norm2(x + dropped(self.drop, s.img_ffn(x)))
 
         cons = None
         if img_index is None:  # every sample has an image
