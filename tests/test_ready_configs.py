@@ -92,6 +92,10 @@ def test_cli_run_starts_from_the_shipped_checkpoint(tmp_path, small_mixed, shipp
             "data.num_workers=0", "train.max_steps=2", f"train.out_dir={run}", "train.val_every=0",
             "train.ckpt_every=0", "train.log_every=1", "train.progress=false", "optim.lr=1e-6", timeout=300)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    # the summary names only what the run wrote (no validation: no best.pt, no val.csv)
+    written = [line for line in r.stdout.splitlines() if line.startswith("written to")]
+    assert written and "last.pt" in written[0] and "train.csv" in written[0]
+    assert "best.pt" not in written[0] and "val.csv" not in written[0]
     rows = list(csv.DictReader(open(run / "train.csv")))
     assert len(rows) == 2 and all(np.isfinite(float(v)) for row in rows for v in row.values() if v)
     assert any(float(row["img/joints"]) > 0 for row in rows)  # the image branch ran
@@ -103,3 +107,16 @@ def test_cli_run_starts_from_the_shipped_checkpoint(tmp_path, small_mixed, shipp
         want = shipped["model"][k]
         assert float((state[k] - want).abs().max()) < 1e-5, k
     assert any(float((fresh[k] - shipped["model"][k]).abs().max()) > 1e-3 for k in params)
+
+
+def test_init_from_a_checkpoint_that_does_not_fit_is_a_clear_error(tmp_path):
+    """A keypoint_mocap checkpoint into a wider keypoint side: exit 2, the setting and the file named."""
+    mocap = tmp_path / "mocap"
+    assert cli("generate", "--quiet", "--out", mocap, "--num-samples", 4, "--seed", 6, timeout=300).returncode == 0
+    r = cli("train", "--config", "keypoint_mocap", "--data", f"mocap={mocap}", "data.val={}",
+            f"model.init_from={DEFAULT_CHECKPOINT}", "model.xformer.d_model=128", "train.max_steps=1",
+            f"train.out_dir={tmp_path / 'run'}", "train.progress=false", timeout=300)
+    assert r.returncode == 2, r.stdout[-2000:] + r.stderr[-2000:]
+    assert "Traceback" not in r.stderr
+    assert "model.init_from" in r.stderr and str(DEFAULT_CHECKPOINT) in r.stderr and "shape mismatch" in r.stderr
+    assert not (tmp_path / "run" / "checkpoints").exists()

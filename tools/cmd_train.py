@@ -115,7 +115,9 @@ def run(args):
         print("last validation: " + ", ".join(f"{k} {v:.1f}" for k, v in sorted(m.items()) if "/" not in k))
     if best.get("step", -1) >= 0:
         print(f"best {best['metric']} {best['value']:.1f} at step {best['step']}")
-    print(f"written to {result['out_dir']}/ (checkpoints/last.pt, checkpoints/best.pt, train.csv, val.csv)")
+    files = [f for f in ("checkpoints/last.pt", "checkpoints/best.pt", "train.csv", "val.csv")
+             if (Path(result["out_dir"]) / f).exists()]
+    print(f"written to {result['out_dir']}/ ({', '.join(files)})")
     if result.get("exit_code"):
         print(f"stopped by {result['stopped']}: checkpoint {result['checkpoint']}; continue with --resume auto")
     return int(result.get("exit_code", 0))
