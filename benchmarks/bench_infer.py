@@ -4,8 +4,10 @@
     python benchmarks/bench_infer.py --body smpl-sized --repeats 50 --json out.json
     python benchmarks/bench_infer.py --compile       # also torch.compile (slow to compile)
 
-For each body mesh: the ``small`` model, the keypoint-only branch and the
-MobileNetV3-Small backbone alone, batch 1 at 224x224, median of ``--repeats``
+For each body mesh: the ``small`` and ``keypoint-only`` presets (the paper's
+431 coarse tokens), the ready configs ``small_mixed`` (Ours-Small as the project
+trains it) and ``keypoint_mocap`` (its keypoint branch; 54 coarse tokens), and
+the MobileNetV3-Small backbone alone, batch 1 at 224x224, median of ``--repeats``
 timed runs after warm-up, with ``torch.set_num_threads(1)``, as wall time and
 as CPU time of the calling thread (with one thread the CPU time is what a run
 takes on an idle core; on a shared machine the wall time is inflated); eager and
@@ -20,7 +22,8 @@ The paper reports ~27 ms (37.6 fps) with OpenVINO on one i7-8700 thread.
 
 ``smpl-sized`` is a synthetic 6890-vertex mesh (13776 faces, like SMPL):
 its hierarchy is 6890 -> 1723 -> 431, the paper's token count.  ``open`` is
-the project's open body model (13348 vertices -> 3337 -> 835 coarse tokens).
+the project's open body model (13348 vertices; the presets' vertex counts give
+13348 -> 1723 -> 431).
 """
 from __future__ import annotations
 
@@ -171,15 +174,16 @@ def bodies(which: str):
     return out
 
 
-def ready_keypoint_config():
-    """The model section of the ready config ``keypoint_mocap`` (the keypoint branch the demo trains)."""
+def ready_config(name: str = "keypoint_mocap"):
+    """The model section of a ready config: ``keypoint_mocap`` (the keypoint branch the demo trains)
+    or ``small_mixed`` (Ours-Small on the same keypoint side)."""
     try:
         from tools.cmd_train import resolve_config_path
         from train.config import load_config
 
-        return load_config(resolve_config_path("keypoint_mocap")).model
+        return load_config(resolve_config_path(name)).model
     except Exception as e:  # noqa: BLE001 - the benchmark still times the presets
-        print(f"# keypoint_mocap config unavailable ({type(e).__name__}: {e})", file=sys.stderr)
+        print(f"# {name} config unavailable ({type(e).__name__}: {e})", file=sys.stderr)
         return None
 
 
@@ -209,7 +213,11 @@ def bench_body(name, assets, args, rows):
         ("small (full model)", XFormerInference(full), (x,), full_mesh),
         ("keypoint-only", KeypointInference(kpo), (kp, conf), kpo_mesh),
     ]
-    ready = ready_keypoint_config()
+    ready = ready_config("small_mixed")
+    if ready is not None:
+        m, mesh = build(ready.xformer)
+        cases.append(("small (small_mixed)", XFormerInference(m), (x,), mesh))
+    ready = ready_config("keypoint_mocap")
     if ready is not None:
         m, mesh = build(ready.xformer)
         cases.append(("keypoint branch (keypoint_mocap)", KeypointInference(m), (kp, conf), mesh))
