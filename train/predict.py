@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import sys
 from dataclasses import dataclass
-from typing import Dict, List, Optional, Tuple
+from typing import List, Optional, Tuple
 
 import numpy as np
 import torch
@@ -95,10 +95,16 @@ def recenter(joints: np.ndarray, vertices: np.ndarray, camera: np.ndarray, root:
     centred on the root joint.
     """
     rj = joints[:, root:root + 1]
-    rv = rj if root_weights is None else np.einsum("v,bvc->bc", root_weights, vertices)[:, None]
+    if root_weights is None:
+        rv = rj.astype(np.float64)
+    else:  # the pelvis row reads a few vertices: a full-mesh einsum cost more than the network
+        cols = np.flatnonzero(root_weights)
+        rv = np.einsum("v,bvc->bc", root_weights[cols], vertices[:, cols].astype(np.float64))[:, None]
     cam = camera.astype(np.float64).copy()
     cam[:, 1:] += rv[:, 0, :2]
-    return (joints - rj).astype(np.float32), (vertices - rv).astype(np.float32), cam.astype(np.float32)
+    # float32 throughout for the mesh: one pass over it instead of a float64 copy and a cast back
+    mesh = np.subtract(vertices, rv.astype(np.float32), dtype=np.float32)
+    return (joints - rj).astype(np.float32), mesh, cam.astype(np.float32)
 
 
 def project_keypoints(vertices: np.ndarray, camera: np.ndarray, keypoint_regressor: np.ndarray,
@@ -160,8 +166,13 @@ def predict_persons(task, persons: Persons, sel: Selection, cfg: PredictConfig =
     kp_in = network_input(persons.keypoints[rows], sel.labelled, crops)
     reader = _CropReader(images, image_size) if use_image else None
     failed: List[Tuple[int, str]] = []
-    out: Dict[str, List[np.ndarray]] = {k: [] for k in ("keep", "joints", "vertices", "camera", "kp2d")}
     n, bs = len(rows), max(1, int(cfg.batch_size))
+    v_count, j_count = task.assets.num_vertices, task.assets.num_joints
+    # filled batch by batch (no list of batches concatenated at the end: one copy of the meshes less)
+    out = {"keep": np.zeros(n, np.int64), "joints": np.zeros((n, j_count, 3), np.float32),
+           "vertices": np.zeros((n, v_count, 3), np.float32), "camera": np.zeros((n, 3), np.float32),
+           "kp2d": np.zeros((n, NUM_COCO, 2), np.float32)}
+    done = 0
     bar = None
     if cfg.progress and n > bs:
         from tqdm import tqdm
@@ -176,26 +187,23 @@ def predict_persons(task, persons: Persons, sel: Selection, cfg: PredictConfig =
                 continue
         j, v, c = _forward(task, kp_in[idx], imgs)
         j, v, c = recenter(j, v, c, root, root_w)
-        out["keep"].append(idx)
-        out["joints"].append(j)
-        out["vertices"].append(v)
-        out["camera"].append(c)
-        out["kp2d"].append(project_keypoints(v, c, kreg, crops[idx]).astype(np.float32))
+        got = slice(done, done + len(idx))
+        out["keep"][got], out["joints"][got], out["vertices"][got], out["camera"][got] = idx, j, v, c
+        out["kp2d"][got] = project_keypoints(v, c, kreg, crops[idx])
+        done += len(idx)
         if bar is not None:
             bar.update(len(idx))
     if bar is not None:
         bar.close()
-    keep = np.concatenate(out["keep"]) if out["keep"] else np.zeros(0, np.int64)
-    cat = lambda k, shape: np.concatenate(out[k]) if out[k] else np.zeros(shape, np.float32)  # noqa: E731
-    v_count, j_count = task.assets.num_vertices, task.assets.num_joints
+    keep = out["keep"][:done]
     preds = Predictions(
         image_id=image_id_array([persons.image_id[i] for i in rows[keep]]),
         person=persons.person[rows[keep]].astype(np.int64),
         bbox=sel.bbox[keep].astype(np.float32),
-        joints_3d=cat("joints", (0, j_count, 3)),
-        vertices=cat("vertices", (0, v_count, 3)),
-        camera=cat("camera", (0, 3)),
-        keypoints_2d=cat("kp2d", (0, NUM_COCO, 2)),
+        joints_3d=out["joints"][:done],
+        vertices=out["vertices"][:done],
+        camera=out["camera"][:done],
+        keypoints_2d=out["kp2d"][:done],
     )
     return preds, failed
 
