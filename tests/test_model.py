@@ -386,6 +386,12 @@ def test_upsampler_paths_match_the_dense_formula_and_are_equivariant(hier, affin
     assert [t.shape[1] for t in a] == list(hier.sizes)
     t = torch.tensor([1.0, -2.0, 3.0])
     assert torch.allclose(up(x + t)[0], a[0] + t, atol=1e-5)
+    # learnable weights moved off one per row: translation still passes through exactly
+    learn = MeshUpsampler([torch.as_tensor(i) for i in hier.up_index], up_weight, learnable=True)
+    with torch.no_grad():
+        for lvl in range(learn.num_steps):
+            getattr(learn, f"weight_{lvl}").mul_(1.3)
+    torch.testing.assert_close(learn(x.detach() + t)[0], learn(x.detach())[0] + t, atol=1e-5, rtol=0)
     # gradients of the fast path equal the gather path's
     g_fast, = torch.autograd.grad(a[0].square().sum() + a[1].sum(), x)
     g_gather, = torch.autograd.grad(b[0].square().sum() + b[1].sum(), x)

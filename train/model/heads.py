@@ -144,6 +144,12 @@ class MeshUpsampler(nn.Module):
             self._csr_cache[key] = mat
         return mat
 
+    def _offset(self, lvl: int) -> torch.Tensor:
+        """(n_l, 1) weight of the coarse mean, 1 - row sum (recomputed for learnable weights)."""
+        if self.learnable:
+            return 1.0 - getattr(self, f"weight_{lvl}").sum(dim=1, keepdim=True)
+        return getattr(self, f"offset_{lvl}")
+
     def _step(self, x: torch.Tensor, lvl: int, path: str) -> torch.Tensor:
         """U_l x: (B, m, c) -> (B, n_l, c)."""
         b, m, c = x.shape
@@ -169,7 +175,8 @@ class MeshUpsampler(nn.Module):
         """
         path = self._path(coarse)
         eps = torch.finfo(coarse.dtype).eps
-        has_offset = [d > 2.0 * eps for d in self._max_offset]
+        # learnable rows drift off one while training: their correction is always applied
+        has_offset = [self.learnable or d > 2.0 * eps for d in self._max_offset]
         root = coarse.mean(dim=1, keepdim=True) if any(has_offset) else None
         x = coarse
         levels: List[Optional[torch.Tensor]] = [coarse]
@@ -179,6 +186,6 @@ class MeshUpsampler(nn.Module):
                 continue
             x = self._step(x, lvl, path)
             if has_offset[lvl]:
-                x = torch.addcmul(x, getattr(self, f"offset_{lvl}").to(x.dtype), root)
+                x = torch.addcmul(x, self._offset(lvl).to(x.dtype), root)
             levels.append(x)
         return tuple(reversed(levels))
