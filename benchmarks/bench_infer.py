@@ -8,7 +8,7 @@ For each body mesh: the ``small`` and ``keypoint-only`` presets (the paper's
 431 coarse tokens), the ready configs ``small_mixed`` (Ours-Small as the project
 trains it) and ``keypoint_mocap`` (its keypoint branch; 54 coarse tokens), and
 the MobileNetV3-Small backbone alone, batch 1 at 224x224, median of ``--repeats``
-timed runs after warm-up, with ``torch.set_num_threads(1)``, as wall time and
+timed runs after warm-up, best of ``--rounds`` such rounds, with ``torch.set_num_threads(1)``, as wall time and
 as CPU time of the calling thread (with one thread the CPU time is what a run
 takes on an idle core; on a shared machine the wall time is inflated); eager and
 ``torch.jit.trace`` + ``torch.jit.freeze`` (which folds BatchNorm and the
@@ -54,23 +54,28 @@ from train.model import (  # noqa: E402
 )
 
 
-def _timed(call, repeats: int, warmup: int):
-    """(median wall ms, median CPU ms of this thread): with one thread the CPU time is what the
-    call would take on an idle core, the wall time is what it took on this (maybe shared) machine."""
+def _timed(call, repeats: int, warmup: int, rounds: int = 1):
+    """(median wall ms, median CPU ms of this thread) of the best of ``rounds`` rounds of ``repeats``
+    calls: with one thread the CPU time is what the call would take on an idle core, the wall time
+    is what it took on this (maybe shared) machine; other jobs' bursts only make a round slower."""
     for _ in range(warmup):
         call()
-    wall, cpu = [], []
-    for _ in range(repeats):
-        c0, t0 = time.thread_time(), time.perf_counter()
-        call()
-        wall.append(time.perf_counter() - t0)
-        cpu.append(time.thread_time() - c0)
-    return round(1000.0 * statistics.median(wall), 2), round(1000.0 * statistics.median(cpu), 2)
+    best = None
+    for _ in range(max(1, rounds)):
+        wall, cpu = [], []
+        for _ in range(repeats):
+            c0, t0 = time.thread_time(), time.perf_counter()
+            call()
+            wall.append(time.perf_counter() - t0)
+            cpu.append(time.thread_time() - c0)
+        got = (round(1000.0 * statistics.median(wall), 2), round(1000.0 * statistics.median(cpu), 2))
+        best = got if best is None or got[0] < best[0] else best
+    return best
 
 
-def time_ms(fn, args, repeats: int, warmup: int):
+def time_ms(fn, args, repeats: int, warmup: int, rounds: int = 1):
     with torch.inference_mode():
-        return _timed(lambda: fn(*args), repeats, warmup)
+        return _timed(lambda: fn(*args), repeats, warmup, rounds)
 
 
 def flops(module, args) -> float:
@@ -117,7 +122,7 @@ def fresh_inputs(args, batch: int):
     return (torch.rand(batch, k, 2) * 1.6 - 0.8, torch.rand(batch, k))
 
 
-def onnx_check(module, args, names_in, names_out, repeats, warmup):
+def onnx_check(module, args, names_in, names_out, repeats, warmup, rounds=1):
     """Export, run with onnxruntime (1 thread), return (max |diff|, median ms) or a reason string."""
     try:
         import onnx  # noqa: F401
@@ -147,7 +152,7 @@ def onnx_check(module, args, names_in, names_out, repeats, warmup):
             ref = module(*big)
         diff = max(float(np.abs(g - r.numpy()).max()) for g, r in zip(got, ref))
         one = {n: a.numpy() for n, a in zip(names_in, args)}
-        return diff, _timed(lambda: sess.run(None, one), repeats, warmup)
+        return diff, _timed(lambda: sess.run(None, one), repeats, warmup, rounds)
 
 
 def _cpu_name() -> str:
@@ -227,19 +232,18 @@ def bench_body(name, assets, args, rows):
     for label, module, inputs, tokens in cases:
         row = {"body": name, "mesh": tokens, "model": label, "params_M": round(n_params(module), 3),
                "gflops": round(flops(module, inputs), 3)}
-        row["eager_ms"], row["eager_cpu_ms"] = time_ms(module, inputs, args.repeats, args.warmup)
-        row["jit_frozen_ms"], row["jit_frozen_cpu_ms"] = time_ms(frozen(module, inputs), inputs, args.repeats,
-                                                                 args.warmup)
+        timing = (args.repeats, args.warmup, args.rounds)
+        row["eager_ms"], row["eager_cpu_ms"] = time_ms(module, inputs, *timing)
+        row["jit_frozen_ms"], row["jit_frozen_cpu_ms"] = time_ms(frozen(module, inputs), inputs, *timing)
         if args.compile:
             try:
-                row["compile_ms"], row["compile_cpu_ms"] = time_ms(compiled(module, inputs), inputs, args.repeats,
-                                                                   args.warmup)
+                row["compile_ms"], row["compile_cpu_ms"] = time_ms(compiled(module, inputs), inputs, *timing)
             except Exception as e:  # noqa: BLE001
                 row["compile_ms"] = f"failed: {type(e).__name__}"
         if args.onnx and label != cases[0][0]:
             names = (["images"], ["joints", "vertices", "camera", "keypoints"]) if inputs[0].ndim == 4 else \
                 (["keypoints", "confidence"], ["joints", "vertices", "camera"])
-            res = onnx_check(module, inputs, *names, args.repeats, args.warmup)
+            res = onnx_check(module, inputs, *names, *timing)
             if isinstance(res, str):
                 row["onnx"] = res
             else:
@@ -274,6 +278,7 @@ def main(argv=None):
     p.add_argument("--image-size", type=int, default=224)
     p.add_argument("--repeats", type=int, default=30)
     p.add_argument("--warmup", type=int, default=5)
+    p.add_argument("--rounds", type=int, default=3, help="timed rounds of --repeats calls; the best round counts")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--large", action="store_true", help="also time the large configuration")
     p.add_argument("--compile", action="store_true", help="also time torch.compile (minutes to compile)")
@@ -287,7 +292,7 @@ def main(argv=None):
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"# torch {torch.__version__}, {args.threads} thread(s), {_cpu_name()}, {os.cpu_count()} cores, "
           f"load average {load:.1f}; batch 1, {args.image_size}x{args.image_size}; "
-          f"times: median wall ms (median CPU ms of the thread) over {args.repeats} runs")
+          f"times: median wall ms (median CPU ms of the thread) over {args.repeats} runs, best of {args.rounds} rounds")
     print_header()
     rows = []
     for name, assets in bodies(args.body):
