@@ -117,7 +117,7 @@ class MeshUpsampler(nn.Module):
         self._csr_shapes[name] = csr.shape
 
     def _path(self, x: torch.Tensor) -> str:
-        """"gather", "csr" or "bag" for a (B, m, 3) input."""
+        """How the steps of a (B, m, 3) input are computed: "gather", "csr" or "bag"."""
         if x.device.type not in ("cpu", "cuda"):  # no CSR matmul there
             return "gather"
         if self.learnable or torch.jit.is_scripting() or torch.jit.is_tracing():
