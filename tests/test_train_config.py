@@ -30,6 +30,13 @@ def test_defaults_and_overrides(tmp_path):
     ("data.train.mocap.wieght=1", ["data.train.mocap.wieght", "weight"]),
     ("optim.name=sgd", ["optim.name", "adam"]),
     ("noequals", ["key.sub=value"]),
+    # the typed model and loss sections
+    ("model.overrides={d_model: 32}", ["model.overrides", "model.xformer"]),
+    ("model.xformer.d_modle=32", ["model.xformer.d_modle", "did you mean 'model.xformer.d_model'"]),
+    ("model.xformer.num_heads=3", ["model.xformer", "divisible"]),
+    ("loss.weights.jionts=1", ["loss.weights.jionts", "joints"]),
+    ("loss.weights.vertex_levels=[1, x]", ["loss.weights.vertex_levels[1]", "number"]),
+    ("model.name=nope", ["model.name", "keypoint-only"]),
 ])
 def test_bad_keys_and_values_fail_clearly(override, words):
     with pytest.raises(ConfigError) as e:
@@ -110,21 +117,6 @@ def test_model_and_loss_sections_are_typed():
     assert cfg.loss.weights.proj == LossWeights().proj  # terms the file leaves out keep their defaults
     lifter = load_config(str(CONFIGS / "lifter_mocap.yaml"), ["model.lifter.width=64"]).model
     assert lifter.lifter.width == 64 and lifter.xformer is None
-
-
-@pytest.mark.parametrize("override, words", [
-    ("model.overrides={d_model: 32}", ["model.overrides", "model.xformer"]),
-    ("model.xformer.d_modle=32", ["model.xformer.d_modle", "did you mean 'model.xformer.d_model'"]),
-    ("model.xformer.num_heads=3", ["model.xformer", "divisible"]),
-    ("loss.weights.jionts=1", ["loss.weights.jionts", "joints"]),
-    ("loss.weights.vertex_levels=[1, x]", ["loss.weights.vertex_levels[1]", "number"]),
-    ("model.name=nope", ["model.name", "keypoint-only"]),
-])
-def test_bad_model_and_loss_keys_fail_clearly(override, words):
-    with pytest.raises(ConfigError) as e:
-        load_config(None, ["data.train.mocap.path=/x", override])
-    for w in words:
-        assert w in str(e.value)
 
 
 def test_a_section_for_another_kind_of_model_fails():
