@@ -87,15 +87,13 @@ def init_from_checkpoint(task: Task, path: str) -> list:
 
     state = load_checkpoint(path)["model"]
     own = task.model.state_dict()
+    from train.model.transfer import check_shapes, load_keypoint_state_dict
+
     try:
         if set(state) == set(own):
-            bad = [k for k in own if tuple(own[k].shape) != tuple(state[k].shape)]
-            if bad:
-                raise ValueError(f"shape mismatch for {bad[:5]}")
+            check_shapes(own, state)
             task.model.load_state_dict(state)
             return sorted(state)
-        from train.model import load_keypoint_state_dict
-
         return load_keypoint_state_dict(task.model, state)
     except (KeyError, ValueError) as e:
         why = e.args[0] if e.args else str(e)

@@ -14,6 +14,7 @@ from torch import nn
 
 __all__ = [
     "IMAGE_ONLY_MODULES",
+    "check_shapes",
     "is_image_key",
     "keypoint_state_dict",
     "load_keypoint_state_dict",
@@ -35,6 +36,13 @@ def keypoint_state_dict(model_or_state: "nn.Module | Mapping[str, torch.Tensor]"
     return {k: v for k, v in sd.items() if not is_image_key(k)}
 
 
+def check_shapes(own: Mapping[str, torch.Tensor], src: Mapping[str, torch.Tensor]) -> None:
+    """ValueError naming the first keys of ``own`` whose tensor in ``src`` has another shape."""
+    bad = [k for k in own if tuple(own[k].shape) != tuple(src[k].shape)]
+    if bad:
+        raise ValueError(f"shape mismatch for {bad[:5]}")
+
+
 def load_keypoint_state_dict(model: nn.Module, state: Mapping[str, torch.Tensor]) -> List[str]:
     """Load keypoint-side weights into ``model`` (full or keypoint-only).
 
@@ -48,9 +56,7 @@ def load_keypoint_state_dict(model: nn.Module, state: Mapping[str, torch.Tensor]
     unexpected = sorted(set(src) - set(own))
     if missing or unexpected:
         raise KeyError(f"keypoint state mismatch: missing {missing[:5]}, unexpected {unexpected[:5]}")
-    bad = [k for k in own if tuple(own[k].shape) != tuple(src[k].shape)]
-    if bad:
-        raise ValueError(f"shape mismatch for {bad[:5]}")
+    check_shapes(own, src)
     res = model.load_state_dict(dict(src), strict=False)
     left = [k for k in res.missing_keys if not is_image_key(k)]
     if left or res.unexpected_keys:  # pragma: no cover - guarded above
