@@ -11,6 +11,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from .eager import capturing_graph
+
 __all__ = ["BranchHead", "MeshUpsampler", "project_weak_perspective"]
 
 
@@ -120,12 +122,7 @@ class MeshUpsampler(nn.Module):
         """How the steps of a (B, m, 3) input are computed: "gather", "csr" or "bag"."""
         if x.device.type not in ("cpu", "cuda"):  # no CSR matmul there
             return "gather"
-        if self.learnable or torch.jit.is_scripting() or torch.jit.is_tracing():
-            return "gather"
-        if torch.onnx.is_in_onnx_export():
-            return "gather"
-        compiler = getattr(torch, "compiler", None)
-        if compiler is not None and compiler.is_compiling():
+        if self.learnable or capturing_graph():
             return "gather"
         return "bag" if x.shape[0] * x.shape[2] >= self.BAG_MIN_COLUMNS else "csr"
 

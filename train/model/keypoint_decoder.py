@@ -7,6 +7,9 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from .conv_bn import ConvBNAct, pointwise_conv_contiguous
+from .eager import eager_inference
+
 __all__ = ["KeypointDecoder"]
 
 
@@ -15,16 +18,10 @@ class _UpBlock(nn.Module):
 
     def __init__(self, cin: int, cout: int, skip: int):
         super().__init__()
-        self.up = nn.Sequential(
-            nn.ConvTranspose2d(cin, cout, kernel_size=4, stride=2, padding=1, bias=False),
-            nn.BatchNorm2d(cout),
-            nn.ReLU(inplace=True),
-        )
-        self.fuse = nn.Sequential(
-            nn.Conv2d(cout + skip, cout, kernel_size=1, bias=False),
-            nn.BatchNorm2d(cout),
-            nn.ReLU(inplace=True),
-        )
+        self.up = ConvBNAct(nn.ConvTranspose2d(cin, cout, kernel_size=4, stride=2, padding=1, bias=False),
+                            nn.BatchNorm2d(cout), nn.ReLU(inplace=True))
+        self.fuse = ConvBNAct(nn.Conv2d(cout + skip, cout, kernel_size=1, bias=False), nn.BatchNorm2d(cout),
+                              nn.ReLU(inplace=True))
 
     def forward(self, x: torch.Tensor, skip: torch.Tensor) -> torch.Tensor:
         x = self.up(x)
@@ -48,11 +45,8 @@ class KeypointDecoder(nn.Module):
             raise ValueError("expected 4 backbone levels (strides 4..32) and 3 decoder widths")
         c4, c8, c16, c32 = in_channels
         self.num_keypoints = num_keypoints
-        self.reduce = nn.Sequential(
-            nn.Conv2d(c32, channels[0], kernel_size=1, bias=False),
-            nn.BatchNorm2d(channels[0]),
-            nn.ReLU(inplace=True),
-        )
+        self.reduce = ConvBNAct(nn.Conv2d(c32, channels[0], kernel_size=1, bias=False), nn.BatchNorm2d(channels[0]),
+                                nn.ReLU(inplace=True))
         self.up1 = _UpBlock(channels[0], channels[0], c16)
         self.up2 = _UpBlock(channels[0], channels[1], c8)
         self.up3 = _UpBlock(channels[1], channels[2], c4)
@@ -65,7 +59,10 @@ class KeypointDecoder(nn.Module):
         x = self.up1(self.reduce(s32), s16)
         x = self.up2(x, s8)
         x = self.up3(x, s4)
-        out = self.head(x)
+        if eager_inference(self) and x.is_contiguous(memory_format=torch.channels_last):
+            out = pointwise_conv_contiguous(x, self.head.weight.flatten(1), self.head.bias)
+        else:
+            out = self.head(x)
         b, _, h, w = out.shape
         k = self.num_keypoints
         heat = out[:, :k]

@@ -19,6 +19,9 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from .conv_bn import ConvBNAct, to_channels_last
+from .eager import eager_inference
+
 __all__ = [
     "MobileNetV3",
     "mobilenet_v3_small",
@@ -83,17 +86,10 @@ def _bn(c: int) -> nn.BatchNorm2d:
     return nn.BatchNorm2d(c, eps=0.001, momentum=0.01)
 
 
-class ConvBNAct(nn.Sequential):
+def _conv_bn_act(cin, cout, kernel=3, stride=1, groups=1, activation=nn.Hardswish) -> ConvBNAct:
     """conv -> BN -> activation, laid out like torchvision's Conv2dNormActivation."""
-
-    def __init__(self, cin, cout, kernel=3, stride=1, groups=1, activation=nn.Hardswish):
-        layers = [
-            nn.Conv2d(cin, cout, kernel, stride, (kernel - 1) // 2, groups=groups, bias=False),
-            _bn(cout),
-        ]
-        if activation is not None:
-            layers.append(activation(inplace=True))
-        super().__init__(*layers)
+    conv = nn.Conv2d(cin, cout, kernel, stride, (kernel - 1) // 2, groups=groups, bias=False)
+    return ConvBNAct(conv, _bn(cout), activation(inplace=True) if activation is not None else None)
 
 
 class SqueezeExcitation(nn.Module):
@@ -103,6 +99,11 @@ class SqueezeExcitation(nn.Module):
         self.fc2 = nn.Conv2d(squeeze, channels, 1)
 
     def forward(self, x):
+        if eager_inference(self):  # the same 1x1 convolutions of the pooled (B, C) vector as products
+            s = x.mean(dim=(2, 3))
+            s = F.relu_(F.linear(s, self.fc1.weight.flatten(1), self.fc1.bias))
+            s = F.hardsigmoid(F.linear(s, self.fc2.weight.flatten(1), self.fc2.bias), inplace=True)
+            return x * s[:, :, None, None]
         s = F.adaptive_avg_pool2d(x, 1)
         s = F.hardsigmoid(self.fc2(F.relu(self.fc1(s))), inplace=True)
         return x * s
@@ -114,14 +115,14 @@ class InvertedResidual(nn.Module):
         act = nn.Hardswish if cnf.activation == "HS" else nn.ReLU
         layers: List[nn.Module] = []
         if cnf.expanded_channels != cnf.input_channels:
-            layers.append(ConvBNAct(cnf.input_channels, cnf.expanded_channels, 1, activation=act))
+            layers.append(_conv_bn_act(cnf.input_channels, cnf.expanded_channels, 1, activation=act))
         layers.append(
-            ConvBNAct(cnf.expanded_channels, cnf.expanded_channels, cnf.kernel, cnf.stride,
-                      groups=cnf.expanded_channels, activation=act)
+            _conv_bn_act(cnf.expanded_channels, cnf.expanded_channels, cnf.kernel, cnf.stride,
+                         groups=cnf.expanded_channels, activation=act)
         )
         if cnf.use_se:
             layers.append(SqueezeExcitation(cnf.expanded_channels, _make_divisible(cnf.expanded_channels // 4, 8)))
-        layers.append(ConvBNAct(cnf.expanded_channels, cnf.out_channels, 1, activation=None))
+        layers.append(_conv_bn_act(cnf.expanded_channels, cnf.out_channels, 1, activation=None))
         self.block = nn.Sequential(*layers)
         self.use_res_connect = cnf.stride == 1 and cnf.input_channels == cnf.out_channels
 
@@ -139,7 +140,7 @@ class MobileNetV3(nn.Module):
             raise ValueError(f"arch must be 'small' or 'large', got {arch!r}")
         setting = _SMALL if arch == "small" else _LARGE
         self.arch = arch
-        layers: List[nn.Module] = [ConvBNAct(3, setting[0].input_channels, 3, 2, activation=nn.Hardswish)]
+        layers: List[nn.Module] = [_conv_bn_act(3, setting[0].input_channels, 3, 2, activation=nn.Hardswish)]
         stride, taps, channels = 2, [], []
         for i, cnf in enumerate(setting):
             if cnf.stride > 1 and stride >= 4:
@@ -148,7 +149,7 @@ class MobileNetV3(nn.Module):
             stride *= cnf.stride
             layers.append(InvertedResidual(cnf))
         last_in = setting[-1].out_channels
-        layers.append(ConvBNAct(last_in, 6 * last_in, 1, activation=nn.Hardswish))
+        layers.append(_conv_bn_act(last_in, 6 * last_in, 1, activation=nn.Hardswish))
         taps.append(len(layers) - 1)
         channels.append(6 * last_in)
         self.features = nn.Sequential(*layers)
@@ -170,6 +171,8 @@ class MobileNetV3(nn.Module):
     def forward(self, x: torch.Tensor) -> List[torch.Tensor]:
         outs = []
         taps = self.taps
+        if eager_inference(self):  # see train.model.conv_bn: the feature maps come out channels-last
+            x = to_channels_last(x)
         for i, layer in enumerate(self.features):
             x = layer(x)
             if i in taps:

@@ -109,6 +109,7 @@ class XFormer(nn.Module):
         use_decoded_keypoints: Optional[torch.Tensor] = None,
         need_consistency: Optional[bool] = None,
         full_mesh: bool = True,
+        branch_meshes: bool = True,
     ) -> XFormerOutput:
         """Run the network on a (possibly mixed) batch.
 
@@ -124,6 +125,9 @@ class XFormer(nn.Module):
         need_consistency: return (F_kp^MHA, F_kp^MLP) pairs for L_cons; default: in training mode.
         full_mesh: False leaves the full mesh out (``vertices[0]`` and the fused vertices are None):
             training steps whose loss reads only the coarser levels skip its up-sampling.
+        branch_meshes: False leaves each branch's full mesh out (``kp.vertices[0]`` and
+            ``img.vertices[0]`` None) when both branches run: the fused mesh is then up-sampled once,
+            from the fused coarse mesh, which is the same mesh (the up-sampling is linear).
         """
         if need_consistency is None:
             need_consistency = self.training
@@ -133,8 +137,9 @@ class XFormer(nn.Module):
         feats, heat, off = self._image_side(images, rows)
         keypoints, keypoint_confidence = self._keypoint_input(
             keypoints, keypoint_confidence, use_decoded_keypoints, heat, off, rows)
+        branch_full = full_mesh and (branch_meshes or not rows.any_img)
         kp_out, img_out, consistency = self._branches(keypoints, keypoint_confidence, feats, rows,
-                                                      need_consistency, full_mesh)
+                                                      need_consistency, branch_full)
         if img_out is not None and not rows.all_img:
             heat, off = rows.scatter(heat), rows.scatter(off)
         joints, vertices, camera = self._fuse(kp_out, img_out, rows, full_mesh)
@@ -225,7 +230,7 @@ class XFormer(nn.Module):
             img_out = self._branch(self.img_head, f_img, full_mesh)
             if not rows.all_img:
                 img_out = BranchOutput(rows.scatter(img_out.joints),
-                                       tuple(rows.scatter(v) for v in img_out.vertices),
+                                       tuple(None if v is None else rows.scatter(v) for v in img_out.vertices),
                                        rows.scatter(img_out.camera))
         return kp_out, img_out, consistency
 
@@ -240,7 +245,11 @@ class XFormer(nn.Module):
             w = torch.where(rows.has_image, lam, 1.0).to(kp_out.joints.dtype)[:, None]
             w3 = w[:, :, None]
         joints = w3 * kp_out.joints + (1 - w3) * img_out.joints
-        vertices = None if not full_mesh else w3 * kp_out.full_vertices + (1 - w3) * img_out.full_vertices
+        vertices = None
+        if full_mesh and kp_out.full_vertices is not None:
+            vertices = w3 * kp_out.full_vertices + (1 - w3) * img_out.full_vertices
+        elif full_mesh:
+            vertices = self.upsampler(w3 * kp_out.vertices[-1] + (1 - w3) * img_out.vertices[-1])[0]
         camera = w * kp_out.camera + (1 - w) * img_out.camera
         return joints, vertices, camera
 
@@ -273,7 +282,7 @@ class XFormerInference(nn.Module):
         self.train(model.training)
 
     def forward(self, images: torch.Tensor):
-        out = self.model(images, need_consistency=False)
+        out = self.model(images, need_consistency=False, branch_meshes=False)
         return out.joints, out.vertices, out.camera, out.keypoints
 
 

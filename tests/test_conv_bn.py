@@ -1,0 +1,183 @@
+"""The eager inference path of the convolution stack: BatchNorm folded, channels-last, 1x1 as products.
+
+Each case compares the inference path (eval, no autograd) with the plain modules
+(eval with autograd on, or an independent float64 formula) on BatchNorms whose
+statistics and affine parameters are random, so a wrong fold cannot hide behind
+the identity statistics of a fresh network.
+"""
+from __future__ import annotations
+
+import pytest
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from train.hierarchy_cache import build_mesh_hierarchy
+from train.model import XFormer, XFormerInference, get_config, synthetic_body_assets
+from train.model.conv_bn import ConvBNAct, fold_batchnorm, pointwise_conv, pointwise_conv_contiguous
+from train.model.keypoint_decoder import KeypointDecoder
+from train.model.mobilenetv3 import MobileNetV3
+
+torch.set_num_threads(1)
+CL = torch.channels_last
+
+
+def randomize_batchnorms(module: nn.Module, seed: int = 0) -> nn.Module:
+    g = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for m in module.modules():
+            if isinstance(m, nn.BatchNorm2d):
+                c = m.num_features
+                m.running_mean.copy_(torch.randn(c, generator=g) * 0.2)
+                m.running_var.copy_(torch.rand(c, generator=g) * 1.5 + 0.25)
+                m.weight.copy_(torch.rand(c, generator=g) + 0.5)
+                m.bias.copy_(torch.randn(c, generator=g) * 0.1)
+    return module
+
+
+def plain(module, *args):
+    """The plain modules' output: eval mode with autograd on takes no inference path."""
+    with torch.enable_grad():
+        out = module(*args)
+    return out.detach() if isinstance(out, torch.Tensor) else [o.detach() for o in out]
+
+
+def fast(module, *args):
+    with torch.no_grad():
+        return module(*args)
+
+
+def bn_reference(y: torch.Tensor, bn: nn.BatchNorm2d) -> torch.Tensor:
+    """Eval-mode BatchNorm written out in float64."""
+    s = (bn.weight.double() / torch.sqrt(bn.running_var.double() + bn.eps))[None, :, None, None]
+    return (y.double() - bn.running_mean.double()[None, :, None, None]) * s + bn.bias.double()[None, :, None, None]
+
+
+CONVS = {
+    "pointwise": lambda: nn.Conv2d(12, 20, 1, bias=False),
+    "pointwise+bias": lambda: nn.Conv2d(12, 20, 1, bias=True),
+    "3x3 stride 2": lambda: nn.Conv2d(12, 20, 3, 2, 1, bias=False),
+    "depthwise 5x5": lambda: nn.Conv2d(12, 12, 5, 1, 2, groups=12, bias=False),
+    "1x1 stride 2": lambda: nn.Conv2d(12, 20, 1, 2, 0, bias=False),
+    "transposed": lambda: nn.ConvTranspose2d(12, 20, 4, 2, 1, bias=False),
+    "transposed+bias": lambda: nn.ConvTranspose2d(12, 20, 4, 2, 1, bias=True),
+}
+
+
+@pytest.mark.parametrize("kind", sorted(CONVS))
+def test_folded_weights_equal_conv_then_batchnorm_in_float64(kind):
+    torch.manual_seed(0)
+    conv = CONVS[kind]().double()
+    bn = randomize_batchnorms(nn.BatchNorm2d(conv.out_channels, eps=1e-3)).double().eval()
+    x = torch.randn(2, 12, 9, 9, dtype=torch.float64)
+    transposed = isinstance(conv, nn.ConvTranspose2d)
+    w, b = fold_batchnorm(conv.weight, conv.bias, bn, transposed)
+    op = F.conv_transpose2d if transposed else F.conv2d
+    kw = {"groups": conv.groups} if not transposed else {}
+    got = op(x, w, b, conv.stride, conv.padding, **kw)
+    ref = bn_reference(conv(x), bn)
+    assert torch.allclose(got, ref, atol=1e-12, rtol=1e-12)
+
+
+@pytest.mark.parametrize("kind", sorted(CONVS))
+@pytest.mark.parametrize("act", [None, nn.ReLU, nn.Hardswish])
+def test_inference_path_matches_the_plain_modules(kind, act):
+    torch.manual_seed(1)
+    conv = CONVS[kind]()
+    block = ConvBNAct(conv, nn.BatchNorm2d(conv.out_channels), act(inplace=True) if act else None)
+    randomize_batchnorms(block).eval()
+    x = torch.randn(3, 12, 10, 10)
+    ref = plain(block, x)
+    got = fast(block, x)
+    assert got.is_contiguous(memory_format=CL)
+    assert torch.allclose(got, ref, atol=1e-5, rtol=1e-5)
+    # a channels-last input gives the same result
+    assert torch.allclose(fast(block, x.contiguous(memory_format=CL)), ref, atol=1e-5, rtol=1e-5)
+
+
+def test_folded_weights_follow_parameter_and_statistics_changes():
+    torch.manual_seed(2)
+    block = randomize_batchnorms(ConvBNAct(nn.Conv2d(8, 8, 3, 1, 1, bias=False), nn.BatchNorm2d(8),
+                                           nn.ReLU(inplace=True))).eval()
+    x = torch.randn(2, 8, 6, 6)
+    fast(block, x)  # fills the cache
+    with torch.no_grad():
+        block[1].running_var.mul_(3.0)          # in-place statistics change
+    assert torch.allclose(fast(block, x), plain(block, x), atol=1e-5)
+    other = randomize_batchnorms(ConvBNAct(nn.Conv2d(8, 8, 3, 1, 1, bias=False), nn.BatchNorm2d(8),
+                                           nn.ReLU(inplace=True)), seed=5)
+    block.load_state_dict(other.state_dict())  # a checkpoint loaded into the same module
+    assert torch.allclose(fast(block, x), plain(other.eval(), x), atol=1e-5)
+    # a training step: BN statistics move in the forward, the weights in the optimiser step
+    block.train()
+    opt = torch.optim.SGD(block.parameters(), lr=0.1)
+    block(x).square().mean().backward()
+    opt.step()
+    block.eval()
+    assert torch.allclose(fast(block, x), plain(block, x), atol=1e-5)
+
+
+def test_training_mode_and_tracing_use_the_plain_modules():
+    torch.manual_seed(3)
+    block = ConvBNAct(nn.Conv2d(4, 6, 1, bias=False), nn.BatchNorm2d(6))
+    x = torch.randn(2, 4, 5, 5) + 3.0
+    with torch.no_grad():  # training mode without autograd still updates the running statistics
+        block.train()(x)
+    assert float(block[1].running_mean.abs().max()) > 0
+    block.eval()
+    with torch.no_grad():
+        traced = torch.jit.trace(block, (x,), check_trace=False)
+    assert "batch_norm" in str(traced.inlined_graph)
+
+
+def test_pointwise_products_equal_conv2d():
+    torch.manual_seed(4)
+    x = torch.randn(2, 7, 5, 6).contiguous(memory_format=CL)
+    w, b = torch.randn(9, 7), torch.randn(9)
+    ref = F.conv2d(x.contiguous(), w[:, :, None, None], b)
+    a = pointwise_conv(x, w.t().contiguous(), b)
+    c = pointwise_conv_contiguous(x, w, b)
+    assert a.is_contiguous(memory_format=CL) and c.is_contiguous()
+    assert torch.allclose(a, ref, atol=1e-5) and torch.allclose(c, ref, atol=1e-5)
+
+
+def test_backbone_and_decoder_inference_match_the_plain_network():
+    net = randomize_batchnorms(MobileNetV3("small"), seed=6).eval()
+    dec = randomize_batchnorms(KeypointDecoder(net.out_channels, 17), seed=7).eval()
+    with torch.no_grad():  # a head whose offsets are not all saturated by the tanh
+        dec.head.weight.normal_(std=0.05)
+    x = torch.randn(2, 3, 96, 96)
+    ref_f = plain(net, x)
+    got_f = fast(net, x)
+    assert all(g.is_contiguous(memory_format=CL) for g in got_f)
+    for r, g in zip(ref_f, got_f):
+        assert torch.allclose(g, r, atol=1e-4, rtol=1e-4)
+    ref_h, ref_o = plain(dec, ref_f)
+    got_h, got_o = fast(dec, got_f)
+    assert torch.allclose(got_h, ref_h, atol=1e-4, rtol=1e-4)
+    assert torch.allclose(got_o, ref_o, atol=1e-4, rtol=1e-4)
+
+
+def test_fused_mesh_upsampled_once_equals_the_fused_branch_meshes():
+    assets = synthetic_body_assets(642)
+    hier = build_mesh_hierarchy(assets.template_vertices, assets.faces, cache=False)
+    torch.manual_seed(8)
+    model = XFormer(get_config("small"), assets, hier)
+    randomize_batchnorms(model, seed=9).eval()
+    with torch.no_grad():  # heads that move the mesh away from the template
+        for head in (model.kp_head, model.img_head):
+            head.vertex_fc.weight.normal_(std=0.05)
+    x = torch.randn(3, 3, 64, 64)
+    kp = torch.rand(3, 17, 2) * 1.6 - 0.8
+    has = torch.tensor([True, False, True])
+    with torch.no_grad():
+        for images, has_image in ((x, None), (x[has], has)):
+            both = model(images, kp, has_image=has_image, need_consistency=False)
+            once = model(images, kp, has_image=has_image, need_consistency=False, branch_meshes=False)
+            assert once.kp.vertices[0] is None and once.img.vertices[0] is None
+            assert torch.allclose(once.vertices, both.vertices, atol=1e-5)
+            assert torch.equal(once.joints, both.joints)
+        # without images the keypoint branch's own full mesh is the fused one
+        alone = model(keypoints=kp, need_consistency=False, branch_meshes=False)
+        assert alone.kp.vertices[0] is not None and torch.equal(alone.vertices, alone.kp.vertices[0])
+        assert torch.allclose(XFormerInference(model)(x)[1], model(x, need_consistency=False).vertices, atol=1e-5)

@@ -1,0 +1,116 @@
+"""Convolution -> BatchNorm -> activation, with an eager inference path that folds the BatchNorm.
+
+In eval mode a BatchNorm is a per-channel affine map, so ``BN(conv(x))`` is one
+convolution with scaled weights and a bias.  The folded weights are computed once and
+kept until a parameter or running statistic changes (training, ``load_state_dict``,
+``.to()``), and the inference path runs on channels-last feature maps, where oneDNN's
+depthwise and transposed convolutions are fastest on CPU and a 1x1 convolution is one
+matrix product over the pixels.  Training, autograd, tracing and export see the plain
+modules (``torch.jit.freeze`` folds BatchNorm itself); the state dict is the same.
+"""
+from __future__ import annotations
+
+from typing import Optional, Tuple
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from .eager import eager_inference
+
+__all__ = ["ConvBNAct", "fold_batchnorm", "pointwise_conv", "pointwise_conv_contiguous", "to_channels_last"]
+
+
+def fold_batchnorm(weight: torch.Tensor, bias: Optional[torch.Tensor], bn: nn.BatchNorm2d,
+                   transposed: bool = False) -> Tuple[torch.Tensor, torch.Tensor]:
+    """The (weight, bias) of the one convolution equal to ``bn(conv(x))`` with ``bn`` in eval mode.
+
+    weight: (C_out, C_in / groups, kh, kw), or (C_in, C_out, kh, kw) when ``transposed``;
+    bias: (C_out,) or None.  With s = gamma / sqrt(var + eps): weight * s per output
+    channel and (bias - mean) * s + beta.  Computed in float64, returned in the weight's dtype.
+    """
+    s = bn.running_var.double().add(bn.eps).rsqrt()
+    if bn.weight is not None:
+        s = s * bn.weight.double()
+    shift = -bn.running_mean.double() * s
+    if bias is not None:
+        shift = shift + bias.double() * s
+    if bn.bias is not None:
+        shift = shift + bn.bias.double()
+    shape = (1, -1, 1, 1) if transposed else (-1, 1, 1, 1)
+    return (weight.double() * s.reshape(shape)).to(weight.dtype), shift.to(weight.dtype)
+
+
+def to_channels_last(x: torch.Tensor) -> torch.Tensor:
+    return x.contiguous(memory_format=torch.channels_last)
+
+
+def pointwise_conv(x: torch.Tensor, weight_t: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+    """A 1x1, stride-1 convolution of a channels-last map as one product over its pixels.
+
+    x: (B, C_in, H, W) channels-last; weight_t: (C_in, C_out); bias: (C_out,) ->
+    (B, C_out, H, W) channels-last.  At batch 1 on one thread torch sends such a
+    convolution to its im2col kernel, whose bias broadcast into a channels-last output
+    alone cost as much as the product.
+    """
+    b, _, h, w = x.shape
+    y = torch.addmm(bias, x.permute(0, 2, 3, 1).reshape(b * h * w, -1), weight_t)
+    return y.view(b, h, w, -1).permute(0, 3, 1, 2)
+
+
+def pointwise_conv_contiguous(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+    """The same convolution with a contiguous (NCHW) result, for maps that are sliced by channel next.
+
+    x: (B, C_in, H, W) channels-last; weight: (C_out, C_in); bias: (C_out,) -> (B, C_out, H, W)
+    contiguous: ``weight @ x_b`` per sample reads the pixels transposed in place, where
+    transposing a channels-last result afterwards cost more than the product.
+    """
+    b, c, h, w = x.shape
+    xt = x.permute(0, 2, 3, 1).reshape(b, h * w, c).transpose(1, 2)
+    out = torch.baddbmm(bias[None, :, None], weight.expand(b, *weight.shape), xt)
+    return out.view(b, -1, h, w)
+
+
+class ConvBNAct(nn.Sequential):
+    """``conv -> bn [-> act]`` (keys ``0.*``, ``1.*`` like torchvision's Conv2dNormActivation).
+
+    ``conv``: an ``nn.Conv2d`` or ``nn.ConvTranspose2d`` with zero padding; ``act``: an
+    in-place ``nn.ReLU`` / ``nn.Hardswish`` (any module is accepted) or None.
+    """
+
+    def __init__(self, conv: nn.Module, bn: nn.BatchNorm2d, act: Optional[nn.Module] = None):
+        if not isinstance(conv, (nn.Conv2d, nn.ConvTranspose2d)):
+            raise TypeError(f"ConvBNAct needs a Conv2d or ConvTranspose2d, got {type(conv).__name__}")
+        super().__init__(conv, bn, *([act] if act is not None else []))
+        self._transposed = isinstance(conv, nn.ConvTranspose2d)
+        self._pointwise = (not self._transposed and conv.kernel_size == (1, 1) and conv.stride == (1, 1)
+                           and conv.padding == (0, 0) and conv.groups == 1)
+        self._foldable = conv.padding_mode == "zeros" and bn.track_running_stats
+        self._cache = None
+
+    def _folded(self) -> Tuple[torch.Tensor, torch.Tensor]:
+        """(weight, bias) with the BatchNorm folded in: (C_in, C_out) for a 1x1 convolution,
+        else the convolution's weight layout, channels-last."""
+        conv, bn = self[0], self[1]
+        src = [t for t in (conv.weight, conv.bias, bn.weight, bn.bias, bn.running_mean, bn.running_var)
+               if t is not None]
+        key = tuple((t.data_ptr(), t._version) for t in src) + (bn.eps,)
+        if self._cache is None or self._cache[0] != key:
+            w, b = fold_batchnorm(conv.weight, conv.bias, bn, self._transposed)
+            w = w.flatten(1).t().contiguous() if self._pointwise else to_channels_last(w)
+            self._cache = (key, (w, b))
+        return self._cache[1]
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if not (self._foldable and eager_inference(self)):
+            return super().forward(x)
+        conv = self[0]
+        w, b = self._folded()
+        if self._pointwise:
+            y = pointwise_conv(to_channels_last(x), w, b)
+        elif self._transposed:
+            y = F.conv_transpose2d(to_channels_last(x), w, b, conv.stride, conv.padding, conv.output_padding,
+                                   conv.groups, conv.dilation)
+        else:
+            y = F.conv2d(to_channels_last(x), w, b, conv.stride, conv.padding, conv.dilation, conv.groups)
+        return self[2](y) if len(self) > 2 else y
