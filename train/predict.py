@@ -144,7 +144,7 @@ def _forward(task, kp_in: np.ndarray, images: Optional[np.ndarray]):
     if images is not None:
         batch["image"] = torch.from_numpy(np.stack(images))
     with torch.no_grad():
-        out = task.forward(task.model, batch)
+        out = task.forward(task.model, batch, branch_meshes=False)
     return out.joints.float().numpy(), out.vertices.float().numpy(), out.camera.float().numpy()
 
 

@@ -53,7 +53,8 @@ class XFormerTask(Task):
         self.loss_fn.to(device)
         return self
 
-    def forward(self, model, batch):
+    def forward(self, model, batch, branch_meshes: bool = True):
+        """The network on a batch; ``branch_meshes=False``: only the fused full mesh (inference)."""
         kp = batch["keypoints_2d"]
         has_image = batch["has_image"] > 0
         images = batch.get("image") if self.xcfg.use_image and bool(has_image.any()) else None
@@ -67,7 +68,7 @@ class XFormerTask(Task):
             use_dec = has_image  # inference from the image alone: decoded keypoints feed the keypoint branch
         return model(images=images, keypoints=kp[..., :2], keypoint_confidence=kp[..., 2],
                      has_image=has_image, use_decoded_keypoints=use_dec,
-                     full_mesh=not model.training or self.loss_fn.needs_full_mesh)
+                     full_mesh=not model.training or self.loss_fn.needs_full_mesh, branch_meshes=branch_meshes)
 
     def targets(self, batch):
         t = Targets()
