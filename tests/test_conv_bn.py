@@ -181,3 +181,43 @@ def test_fused_mesh_upsampled_once_equals_the_fused_branch_meshes():
         alone = model(keypoints=kp, need_consistency=False, branch_meshes=False)
         assert alone.kp.vertices[0] is not None and torch.equal(alone.vertices, alone.kp.vertices[0])
         assert torch.allclose(XFormerInference(model)(x)[1], model(x, need_consistency=False).vertices, atol=1e-5)
+
+
+def test_channels_last_training_computes_what_the_default_layout_does():
+    torch.manual_seed(10)
+    net = MobileNetV3("small")
+    x = torch.randn(2, 3, 64, 64)
+    results = []
+    for cl in (True, False):
+        torch.manual_seed(11)
+        m = MobileNetV3("small", channels_last=cl)
+        m.load_state_dict(net.state_dict())
+        m.train()
+        feats = m(x)
+        assert feats[0].is_contiguous(memory_format=CL) == cl
+        sum(f.square().mean() for f in feats).backward()
+        grads = [p.grad.clone() for p in m.parameters()]
+        stats = [b.running_var.clone() for b in m.modules() if isinstance(b, nn.BatchNorm2d)]
+        results.append(([f.detach() for f in feats], grads, stats))
+    (fa, ga, sa), (fb, gb, sb) = results
+    assert all(torch.allclose(a, b, atol=1e-4, rtol=1e-4) for a, b in zip(fa, fb))
+    assert all(torch.allclose(a, b, atol=1e-5, rtol=1e-3) for a, b in zip(ga, gb))
+    assert all(torch.allclose(a, b, atol=1e-5, rtol=1e-4) for a, b in zip(sa, sb))
+
+
+def test_mixed_batch_without_the_full_mesh():
+    """Training steps that read only the coarse levels skip the full mesh, also in mixed batches."""
+    assets = synthetic_body_assets(642)
+    hier = build_mesh_hierarchy(assets.template_vertices, assets.faces, cache=False)
+    torch.manual_seed(12)
+    model = XFormer(get_config("small"), assets, hier).train()
+    x = torch.randn(2, 3, 64, 64)
+    kp = torch.rand(3, 17, 2) * 1.6 - 0.8
+    has = torch.tensor([True, False, True])
+    out = model(x, kp, has_image=has, full_mesh=False)
+    assert out.vertices is None and out.img.vertices[0] is None
+    assert torch.equal(out.img.vertices[1][1], torch.zeros_like(out.img.vertices[1][1]))  # the row without image
+    full = model.eval()(x, kp, has_image=has, need_consistency=False)
+    with torch.no_grad():
+        again = model(x, kp, has_image=has, need_consistency=False, full_mesh=False)
+    assert torch.allclose(again.kp.vertices[1], full.kp.vertices[1].detach(), atol=1e-5)

@@ -8,7 +8,9 @@ network is re-implemented here with torchvision's exact module layout
 uses the feature maps only); its keys are ignored when loading.
 
 ``forward`` returns the feature maps at strides 4, 8, 16 and 32 (the last one
-after the final 1x1 conv, 576 / 960 channels).
+after the final 1x1 conv, 576 / 960 channels), channels-last: on CPU oneDNN's
+depthwise and transposed convolutions run much faster on that layout, in training
+as in inference (``benchmarks/bench_train_step.py`` times both layouts).
 """
 from __future__ import annotations
 
@@ -134,12 +136,14 @@ class InvertedResidual(nn.Module):
 class MobileNetV3(nn.Module):
     """MobileNetV3 feature extractor returning maps at strides (4, 8, 16, 32)."""
 
-    def __init__(self, arch: str = "small"):
+    def __init__(self, arch: str = "small", channels_last: bool = True):
         super().__init__()
         if arch not in ("small", "large"):
             raise ValueError(f"arch must be 'small' or 'large', got {arch!r}")
         setting = _SMALL if arch == "small" else _LARGE
         self.arch = arch
+        #: run on channels-last maps (False: torch's default layout, kept for comparison)
+        self.channels_last = channels_last
         layers: List[nn.Module] = [_conv_bn_act(3, setting[0].input_channels, 3, 2, activation=nn.Hardswish)]
         stride, taps, channels = 2, [], []
         for i, cnf in enumerate(setting):
@@ -171,7 +175,7 @@ class MobileNetV3(nn.Module):
     def forward(self, x: torch.Tensor) -> List[torch.Tensor]:
         outs = []
         taps = self.taps
-        if eager_inference(self):  # see train.model.conv_bn: the feature maps come out channels-last
+        if self.channels_last:
             x = to_channels_last(x)
         for i, layer in enumerate(self.features):
             x = layer(x)
