@@ -117,6 +117,42 @@ def test_folded_weights_follow_parameter_and_statistics_changes():
     assert torch.allclose(fast(block, x), plain(block, x), atol=1e-5)
 
 
+CHANGES = {
+    "in-place edit": lambda blk: blk[0].weight.mul_(0.5),
+    "edit through .data, then eval()": lambda blk: (blk[0].weight.data.mul_(0.5), blk.eval()),
+    "storage swapped (.data =)": lambda blk: setattr(blk[0].weight, "data", torch.randn_like(blk[0].weight)),
+    "parameter replaced": lambda blk: setattr(blk[0], "weight", nn.Parameter(torch.randn_like(blk[0].weight))),
+    "BatchNorm replaced": lambda blk: blk.__setitem__(1, randomize_batchnorms(nn.BatchNorm2d(8), seed=3).eval()),
+    "eps changed": lambda blk: setattr(blk[1], "eps", 0.5),
+    "assign-loaded": lambda blk: blk.load_state_dict(
+        randomize_batchnorms(ConvBNAct(nn.Conv2d(8, 8, 3, 1, 1, bias=False), nn.BatchNorm2d(8)), seed=4)
+        .state_dict(), assign=True),
+}
+
+
+@pytest.mark.parametrize("change", sorted(CHANGES))
+def test_folded_weights_see_every_change_made_in_eval_mode(change):
+    torch.manual_seed(13)
+    block = randomize_batchnorms(ConvBNAct(nn.Conv2d(8, 8, 3, 1, 1, bias=False), nn.BatchNorm2d(8))).eval()
+    x = torch.randn(2, 8, 6, 6)
+    before = fast(block, x)
+    with torch.no_grad():
+        CHANGES[change](block)
+    ref = plain(block, x)
+    assert not torch.allclose(ref, before, atol=1e-3)
+    assert torch.allclose(fast(block, x), ref, atol=1e-5)
+
+
+def test_folded_weights_follow_a_dtype_change():
+    block = randomize_batchnorms(ConvBNAct(nn.Conv2d(8, 8, 1, bias=False), nn.BatchNorm2d(8))).eval()
+    x = torch.randn(2, 8, 6, 6)
+    fast(block, x)
+    block.double()
+    got = fast(block, x.double())
+    assert got.dtype == torch.float64
+    assert torch.allclose(got, plain(block, x.double()), atol=1e-12)
+
+
 def test_training_mode_and_tracing_use_the_plain_modules():
     torch.manual_seed(3)
     block = ConvBNAct(nn.Conv2d(4, 6, 1, bias=False), nn.BatchNorm2d(6))

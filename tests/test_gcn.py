@@ -1,5 +1,5 @@
 """SemGCN graph convolution: equals the written-out formula (Zhao et al. 2019) with and without
-autograd, and the inference cache of its adjacency follows every change of the edge weights."""
+autograd, and the inference cache of its adjacency follows every change of the weights."""
 import torch
 import torch.nn.functional as F
 
@@ -46,3 +46,8 @@ def test_inference_cache_follows_the_weights():
         assert not torch.allclose(apply(conv, x), first)
         conv.load_state_dict({k: v.clone() for k, v in conv_and_input()[0].state_dict().items()})
         torch.testing.assert_close(apply(conv, x), first)
+        conv.weight.data = torch.randn_like(conv.weight)  # a storage swap keeps the version
+        torch.testing.assert_close(apply(conv, x), written_out(conv, x), atol=1e-6, rtol=1e-6)
+        conv.weight.data.mul_(0.5)  # bypasses the version counter: .eval() drops the cache
+        conv.eval()
+        torch.testing.assert_close(apply(conv, x), written_out(conv, x), atol=1e-6, rtol=1e-6)

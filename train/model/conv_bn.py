@@ -10,13 +10,16 @@ modules (``torch.jit.freeze`` folds BatchNorm itself); the state dict is the sam
 """
 from __future__ import annotations
 
+import functools
 from typing import Optional, Tuple
 
 import torch
 from torch import nn
 from torch.nn import functional as F
 
-from .eager import eager_inference
+from .eager import InferenceCache, eager_inference, tensor_state
+
+_IN_PLACE = {nn.ReLU: F.relu_, nn.Hardswish: functools.partial(F.hardswish, inplace=True)}
 
 __all__ = ["ConvBNAct", "fold_batchnorm", "pointwise_conv", "pointwise_conv_contiguous", "to_channels_last"]
 
@@ -71,7 +74,7 @@ def pointwise_conv_contiguous(x: torch.Tensor, weight: torch.Tensor, bias: torch
     return out.view(b, -1, h, w)
 
 
-class ConvBNAct(nn.Sequential):
+class ConvBNAct(InferenceCache, nn.Sequential):
     """``conv -> bn [-> act]`` (keys ``0.*``, ``1.*`` like torchvision's Conv2dNormActivation).
 
     ``conv``: an ``nn.Conv2d`` or ``nn.ConvTranspose2d`` with zero padding; ``act``: an
@@ -86,31 +89,47 @@ class ConvBNAct(nn.Sequential):
         self._pointwise = (not self._transposed and conv.kernel_size == (1, 1) and conv.stride == (1, 1)
                            and conv.padding == (0, 0) and conv.groups == 1)
         self._foldable = conv.padding_mode == "zeros" and bn.track_running_stats
-        self._cache = None
+        self._conv_args = ((conv.stride, conv.padding, conv.output_padding, conv.groups, conv.dilation)
+                           if self._transposed else (conv.stride, conv.padding, conv.dilation, conv.groups))
+        # the activation as a function on the convolution's fresh output (a module call per block
+        # was measurable at batch 1)
+        self._act_fn = _IN_PLACE.get(type(act), act)
+
+    def _sources(self) -> Tuple[torch.Tensor, ...]:
+        conv, bn = self._modules["0"], self._modules["1"]
+        return tuple(t for t in (conv.weight, conv.bias, bn.weight, bn.bias, bn.running_mean, bn.running_var)
+                     if t is not None)
 
     def _folded(self) -> Tuple[torch.Tensor, torch.Tensor]:
         """(weight, bias) with the BatchNorm folded in: (C_in, C_out) for a 1x1 convolution,
-        else the convolution's weight layout, channels-last."""
-        conv, bn = self[0], self[1]
-        src = [t for t in (conv.weight, conv.bias, bn.weight, bn.bias, bn.running_mean, bn.running_var)
-               if t is not None]
-        key = tuple((t.data_ptr(), t._version) for t in src) + (bn.eps,)
-        if self._cache is None or self._cache[0] != key:
-            w, b = fold_batchnorm(conv.weight, conv.bias, bn, self._transposed)
-            w = w.flatten(1).t().contiguous() if self._pointwise else to_channels_last(w)
-            self._cache = (key, (w, b))
-        return self._cache[1]
+        else the convolution's weight layout, channels-last.
+
+        Kept while the source tensors keep their :func:`~train.model.eager.tensor_state` and the
+        modules their identity (see :class:`~train.model.eager.InferenceCache`).  The check reads
+        the cached tensors directly: going through the modules' attributes cost more than the
+        batch-1 convolution's arithmetic.
+        """
+        c = self._cache
+        bn = self._modules["1"]
+        if (c is not None and c[2] == bn.eps and c[3] is bn and c[0][0] is self._modules["0"]._parameters["weight"]
+                and tensor_state(c[0]) == c[1]):
+            return c[4]
+        src = self._sources()
+        conv = self._modules["0"]
+        w, b = fold_batchnorm(conv.weight, conv.bias, bn, self._transposed)
+        w = w.flatten(1).t().contiguous() if self._pointwise else to_channels_last(w)
+        self._cache = (src, tensor_state(src), bn.eps, bn, (w, b))
+        return w, b
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if not (self._foldable and eager_inference(self)):
             return super().forward(x)
-        conv = self[0]
         w, b = self._folded()
+        x = to_channels_last(x)
         if self._pointwise:
-            y = pointwise_conv(to_channels_last(x), w, b)
+            y = pointwise_conv(x, w, b)
         elif self._transposed:
-            y = F.conv_transpose2d(to_channels_last(x), w, b, conv.stride, conv.padding, conv.output_padding,
-                                   conv.groups, conv.dilation)
+            y = F.conv_transpose2d(x, w, b, *self._conv_args)
         else:
-            y = F.conv2d(to_channels_last(x), w, b, conv.stride, conv.padding, conv.dilation, conv.groups)
-        return self[2](y) if len(self) > 2 else y
+            y = F.conv2d(x, w, b, *self._conv_args)
+        return y if self._act_fn is None else self._act_fn(y)

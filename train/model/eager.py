@@ -3,24 +3,84 @@
 Several modules compute the same function two ways: the plain one, which autograd,
 tracing, ONNX export and ``torch.compile`` see, and a faster one for eager inference
 (BatchNorm folded into the convolution, a CSR product, cached constants).  These
-predicates say which one applies.
+predicates say which one applies.  They run once per block call (~60 times per
+backbone forward), so they read torch's flags as directly as the public API allows.
 """
 from __future__ import annotations
+
+import operator
+from typing import Callable, Iterable, Optional, Tuple
 
 import torch
 from torch import nn
 
-__all__ = ["capturing_graph", "eager_inference"]
+__all__ = ["InferenceCache", "capturing_graph", "eager_inference", "tensor_state"]
+
+_VERSION = operator.attrgetter("_version")
+_DATA_PTR = operator.methodcaller("data_ptr")
+
+_onnx_exporting: Optional[Callable[[], bool]] = None
+
+
+def _resolve_onnx_check() -> Callable[[], bool]:
+    """``torch.onnx.is_in_onnx_export`` re-imports two modules on every call (2.3 us here,
+    against 0.3 us for reading their flags); read the flags where torch keeps them."""
+    global _onnx_exporting
+    try:
+        from torch.onnx._internal.exporter import _flags
+        from torch.onnx._internal.torchscript_exporter._globals import GLOBALS
+
+        def check() -> bool:
+            return bool(GLOBALS.in_onnx_export or _flags._is_onnx_exporting)
+    except ImportError:  # another torch layout: the public function
+        check = torch.onnx.is_in_onnx_export
+    _onnx_exporting = check
+    return check
 
 
 def capturing_graph() -> bool:
-    """True while the call is being scripted, traced, exported to ONNX or compiled."""
-    if torch.jit.is_scripting() or torch.jit.is_tracing() or torch.onnx.is_in_onnx_export():
+    """True while the call is being scripted, traced, exported (ONNX, ``torch.export``) or compiled."""
+    if torch.jit.is_scripting() or torch.jit.is_tracing():
         return True
-    compiler = getattr(torch, "compiler", None)
-    return compiler is not None and compiler.is_compiling()
+    compiler = torch.compiler
+    if compiler.is_compiling() or compiler.is_exporting():
+        return True
+    return (_onnx_exporting or _resolve_onnx_check())()
 
 
 def eager_inference(module: nn.Module) -> bool:
     """True for an eval-mode call without autograd that no graph capture records."""
     return not module.training and not torch.is_grad_enabled() and not capturing_graph()
+
+
+def tensor_state(tensors: Iterable[torch.Tensor]) -> Tuple[int, ...]:
+    """The versions and data pointers of ``tensors``: an in-place change (optimiser step, running
+    statistics, ``load_state_dict``) or a storage swap (``.data = ...``) of any of them changes it.
+    Edits through ``.data`` bypass the version counter (see :class:`InferenceCache`)."""
+    tensors = tuple(tensors)
+    return tuple(map(_VERSION, tensors)) + tuple(map(_DATA_PTR, tensors))
+
+
+class InferenceCache:
+    """Mixin for modules that keep tensors derived from their parameters in ``self._cache`` for
+    eager inference (folded weights, normalised adjacency, template embeddings).
+
+    Each module checks :func:`tensor_state` of its sources before using the cache; these
+    hooks drop it where the sources may be swapped without that state showing it:
+    ``.train()`` / ``.eval()``, ``.to()`` / ``.double()`` and state-dict loading.  Code that
+    writes weights through ``.data`` (some EMA helpers) must call ``.eval()`` before inferring.
+    """
+
+    _cache = None
+
+    def train(self, mode: bool = True):
+        self._cache = None
+        return super().train(mode)
+
+    def _apply(self, *args, **kwargs):
+        self._cache = None
+        return super()._apply(*args, **kwargs)
+
+    def _load_from_state_dict(self, *args, **kwargs):
+        self._cache = None
+        return super()._load_from_state_dict(*args, **kwargs)

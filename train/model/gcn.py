@@ -13,6 +13,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from .eager import InferenceCache, tensor_state
+
 __all__ = ["SemGraphConv", "SemGCN", "adjacency_from_edges"]
 
 
@@ -26,7 +28,7 @@ def adjacency_from_edges(num_nodes: int, edges: torch.Tensor) -> torch.Tensor:
     return adj
 
 
-class SemGraphConv(nn.Module):
+class SemGraphConv(InferenceCache, nn.Module):
     def __init__(self, in_features: int, out_features: int, adjacency: torch.Tensor):
         super().__init__()
         k = adjacency.shape[0]
@@ -37,7 +39,6 @@ class SemGraphConv(nn.Module):
         self.bias = nn.Parameter(torch.zeros(out_features))
         self.register_buffer("mask", adjacency.clone().bool(), persistent=False)
         self.register_buffer("eye", torch.eye(k), persistent=False)
-        self._cache = None
 
     def _adjacency(self):
         """(self weights (K, 1, 1), neighbour matrix (K, K)) of the softmax-normalised adjacency and
@@ -46,7 +47,7 @@ class SemGraphConv(nn.Module):
         Without autograd (inference) they are cached until the edge logits or the weights change:
         they are constants of a trained model, and recomputing them was a third of a batch-1 GCN call.
         """
-        key = (self.edge_logits._version, self.weight._version)
+        key = tensor_state((self.edge_logits, self.weight))
         if not torch.is_grad_enabled() and self._cache is not None and self._cache[0] == key:
             return self._cache[1]
         a = F.softmax(self.edge_logits.masked_fill(~self.mask, float("-inf")), dim=1)

@@ -20,6 +20,7 @@ from typing import Optional
 import torch
 from torch import nn
 
+from .eager import InferenceCache, tensor_state
 from .gcn import SemGCN, adjacency_from_edges
 
 __all__ = ["fourier_features", "TemplateTokens", "KeypointTokenizer", "ImageTokenizer"]
@@ -35,7 +36,7 @@ def fourier_features(xyz: torch.Tensor, octaves: int) -> torch.Tensor:
     return torch.cat([xyz, enc], dim=-1)
 
 
-class TemplateTokens(nn.Module):
+class TemplateTokens(InferenceCache, nn.Module):
     """tokens[b, t] = W_g g[b] + W_x enc(template[t]) + bias.
 
     ``enc`` is the raw xyz (``octaves=0``, METRO) or xyz with a Fourier-feature
@@ -48,12 +49,10 @@ class TemplateTokens(nn.Module):
         self.octaves = octaves
         self.global_proj = nn.Linear(global_dim, d_model)
         self.coord_proj = nn.Linear(3 + 6 * octaves, d_model, bias=False)
-        self._cache = None
 
     def _positions(self, template: torch.Tensor) -> torch.Tensor:
         """W_x enc(template): (T, d); cached without autograd (a constant of a trained model)."""
-        key = (self.coord_proj.weight._version, template.data_ptr(), template._version, template.shape,
-               template.dtype)
+        key = tensor_state((self.coord_proj.weight, template)) + (template.shape, template.dtype)
         if not torch.is_grad_enabled() and self._cache is not None and self._cache[0] == key:
             return self._cache[1]
         pos = self.coord_proj(fourier_features(template, self.octaves))
