@@ -8,13 +8,14 @@ body model) in training mode, its batch ``--batch`` samples of which ``--images`
 224x224 image (the rest are MoCap samples: keypoints only).  The loss is a stand-in (the
 mean square of every output the real losses read: joints, each branch's coarse and middle
 meshes, heatmaps, offsets), so the backward pass reaches the same parameters; the data
-pipeline and the optimiser step are not timed.  The same network is timed with its
-backbone on channels-last maps (the project's layout) and on torch's default layout, in
-interleaved rounds, best of ``--rounds``.
+pipeline and the optimiser step are not timed.  The same network (the same weights) is
+timed with its backbone and keypoint decoder channels-last, maps and weights (the project's
+layout), and in torch's default layout, in interleaved rounds, best of ``--rounds``.
 """
 from __future__ import annotations
 
 import argparse
+import copy
 import os
 import sys
 import time
@@ -63,16 +64,19 @@ def main(argv=None) -> None:
 
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
-    model = build(args.config)
+    project = build(args.config)
+    nchw = copy.deepcopy(project)  # the same weights, backbone and decoder in torch's default layout
+    nchw.backbone.channels_last = False
+    nchw.backbone.to(memory_format=torch.contiguous_format)
+    nchw.keypoint_decoder.to(memory_format=torch.contiguous_format)
     images = torch.randn(args.images, 3, 224, 224)
-    keypoints = torch.rand(args.batch, model.num_keypoints, 2) * 1.6 - 0.8
+    keypoints = torch.rand(args.batch, project.num_keypoints, 2) * 1.6 - 0.8
     has_image = torch.zeros(args.batch, dtype=torch.bool)
     has_image[: args.images] = True
-    layouts = {"channels-last (project)": True, "default NCHW (comparison)": False}
+    layouts = {"channels-last (project)": project, "default NCHW (comparison)": nchw}
     best = {name: float("inf") for name in layouts}
     for r in range(args.rounds + 1):  # the first round warms up
-        for name, cl in layouts.items():
-            model.backbone.channels_last = cl
+        for name, model in layouts.items():
             t0 = time.perf_counter()
             for _ in range(args.steps):
                 model.zero_grad(set_to_none=True)

@@ -257,3 +257,18 @@ def test_mixed_batch_without_the_full_mesh():
     with torch.no_grad():
         again = model(x, kp, has_image=has, need_consistency=False, full_mesh=False)
     assert torch.allclose(again.kp.vertices[1], full.kp.vertices[1].detach(), atol=1e-5)
+
+
+def test_image_side_gradients_match_their_weights_layout():
+    """DDP's gradient buckets follow the weights' strides; channels-last maps give channels-last
+    weight gradients, so the image side's weights are channels-last too."""
+    assets = synthetic_body_assets(642)
+    hier = build_mesh_hierarchy(assets.template_vertices, assets.faces, cache=False)
+    torch.manual_seed(14)
+    model = XFormer(get_config("small"), assets, hier).train()
+    out = model(torch.randn(2, 3, 64, 64), torch.rand(2, 17, 2) * 1.6 - 0.8)
+    (out.joints.square().mean() + out.heatmaps.square().mean() + out.offsets.square().mean()).backward()
+    grads = [(n, p) for n, p in model.named_parameters() if p.grad is not None]
+    assert any(n.startswith("backbone.") for n, _ in grads) and any(n.startswith("keypoint_decoder.") for n, _ in grads)
+    mismatched = [n for n, p in grads if p.grad.stride() != p.stride()]
+    assert mismatched == []

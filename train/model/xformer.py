@@ -92,6 +92,11 @@ class XFormer(nn.Module):
             self.image_branch = ImageTokenizer(chans[-1], d, cfg.grid_tokens, cfg.template_octaves)
             self.img_head = BranchHead(d, self.num_joints, self.num_coarse, cfg.cam_scale_init,
                                        cfg.template_residual)
+            if getattr(self.backbone, "channels_last", False):
+                # the maps are channels-last, and so are the convolutions' weight gradients: weights in
+                # the same layout keep them matching (DDP's gradient buckets follow the weights' strides)
+                self.backbone.to(memory_format=torch.channels_last)
+                self.keypoint_decoder.to(memory_format=torch.channels_last)
         else:
             self.backbone = self.keypoint_decoder = self.image_branch = self.img_head = None
 
