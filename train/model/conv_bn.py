@@ -54,7 +54,7 @@ def pointwise_conv(x: torch.Tensor, weight_t: torch.Tensor, bias: torch.Tensor) 
     x: (B, C_in, H, W) channels-last; weight_t: (C_in, C_out); bias: (C_out,) ->
     (B, C_out, H, W) channels-last.  At batch 1 on one thread torch sends such a
     convolution to its im2col kernel, whose bias broadcast into a channels-last output
-    alone cost as much as the product.
+    alone cost more than the product.
     """
     b, _, h, w = x.shape
     y = torch.addmm(bias, x.permute(0, 2, 3, 1).reshape(b * h * w, -1), weight_t)
