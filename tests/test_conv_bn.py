@@ -143,6 +143,23 @@ def test_folded_weights_see_every_change_made_in_eval_mode(change):
     assert torch.allclose(fast(block, x), ref, atol=1e-5)
 
 
+@pytest.mark.parametrize("swap", ["bn -> Identity", "bn without running statistics", "reflect padding"])
+def test_blocks_that_cannot_be_folded_run_the_plain_modules(swap):
+    torch.manual_seed(15)
+    block = randomize_batchnorms(ConvBNAct(nn.Conv2d(8, 8, 3, 1, 1, bias=False), nn.BatchNorm2d(8),
+                                           nn.ReLU(inplace=True))).eval()
+    x = torch.randn(2, 8, 6, 6)
+    fast(block, x)  # a cache built for the original modules
+    if swap == "bn -> Identity":  # what a module fuser leaves behind
+        block[1] = nn.Identity()
+    elif swap == "bn without running statistics":
+        block[1] = nn.BatchNorm2d(8, track_running_stats=False).eval()
+    else:
+        block = randomize_batchnorms(ConvBNAct(nn.Conv2d(8, 8, 3, 1, 1, bias=False, padding_mode="reflect"),
+                                               nn.BatchNorm2d(8))).eval()
+    assert torch.allclose(fast(block, x), plain(block, x), atol=1e-6)
+
+
 def test_folded_weights_follow_a_dtype_change():
     block = randomize_batchnorms(ConvBNAct(nn.Conv2d(8, 8, 1, bias=False), nn.BatchNorm2d(8))).eval()
     x = torch.randn(2, 8, 6, 6)

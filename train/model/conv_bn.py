@@ -88,7 +88,6 @@ class ConvBNAct(InferenceCache, nn.Sequential):
         self._transposed = isinstance(conv, nn.ConvTranspose2d)
         self._pointwise = (not self._transposed and conv.kernel_size == (1, 1) and conv.stride == (1, 1)
                            and conv.padding == (0, 0) and conv.groups == 1)
-        self._foldable = conv.padding_mode == "zeros" and bn.track_running_stats
         self._conv_args = ((conv.stride, conv.padding, conv.output_padding, conv.groups, conv.dilation)
                            if self._transposed else (conv.stride, conv.padding, conv.dilation, conv.groups))
         # the activation as a function on the convolution's fresh output (a module call per block
@@ -100,9 +99,11 @@ class ConvBNAct(InferenceCache, nn.Sequential):
         return tuple(t for t in (conv.weight, conv.bias, bn.weight, bn.bias, bn.running_mean, bn.running_var)
                      if t is not None)
 
-    def _folded(self) -> Tuple[torch.Tensor, torch.Tensor]:
+    def _folded(self) -> Optional[Tuple[torch.Tensor, torch.Tensor]]:
         """(weight, bias) with the BatchNorm folded in: (C_in, C_out) for a 1x1 convolution,
-        else the convolution's weight layout, channels-last.
+        else the convolution's weight layout, channels-last; None when the modules cannot be
+        folded (a BatchNorm without running statistics, non-zero padding, or modules that
+        something like ``torch.ao.quantization.fuse_modules`` swapped in).
 
         Kept while the source tensors keep their :func:`~train.model.eager.tensor_state` and the
         modules their identity (see :class:`~train.model.eager.InferenceCache`).  The check reads
@@ -111,20 +112,25 @@ class ConvBNAct(InferenceCache, nn.Sequential):
         """
         c = self._cache
         bn = self._modules["1"]
-        if (c is not None and c[2] == bn.eps and c[3] is bn and c[0][0] is self._modules["0"]._parameters["weight"]
-                and tensor_state(c[0]) == c[1]):
+        if (c is not None and c[3] is bn and c[2] == bn.eps
+                and c[0][0] is self._modules["0"]._parameters.get("weight") and tensor_state(c[0]) == c[1]):
             return c[4]
-        src = self._sources()
         conv = self._modules["0"]
+        if not (type(conv) is (nn.ConvTranspose2d if self._transposed else nn.Conv2d)
+                and isinstance(bn, nn.modules.batchnorm._BatchNorm) and bn.track_running_stats
+                and conv.padding_mode == "zeros"):
+            return None
+        src = self._sources()
         w, b = fold_batchnorm(conv.weight, conv.bias, bn, self._transposed)
         w = w.flatten(1).t().contiguous() if self._pointwise else to_channels_last(w)
         self._cache = (src, tensor_state(src), bn.eps, bn, (w, b))
         return w, b
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if not (self._foldable and eager_inference(self)):
+        folded = self._folded() if eager_inference(self) else None
+        if folded is None:
             return super().forward(x)
-        w, b = self._folded()
+        w, b = folded
         x = to_channels_last(x)
         if self._pointwise:
             y = pointwise_conv(x, w, b)
