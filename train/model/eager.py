@@ -73,6 +73,20 @@ class InferenceCache:
 
     _cache = None
 
+    def _cached(self, key: tuple, compute: Callable[[], object]):
+        """``compute()`` (a tensor or a tuple of tensors), kept detached under ``key`` while autograd
+        is off (a view of a parameter would still require grad, which tracing rejects as a constant);
+        with autograd on it is computed each call and nothing is kept."""
+        if torch.is_grad_enabled():
+            self._cache = None
+            return compute()
+        c = self._cache
+        if c is None or c[0] != key:
+            value = compute()
+            value = tuple(t.detach() for t in value) if isinstance(value, tuple) else value.detach()
+            c = self._cache = (key, value)
+        return c[1]
+
     def train(self, mode: bool = True):
         self._cache = None
         return super().train(mode)

@@ -47,13 +47,11 @@ class SemGraphConv(InferenceCache, nn.Module):
         Without autograd (inference) they are cached until the edge logits or the weights change:
         they are constants of a trained model, and recomputing them was a third of a batch-1 GCN call.
         """
-        key = tensor_state((self.edge_logits, self.weight))
-        if not torch.is_grad_enabled() and self._cache is not None and self._cache[0] == key:
-            return self._cache[1]
+        return self._cached(tensor_state((self.edge_logits, self.weight)), self._compute_adjacency)
+
+    def _compute_adjacency(self):
         a = F.softmax(self.edge_logits.masked_fill(~self.mask, float("-inf")), dim=1)
-        parts = (torch.diagonal(a)[:, None, None], a * (1.0 - self.eye), self.weight.reshape(-1, self.weight.shape[2]))
-        self._cache = (key, tuple(t.detach() for t in parts)) if not torch.is_grad_enabled() else None
-        return parts
+        return torch.diagonal(a)[:, None, None], a * (1.0 - self.eye), self.weight.reshape(-1, self.weight.shape[2])
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Node-major features (K, B, C_in) -> (K, B, C_out).

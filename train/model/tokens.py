@@ -53,11 +53,7 @@ class TemplateTokens(InferenceCache, nn.Module):
     def _positions(self, template: torch.Tensor) -> torch.Tensor:
         """W_x enc(template): (T, d); cached without autograd (a constant of a trained model)."""
         key = tensor_state((self.coord_proj.weight, template)) + (template.shape, template.dtype)
-        if not torch.is_grad_enabled() and self._cache is not None and self._cache[0] == key:
-            return self._cache[1]
-        pos = self.coord_proj(fourier_features(template, self.octaves))
-        self._cache = (key, pos) if not torch.is_grad_enabled() else None
-        return pos
+        return self._cached(key, lambda: self.coord_proj(fourier_features(template, self.octaves)))
 
     def forward(self, global_feat: torch.Tensor, template: torch.Tensor) -> torch.Tensor:
         return self.global_proj(global_feat)[:, None, :] + self._positions(template)[None]
