@@ -36,6 +36,28 @@ def test_normalisation_is_exactly_undone_by_the_camera():
     assert (empty == 0).all() and (c0 == 0).all() and (r0 == 1).all()
 
 
+def test_normalisation_matches_the_weighted_formula():
+    """c = sum w x / sum w, r = sqrt(sum w |x - c|^2 / sum w), written per row in float64, for
+    confidences with zeros, negatives (weight 0) and a row with none; float32 to rounding."""
+    g = torch.Generator().manual_seed(3)
+    x = torch.randn(6, 17, 2, generator=g)
+    conf = torch.rand(6, 17, generator=g) * 1.5 - 0.3          # some negative: no weight
+    conf[2] = 0.0
+    xn, c, r = normalize_keypoints(x, conf)
+    for i in range(6):
+        w = conf[i].double().clamp_min(0)
+        xi = x[i].double()
+        if w.sum() == 0:
+            ci, ri = torch.zeros(2, dtype=torch.float64), torch.ones((), dtype=torch.float64)
+        else:
+            ci = (w[:, None] * xi).sum(0) / w.sum()
+            ri = ((w * ((xi - ci) ** 2).sum(1)).sum() / w.sum()).sqrt().clamp_min(1e-3)
+        want = (xi - ci) / ri * (w > 0)[:, None]
+        torch.testing.assert_close(c[i].double(), ci, atol=1e-6, rtol=0)
+        torch.testing.assert_close(r[i].double(), ri, atol=1e-6, rtol=1e-6)
+        torch.testing.assert_close(xn[i].double(), want, atol=1e-5, rtol=0)
+
+
 def test_lifter_shapes_and_root():
     task = build_task(SPEC)
     task.model.eval()

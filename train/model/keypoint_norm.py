@@ -27,11 +27,15 @@ def normalize_keypoints(xy: torch.Tensor, conf: torch.Tensor) -> Tuple[torch.Ten
     """
     w = conf.clamp_min(0.0)
     wsum = w.sum(dim=1, keepdim=True)                                       # (B, 1)
-    c = (w[..., None] * xy).sum(dim=1) / wsum.clamp_min(_EPS)               # (B, 2)
-    d2 = ((xy - c[:, None]) ** 2).sum(dim=-1)                               # (B, K)
-    r = ((w * d2).sum(dim=1) / wsum[:, 0].clamp_min(_EPS)).sqrt()
-    r = torch.where(wsum[:, 0] > 0, r.clamp_min(1e-3), torch.ones_like(r))  # (B,)
-    out = (xy - c[:, None]) / r[:, None, None] * (w > 0)[..., None].to(xy.dtype)
+    wn = (w / wsum.clamp_min(_EPS))[:, None]                                # (B, 1, K)
+    # the weighted sums over the keypoints as batched products: at batch 1 this step is bound by
+    # its number of operator calls, 21 written this way against 31 as sums of products
+    c = torch.bmm(wn, xy)                                                   # (B, 1, 2)
+    d = xy - c
+    r = torch.bmm(wn, d * d).sum(dim=-1).sqrt()                             # (B, 1)
+    r = torch.where(wsum > 0, r.clamp_min(1e-3), 1.0)
+    out = d * ((w > 0).to(xy.dtype) / r)[..., None]
+    c, r = c[:, 0], r[:, 0]
     return out, c, r
 
 
