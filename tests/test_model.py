@@ -25,7 +25,7 @@ from train.model import (
     synthetic_body_assets,
 )
 from train.model.gcn import SemGraphConv, adjacency_from_edges
-from train.model.heads import MeshUpsampler, project_weak_perspective
+from train.model.heads import BranchHead, MeshUpsampler, project_weak_perspective
 from train.model.heatmaps import decode_heatmaps, encode_heatmaps
 from train.model.transfer import is_image_key
 
@@ -127,6 +127,38 @@ def test_camera_scale_starts_at_init(assets, hier):
     m = make(small(cam_scale_init=0.7), assets, hier)
     out = m(keypoints=rand_kp(2))
     assert torch.allclose(out.kp.camera[:, 0], torch.full((2,), 0.7), atol=0.02)
+
+
+@pytest.mark.parametrize("residual", [True, False])
+@pytest.mark.parametrize("batch", [1, 3])
+def test_branch_head_inference_product_matches_its_layers(residual, batch):
+    """Eval mode without autograd, the head is one fused product: it equals the three layers (run
+    with autograd) for random weights, and sees a weight or template change after a cached call."""
+    torch.manual_seed(0)
+    head = BranchHead(16, 5, 7, template_residual=residual)
+    with torch.no_grad():
+        for p in head.parameters():
+            p.normal_()
+    tokens, template = torch.randn(batch, 14, 16), torch.randn(12, 3)  # two extra tokens the head skips
+
+    head.eval()
+
+    def both():
+        ref = [t.detach() for t in head(tokens, template)]  # autograd on: the layers
+        with torch.no_grad():
+            return ref, head(tokens, template)
+
+    for step in range(4):
+        ref, got = both()
+        for r, g in zip(ref, got):
+            torch.testing.assert_close(g, r, atol=1e-5, rtol=1e-5)
+        assert got[0].shape == (batch, 5, 3) and got[1].shape == (batch, 7, 3) and got[2].shape == (batch, 3)
+        with torch.no_grad():  # changes the cached product must see, one at a time
+            if step == 0:
+                head.vertex_fc.weight.add_(0.5)
+            elif step == 1:
+                head.cam_fc.bias.add_(0.5)
+            template = template + 1.0 if step == 2 else template
 
 
 def test_float64_forward(assets, hier):
