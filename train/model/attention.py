@@ -9,6 +9,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from .eager import apply_layer_norm, apply_linear, apply_mlp, eager_inference
+
 __all__ = ["MultiHeadAttention", "FeedForward", "SelfAttentionLayer", "dropped"]
 
 
@@ -38,11 +40,12 @@ class MultiHeadAttention(nn.Module):
 
     def forward(self, query: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
         b, n, d = query.shape
-        q = self._split(self.q_proj(query))
-        k = self._split(self.k_proj(context))
-        v = self._split(self.v_proj(context))
+        eager = eager_inference(self)
+        q = self._split(apply_linear(self.q_proj, query, eager))
+        k = self._split(apply_linear(self.k_proj, context, eager))
+        v = self._split(apply_linear(self.v_proj, context, eager))
         o = F.scaled_dot_product_attention(q, k, v, dropout_p=self.dropout if self.training else 0.0)
-        return self.out_proj(o.transpose(1, 2).reshape(b, n, d))
+        return apply_linear(self.out_proj, o.transpose(1, 2).reshape(b, n, d), eager)
 
 
 class FeedForward(nn.Sequential):
@@ -51,6 +54,8 @@ class FeedForward(nn.Sequential):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         fc1, act, drop, fc2 = self._modules.values()
+        if eager_inference(self):  # no dropout there
+            return apply_mlp(x, fc1, act, fc2, True)
         return fc2(dropped(drop, act(fc1(x))))
 
 
@@ -72,5 +77,6 @@ class SelfAttentionLayer(nn.Module):
             kv = x
         else:
             kv = context if context_only else torch.cat([x, context], dim=1)
-        x = self.norm1(x + dropped(self.drop, self.attn(x, kv)))
-        return self.norm2(x + dropped(self.drop, self.ffn(x)))
+        eager = eager_inference(self)
+        x = apply_layer_norm(self.norm1, x + dropped(self.drop, self.attn(x, kv)), eager)
+        return apply_layer_norm(self.norm2, x + dropped(self.drop, self.ffn(x)), eager)

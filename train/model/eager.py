@@ -1,10 +1,15 @@
-"""When a module may take its eager inference path.
+"""When a module may take its eager inference path, and the leaf calls that path makes.
 
 Several modules compute the same function two ways: the plain one, which autograd,
 tracing, ONNX export and ``torch.compile`` see, and a faster one for eager inference
 (BatchNorm folded into the convolution, a CSR product, cached constants).  These
 predicates say which one applies.  They run once per block call (~60 times per
 backbone forward), so they read torch's flags as directly as the public API allows.
+
+A batch-1 forward is bound by its number of calls, and a module call costs a few
+microseconds on top of its operator's: on the eager path the ``apply_*`` helpers apply plain
+``nn.Linear`` / ``nn.LayerNorm`` / ``nn.GELU`` leaves as functions on their parameters (any
+other module is called).  Forward hooks on those leaves therefore run only on the plain path.
 """
 from __future__ import annotations
 
@@ -13,8 +18,10 @@ from typing import Callable, Iterable, Optional, Tuple
 
 import torch
 from torch import nn
+from torch.nn import functional as F
 
-__all__ = ["InferenceCache", "capturing_graph", "eager_inference", "tensor_state"]
+__all__ = ["InferenceCache", "apply_layer_norm", "apply_linear", "apply_mlp", "capturing_graph",
+           "eager_inference", "tensor_state"]
 
 _VERSION = operator.attrgetter("_version")
 _DATA_PTR = operator.methodcaller("data_ptr")
@@ -51,6 +58,31 @@ def capturing_graph() -> bool:
 def eager_inference(module: nn.Module) -> bool:
     """True for an eval-mode call without autograd that no graph capture records."""
     return not module.training and not torch.is_grad_enabled() and not capturing_graph()
+
+
+def apply_layer_norm(norm: nn.Module, x: torch.Tensor, eager: bool) -> torch.Tensor:
+    """``norm(x)``; on the eager inference path (``eager``) an ``nn.LayerNorm`` is applied as the
+    function on its parameters: a batch-1 forward is bound by calls, module calls included."""
+    if eager and type(norm) is nn.LayerNorm:
+        p = norm._parameters
+        return F.layer_norm(x, norm.normalized_shape, p["weight"], p["bias"], norm.eps)
+    return norm(x)
+
+
+def apply_linear(fc: nn.Module, x: torch.Tensor, eager: bool) -> torch.Tensor:
+    """``fc(x)``; on the eager inference path an ``nn.Linear`` is applied as the function (see
+    :func:`apply_layer_norm`)."""
+    if eager and type(fc) is nn.Linear:
+        p = fc._parameters
+        return F.linear(x, p["weight"], p["bias"])
+    return fc(x)
+
+
+def apply_mlp(x: torch.Tensor, fc1: nn.Module, act: nn.Module, fc2: nn.Module, eager: bool) -> torch.Tensor:
+    """``fc2(act(fc1(x)))``, with :func:`apply_linear` and a functional ``nn.GELU`` on the eager path."""
+    h = apply_linear(fc1, x, eager)
+    h = F.gelu(h, approximate=act.approximate) if eager and type(act) is nn.GELU else act(h)
+    return apply_linear(fc2, h, eager)
 
 
 def tensor_state(tensors: Iterable[torch.Tensor]) -> Tuple[int, ...]:

@@ -20,7 +20,7 @@ from typing import Optional
 import torch
 from torch import nn
 
-from .eager import InferenceCache, tensor_state
+from .eager import InferenceCache, apply_linear, eager_inference, tensor_state
 from .gcn import SemGCN, adjacency_from_edges
 
 __all__ = ["fourier_features", "TemplateTokens", "KeypointTokenizer", "ImageTokenizer"]
@@ -56,7 +56,8 @@ class TemplateTokens(InferenceCache, nn.Module):
         return self._cached(key, lambda: self.coord_proj(fourier_features(template, self.octaves)))
 
     def forward(self, global_feat: torch.Tensor, template: torch.Tensor) -> torch.Tensor:
-        return self.global_proj(global_feat)[:, None, :] + self._positions(template)[None]
+        g = apply_linear(self.global_proj, global_feat, eager_inference(self))
+        return g[:, None, :] + self._positions(template)[None]
 
 
 class KeypointTokenizer(nn.Module):
