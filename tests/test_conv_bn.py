@@ -14,7 +14,8 @@ from torch.nn import functional as F
 
 from train.hierarchy_cache import build_mesh_hierarchy
 from train.model import XFormer, XFormerInference, get_config, synthetic_body_assets
-from train.model.conv_bn import ConvBNAct, fold_batchnorm, pointwise_conv, pointwise_conv_contiguous
+from train.model.conv_bn import (ConvBNAct, fold_batchnorm, pointwise_conv, pointwise_conv_contiguous,
+                                 trusted_folds)
 from train.model.keypoint_decoder import KeypointDecoder
 from train.model.mobilenetv3 import MobileNetV3
 
@@ -141,6 +142,56 @@ def test_folded_weights_see_every_change_made_in_eval_mode(change):
     ref = plain(block, x)
     assert not torch.allclose(ref, before, atol=1e-3)
     assert torch.allclose(fast(block, x), ref, atol=1e-5)
+
+
+class _Owner(nn.Sequential):
+    """Three blocks whose folds are checked once per forward."""
+
+    def __init__(self):
+        super().__init__(*[ConvBNAct(nn.Conv2d(8, 8, 3, 1, 1, bias=False), nn.BatchNorm2d(8),
+                                     nn.ReLU(inplace=True)) for _ in range(3)])
+
+    def forward(self, x):
+        with trusted_folds(self):
+            return super().forward(x)
+
+
+TRUST_CHANGES = dict(CHANGES, **{
+    "block put in training mode": lambda blk: blk.train(),
+    "training flags set directly": lambda blk: [setattr(m, "training", True) for m in blk.modules()],
+    "BatchNorm swapped for Identity": lambda blk: blk.__setitem__(1, nn.Identity()),
+})
+
+
+@pytest.mark.parametrize("change", sorted(TRUST_CHANGES))
+def test_folds_checked_once_per_forward_see_every_change(change):
+    """After a forward has recorded the folds, the next one marks the blocks and skips their own
+    checks; a change to one block in between is still seen (its output equals the plain modules)."""
+    torch.manual_seed(17)
+    owner = randomize_batchnorms(_Owner()).eval()
+    x = torch.randn(2, 8, 6, 6)
+    fast(owner, x)   # each block checks and folds; the folds are recorded
+    before = fast(owner, x)  # checked together, blocks marked with this forward's epoch
+    marks = {blk.__dict__.get("_trusted") for blk in owner}
+    assert len(marks) == 1 and None not in marks
+    with torch.no_grad():
+        TRUST_CHANGES[change](owner[1])
+    ref = plain(owner, x)
+    assert not torch.allclose(ref, before, atol=1e-3)
+    assert torch.allclose(fast(owner, x), ref, atol=1e-5)
+    assert torch.allclose(fast(owner, x), ref, atol=1e-5)  # and once the record is rebuilt
+
+
+def test_a_marked_block_outside_its_owners_forward_checks_itself():
+    torch.manual_seed(19)
+    owner = randomize_batchnorms(_Owner()).eval()
+    x = torch.randn(2, 8, 6, 6)
+    fast(owner, x)
+    fast(owner, x)
+    block = owner[0].train()   # called on its own, in training mode, after a trusted forward
+    with torch.no_grad():
+        block(x)
+    assert float(block[1].num_batches_tracked) == 1  # the plain BatchNorm ran and counted the batch
 
 
 @pytest.mark.parametrize("swap", ["bn -> Identity", "bn without running statistics", "reflect padding"])

@@ -1,5 +1,5 @@
 """The eager inference path of the token side (eval mode, autograd off: leaf layers applied as
-functions, the fused head, the single-sample GCN, the composed up-sampling) gives what the
+functions, the fused head, the single-sample GCN) gives what the
 plain modules give with autograd on, for random weights, on whole networks and layer by layer."""
 import pytest
 import torch

@@ -10,7 +10,10 @@ modules (``torch.jit.freeze`` folds BatchNorm itself); the state dict is the sam
 """
 from __future__ import annotations
 
+import contextlib
 import functools
+import itertools
+import threading
 from typing import Optional, Tuple
 
 import torch
@@ -21,7 +24,8 @@ from .eager import InferenceCache, eager_inference, tensor_state
 
 _IN_PLACE = {nn.ReLU: F.relu_, nn.Hardswish: functools.partial(F.hardswish, inplace=True)}
 
-__all__ = ["ConvBNAct", "fold_batchnorm", "pointwise_conv", "pointwise_conv_contiguous", "to_channels_last"]
+__all__ = ["ConvBNAct", "fold_batchnorm", "pointwise_conv", "pointwise_conv_contiguous", "to_channels_last",
+           "trusted_folds"]
 
 
 def fold_batchnorm(weight: torch.Tensor, bias: Optional[torch.Tensor], bn: nn.BatchNorm2d,
@@ -126,8 +130,18 @@ class ConvBNAct(InferenceCache, nn.Sequential):
         self._cache = (src, tensor_state(src), bn.eps, bn, (w, b))
         return w, b
 
+    def _cache_valid(self) -> bool:
+        """The check of :meth:`_folded` on the present cache, without refolding."""
+        c = self._cache
+        return (c is not None and not self.training and c[3] is self._modules["1"] and c[2] == c[3].eps
+                and c[0][0] is self._modules["0"]._parameters.get("weight") and tensor_state(c[0]) == c[1])
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        folded = self._folded() if eager_inference(self) else None
+        epoch = _TRUST.epoch
+        if epoch is not None and self.__dict__.get("_trusted") == epoch:  # checked by trusted_folds
+            folded = self._cache[4]
+        else:
+            folded = self._folded() if eager_inference(self) else None
         if folded is None:
             return super().forward(x)
         w, b = folded
@@ -139,3 +153,53 @@ class ConvBNAct(InferenceCache, nn.Sequential):
         else:
             y = F.conv2d(x, w, b, *self._conv_args)
         return y if self._act_fn is None else self._act_fn(y)
+
+
+class _Trust(threading.local):
+    """The epoch of the :func:`trusted_folds` scope this thread is in (None: none)."""
+
+    epoch: Optional[int] = None
+
+
+_TRUST = _Trust()
+_EPOCHS = itertools.count()
+
+
+@contextlib.contextmanager
+def trusted_folds(owner: nn.Module):
+    """Around an eager-inference forward of ``owner``: the folds of its ``ConvBNAct`` blocks are
+    checked once, all together, instead of once per block call (41 in small_mixed; the per-block
+    checks cost about 1 ms of a 20 ms forward here).
+
+    The blocks and the tensors and modules their folds came from are recorded after a forward;
+    on the next one, one :func:`~train.model.eager.tensor_state` of all those tensors and an
+    identity pass over the blocks (each block's cache, BatchNorm, convolution weight, eps, eval
+    mode) decide.  If all still hold, each recorded block is marked with this scope's epoch and
+    uses its fold unchecked; a block that is not marked (added since, or any check failed) runs
+    its own check.  The epoch is per thread and ends with the scope.
+    """
+    if not eager_inference(owner):
+        yield
+        return
+    record = owner.__dict__.get("_fold_record")
+    epoch = None
+    if record is not None:
+        blocks, caches, sources, state = record
+        if tensor_state(sources) == state and all(
+                b._cache is c and not b.training and b._modules["1"] is c[3] and c[3].eps == c[2]
+                and b._modules["0"]._parameters.get("weight") is c[0][0] for b, c in zip(blocks, caches)):
+            epoch = next(_EPOCHS)
+            for b in blocks:
+                b.__dict__["_trusted"] = epoch
+        else:
+            record = None
+    outer, _TRUST.epoch = _TRUST.epoch, epoch
+    try:
+        yield
+    finally:
+        _TRUST.epoch = outer
+    if record is None:  # the blocks have just checked and refolded themselves
+        blocks = [m for m in owner.modules() if isinstance(m, ConvBNAct) and m._cache_valid()]
+        caches = [b._cache for b in blocks]
+        sources = [t for c in caches for t in c[0]]
+        owner.__dict__["_fold_record"] = (blocks, caches, sources, tensor_state(sources))

@@ -7,7 +7,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from .conv_bn import ConvBNAct, pointwise_conv_contiguous
+from .conv_bn import ConvBNAct, pointwise_conv_contiguous, trusted_folds
 from .eager import eager_inference
 
 __all__ = ["KeypointDecoder"]
@@ -56,9 +56,10 @@ class KeypointDecoder(nn.Module):
 
     def forward(self, feats: List[torch.Tensor]) -> Tuple[torch.Tensor, torch.Tensor]:
         s4, s8, s16, s32 = feats
-        x = self.up1(self.reduce(s32), s16)
-        x = self.up2(x, s8)
-        x = self.up3(x, s4)
+        with trusted_folds(self):
+            x = self.up1(self.reduce(s32), s16)
+            x = self.up2(x, s8)
+            x = self.up3(x, s4)
         if eager_inference(self) and x.is_contiguous(memory_format=torch.channels_last):
             out = pointwise_conv_contiguous(x, self.head.weight.flatten(1), self.head.bias)
         else:

@@ -21,7 +21,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from .conv_bn import ConvBNAct, to_channels_last
+from .conv_bn import ConvBNAct, to_channels_last, trusted_folds
 from .eager import eager_inference
 
 __all__ = [
@@ -177,10 +177,11 @@ class MobileNetV3(nn.Module):
         taps = self.taps
         if self.channels_last:
             x = to_channels_last(x)
-        for i, layer in enumerate(self.features):
-            x = layer(x)
-            if i in taps:
-                outs.append(x)
+        with trusted_folds(self):
+            for i, layer in enumerate(self.features):
+                x = layer(x)
+                if i in taps:
+                    outs.append(x)
         return outs
 
 
