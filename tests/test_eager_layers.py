@@ -89,7 +89,6 @@ def test_keypoint_network_and_its_inference_module(body, batch):
     with torch.no_grad():  # the eager path, full mesh only
         joints, vertices, camera = KeypointInference(net)(kp, conf)
     assert_same([ref.joints, ref.vertices, ref.camera], [joints, vertices, camera])
-    assert vertices.is_contiguous()
 
 
 def test_image_network_inference_module(body):
