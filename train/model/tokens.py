@@ -20,7 +20,7 @@ from typing import Optional
 import torch
 from torch import nn
 
-from .eager import InferenceCache, apply_linear, eager_inference, tensor_state
+from .eager import InferenceCache, apply_linear, capturing_graph, eager_inference, tensor_state
 from .gcn import SemGCN, adjacency_from_edges
 
 __all__ = ["fourier_features", "TemplateTokens", "KeypointTokenizer", "ImageTokenizer"]
@@ -104,6 +104,9 @@ class KeypointTokenizer(nn.Module):
         return torch.cat([tokens, self.keypoint_proj(f)], dim=1)
 
 
+_GRIDS: dict = {}
+
+
 class ImageTokenizer(nn.Module):
     """Stride-32 feature map (B, C, h, w) -> (B, T [+ h*w], d) image-branch features F_img."""
 
@@ -116,10 +119,21 @@ class ImageTokenizer(nn.Module):
 
     @staticmethod
     def grid_coordinates(h: int, w: int, like: torch.Tensor) -> torch.Tensor:
-        ys = (torch.arange(h, dtype=like.dtype, device=like.device) + 0.5) * (2.0 / h) - 1.0
-        xs = (torch.arange(w, dtype=like.dtype, device=like.device) + 0.5) * (2.0 / w) - 1.0
-        gy, gx = torch.meshgrid(ys, xs, indexing="ij")
-        return torch.stack([gx, gy], dim=-1).reshape(h * w, 2)
+        """(h w, 2) normalised (u, v) cell centres, row-major.  A constant per size, dtype and device:
+        kept once computed (about ten operator calls of a batch-1 forward), as an ordinary tensor
+        even under ``inference_mode`` so that training may read it too; computed afresh while a
+        graph is captured."""
+        key = (h, w, like.dtype, like.device)
+        uv = None if capturing_graph() else _GRIDS.get(key)
+        if uv is None:
+            with torch.inference_mode(False):
+                ys = (torch.arange(h, dtype=like.dtype, device=like.device) + 0.5) * (2.0 / h) - 1.0
+                xs = (torch.arange(w, dtype=like.dtype, device=like.device) + 0.5) * (2.0 / w) - 1.0
+                gy, gx = torch.meshgrid(ys, xs, indexing="ij")
+                uv = torch.stack([gx, gy], dim=-1).reshape(h * w, 2)
+            if not capturing_graph():
+                _GRIDS[key] = uv
+        return uv
 
     def forward(self, feat: torch.Tensor, template: torch.Tensor) -> torch.Tensor:
         b, c, h, w = feat.shape
