@@ -252,6 +252,10 @@ def test_switch_selects_path_per_sample(assets, hier):
     assert torch.equal(mixed.joints, subset.joints) and torch.equal(mixed.joints, mixed2.joints)
     # fusion lambda = 0.5 on rows with images
     assert torch.allclose(mixed.joints[has], 0.5 * (mixed.kp.joints[has] + mixed.img.joints[has]), **tol)
+    assert torch.allclose(mixed.camera[has], 0.5 * (mixed.kp.camera[has] + mixed.img.camera[has]), **tol)
+    assert torch.allclose(mixed.vertices[has], 0.5 * (mixed.kp.full_vertices[has] + mixed.img.full_vertices[has]),
+                          **tol)
+    assert torch.equal(mixed.camera[~has], mixed.kp.camera[~has])
     # the image path really differs from the MLP path
     with torch.no_grad():
         alt = full(keypoints=kp[has], has_image=torch.zeros(2, dtype=torch.bool))

@@ -249,13 +249,14 @@ class XFormer(nn.Module):
         else:
             w = torch.where(rows.has_image, lam, 1.0).to(kp_out.joints.dtype)[:, None]
             w3 = w[:, :, None]
-        joints = w3 * kp_out.joints + (1 - w3) * img_out.joints
+        # lerp(img, kp, w) = w kp + (1 - w) img in one call per tensor (exactly kp where w = 1)
+        joints = torch.lerp(img_out.joints, kp_out.joints, w3)
         vertices = None
         if full_mesh and kp_out.full_vertices is not None:
-            vertices = w3 * kp_out.full_vertices + (1 - w3) * img_out.full_vertices
+            vertices = torch.lerp(img_out.full_vertices, kp_out.full_vertices, w3)
         elif full_mesh:
-            vertices = self.upsampler(w3 * kp_out.vertices[-1] + (1 - w3) * img_out.vertices[-1])[0]
-        camera = w * kp_out.camera + (1 - w) * img_out.camera
+            vertices = self.upsampler(torch.lerp(img_out.vertices[-1], kp_out.vertices[-1], w3))[0]
+        camera = torch.lerp(img_out.camera, kp_out.camera, w)
         return joints, vertices, camera
 
 
