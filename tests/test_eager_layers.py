@@ -104,3 +104,23 @@ def test_image_network_inference_module(body):
     with torch.no_grad():
         got = XFormerInference(net)(images)
     assert_same([ref.joints, ref.vertices, ref.camera, ref.keypoints], got, atol=1e-4)
+
+
+def test_grid_coordinates_kept_once_computed_serve_training_too():
+    """The (u, v) cell centres: first computed under inference_mode (as `xformer predict` does),
+    then read by a training step, which must be able to use them in a backward pass."""
+    from train.model.tokens import _GRIDS, ImageTokenizer
+
+    _GRIDS.clear()
+    like = torch.zeros(1, dtype=torch.float64)
+    with torch.inference_mode():
+        first = ImageTokenizer.grid_coordinates(3, 4, like)
+    assert not first.is_inference()
+    u = (torch.arange(4, dtype=torch.float64) + 0.5) / 4 * 2 - 1
+    v = (torch.arange(3, dtype=torch.float64) + 0.5) / 3 * 2 - 1
+    torch.testing.assert_close(first, torch.stack(torch.meshgrid(u, v, indexing="xy"), -1).reshape(12, 2))
+    assert ImageTokenizer.grid_coordinates(3, 4, like) is first
+    tok = ImageTokenizer(5, 8).double().train()
+    tok(torch.randn(2, 5, 3, 4, dtype=torch.float64, requires_grad=True), torch.randn(6, 3, dtype=torch.float64)
+        ).square().sum().backward()
+    assert tok.grid_proj.weight.grad.abs().sum() > 0
