@@ -194,6 +194,8 @@ class MeshUpsampler(nn.Module):
             n, k = idx.shape
             g = x.index_select(1, idx.reshape(-1)).reshape(b, n, k, c)
             return torch.einsum("bnkc,nk->bnc", g, w)
+        if path == "csr" and b == 1:  # the same product on the sample's own (m, c) view: two view calls fewer
+            return (self._csr(str(lvl), x.dtype) @ x[0])[None]
         table = x.transpose(0, 1).reshape(m, b * c)  # a view at batch 1
         if path == "csr":
             y = self._csr(str(lvl), x.dtype) @ table
