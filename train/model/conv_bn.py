@@ -168,8 +168,8 @@ _EPOCHS = itertools.count()
 @contextlib.contextmanager
 def trusted_folds(owner: nn.Module):
     """Around an eager-inference forward of ``owner``: the folds of its ``ConvBNAct`` blocks are
-    checked once, all together, instead of once per block call (41 in small_mixed; the per-block
-    checks cost about 1 ms of a 20 ms forward here).
+    checked once, all together, instead of once per block call (41 in small_mixed, whose forward
+    took 0.8-2.0 ms less for it in alternating in-process rounds on one thread).
 
     The blocks and the tensors and modules their folds came from are recorded after a forward;
     on the next one, one :func:`~train.model.eager.tensor_state` of all those tensors and an

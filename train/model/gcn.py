@@ -13,7 +13,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from .eager import InferenceCache, eager_inference, tensor_state
+from .eager import InferenceCache, apply_layer_norm, eager_inference, tensor_state
 
 __all__ = ["SemGraphConv", "SemGCN", "adjacency_from_edges"]
 
@@ -96,14 +96,7 @@ class _GConvBlock(nn.Module):
 
     def forward_single(self, x: torch.Tensor) -> torch.Tensor:
         """One sample (K, C_in) -> (K, C_out) without the module calls of :meth:`forward` (eager inference)."""
-        y = self._modules["conv"].forward_single(x)
-        norm = self._modules["norm"]
-        if type(norm) is nn.LayerNorm:
-            p = norm._parameters
-            y = F.layer_norm(y, norm.normalized_shape, p["weight"], p["bias"], norm.eps)
-        else:  # a replaced norm keeps its own forward
-            y = norm(y)
-        return y.relu_()
+        return apply_layer_norm(self._modules["norm"], self._modules["conv"].forward_single(x), True).relu_()
 
 
 class _ResBlock(nn.Module):
