@@ -514,3 +514,17 @@ def test_onnx_export_matches_pytorch(assets, hier, tmp_path):
     got = ort.InferenceSession(path, providers=["CPUExecutionProvider"]).run(None, {"images": x.numpy()})
     for r, g in zip(ref, got):
         assert r.shape == g.shape and float((r - torch.as_tensor(g)).abs().max()) < 1e-4
+    # the keypoint branch as the ready configs build it (normalised input, concatenated pooling)
+    k = make(keypoint_only(normalize_input=True, global_pool="concat", keypoint_tokens=False), assets, hier).eval()
+    ki, path = KeypointInference(k), str(tmp_path / "keypoint.onnx")
+    with torch.no_grad():
+        torch.onnx.export(ki, (rand_kp(1), torch.ones(1, 17)), path, input_names=["keypoints", "confidence"],
+                          output_names=["joints", "vertices", "camera"],
+                          dynamic_axes={"keypoints": {0: "batch"}, "confidence": {0: "batch"}}, opset_version=17,
+                          dynamo=False)
+        kp, conf = rand_kp(3, seed=4), torch.rand(3, 17)
+        ref = ki(kp, conf)
+    got = ort.InferenceSession(path, providers=["CPUExecutionProvider"]).run(
+        None, {"keypoints": kp.numpy(), "confidence": conf.numpy()})
+    for r, g in zip(ref, got):
+        assert r.shape == g.shape and float((r - torch.as_tensor(g)).abs().max()) < 1e-4

@@ -45,4 +45,4 @@ def camera_from_normalized(cam_n: torch.Tensor, centre: torch.Tensor, scale: tor
     With ``x = r x' + c``: ``s = r s'`` and ``t = t' + c / s`` (exact). Shapes (B, 3), (B, 2), (B,).
     """
     s = cam_n[:, :1] * scale[:, None]
-    return torch.cat([s, torch.addcdiv(cam_n[:, 1:], centre, s)], dim=1)
+    return torch.cat([s, cam_n[:, 1:] + centre / s], dim=1)
