@@ -114,12 +114,9 @@ class ConvBNAct(InferenceCache, nn.Sequential):
         the cached tensors directly: going through the modules' attributes cost more than the
         batch-1 convolution's arithmetic.
         """
-        c = self._cache
-        bn = self._modules["1"]
-        if (c is not None and c[3] is bn and c[2] == bn.eps
-                and c[0][0] is self._modules["0"]._parameters.get("weight") and tensor_state(c[0]) == c[1]):
-            return c[4]
-        conv = self._modules["0"]
+        if self._cache_valid():
+            return self._cache[4]
+        conv, bn = self._modules["0"], self._modules["1"]
         if not (type(conv) is (nn.ConvTranspose2d if self._transposed else nn.Conv2d)
                 and isinstance(bn, nn.modules.batchnorm._BatchNorm) and bn.track_running_stats
                 and conv.padding_mode == "zeros"):
@@ -131,10 +128,16 @@ class ConvBNAct(InferenceCache, nn.Sequential):
         return w, b
 
     def _cache_valid(self) -> bool:
-        """The check of :meth:`_folded` on the present cache, without refolding."""
+        """Whether the present fold still holds: :meth:`_modules_match` and the sources' state."""
         c = self._cache
-        return (c is not None and not self.training and c[3] is self._modules["1"] and c[2] == c[3].eps
-                and c[0][0] is self._modules["0"]._parameters.get("weight") and tensor_state(c[0]) == c[1])
+        return c is not None and self._modules_match(c) and tensor_state(c[0]) == c[1]
+
+    def _modules_match(self, c: tuple) -> bool:
+        """The part of the check on cache ``c`` that reads no tensor state: eval mode, the same
+        BatchNorm with the same eps, the same convolution weight (:func:`trusted_folds` checks the
+        states of all blocks at once and this per block)."""
+        return (not self.training and c[3] is self._modules["1"] and c[2] == c[3].eps
+                and c[0][0] is self._modules["0"]._parameters.get("weight"))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         epoch = _TRUST.epoch
@@ -186,8 +189,7 @@ def trusted_folds(owner: nn.Module):
     if record is not None:
         blocks, caches, sources, state = record
         if tensor_state(sources) == state and all(
-                b._cache is c and not b.training and b._modules["1"] is c[3] and c[3].eps == c[2]
-                and b._modules["0"]._parameters.get("weight") is c[0][0] for b, c in zip(blocks, caches)):
+                b._cache is c and b._modules_match(c) for b, c in zip(blocks, caches)):
             epoch = next(_EPOCHS)
             for b in blocks:
                 b.__dict__["_trusted"] = epoch
