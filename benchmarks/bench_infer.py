@@ -82,10 +82,17 @@ def flops(module, args) -> float:
     """GFLOPs of one call; the CSR up-sampling (counted as a dense matmul by torch) is counted by its non-zeros."""
     from torch.utils.flop_counter import FlopCounterMode
 
+    from train.model import attention
     from train.model.heads import MeshUpsampler
 
-    with torch.inference_mode(), FlopCounterMode(display=False, depth=16) as fc:
-        module(*args)
+    # the counter sees no FLOPs inside the fused attention kernel on the CPU: count every attention
+    # on the two-products path, which computes the same products
+    fused_from, attention.PRODUCT_ATTENTION_SCORES = attention.PRODUCT_ATTENTION_SCORES, float("inf")
+    try:
+        with torch.inference_mode(), FlopCounterMode(display=False, depth=16) as fc:
+            module(*args)
+    finally:
+        attention.PRODUCT_ATTENTION_SCORES = fused_from
     counts = fc.get_flop_counts()
     total = fc.get_total_flops()
     batch = args[0].shape[0]

@@ -18,7 +18,7 @@ __all__ = ["MultiHeadAttention", "FeedForward", "SelfAttentionLayer", "dropped"]
 #: softmax: 0.09-0.13 against 0.10-0.14 ms for 78 x 127 tokens, 4 heads, one thread, where the
 #: call count decides; above it the fused kernel wins (small preset, 472 x 504 tokens: a forward
 #: 23.4-24.3 -> 18.5-19.6 ms), its score matrices never written out whole
-_SMALL_SCORES = 1 << 16
+PRODUCT_ATTENTION_SCORES = 1 << 16
 
 
 def dropped(drop: nn.Dropout, x: torch.Tensor) -> torch.Tensor:
@@ -51,7 +51,7 @@ class MultiHeadAttention(nn.Module):
         q = self._split(apply_linear(self.q_proj, query, eager))
         k = self._split(apply_linear(self.k_proj, context, eager))
         v = self._split(apply_linear(self.v_proj, context, eager))
-        if eager and q.shape[1] * q.shape[2] * k.shape[2] <= _SMALL_SCORES:
+        if eager and q.shape[1] * q.shape[2] * k.shape[2] <= PRODUCT_ATTENTION_SCORES:
             o = torch.matmul(torch.matmul(q, k.transpose(-1, -2)).mul_(q.shape[-1] ** -0.5).softmax(-1), v)
         else:
             o = F.scaled_dot_product_attention(q, k, v, dropout_p=self.dropout if self.training else 0.0)
