@@ -61,8 +61,8 @@ def test_cross_modal_layer(with_image):
 def test_attention_feed_forward_and_self_attention():
     x, ctx = torch.randn(3, 6, 16), torch.randn(3, 4, 16)
     assert_same(*plain_and_eager(randomised(MultiHeadAttention(16, 4)), x, ctx))
-    # past the size where inference goes back to the fused kernel (4 heads x 130 x 140 scores)
-    big, big_ctx = torch.randn(1, 130, 16), torch.randn(1, 140, 16)
+    # past the size where inference goes back to the fused kernel (2 x 4 heads x 130 x 140 scores)
+    big, big_ctx = torch.randn(2, 130, 16), torch.randn(2, 140, 16)
     assert_same(*plain_and_eager(randomised(MultiHeadAttention(16, 4)), big, big_ctx))
     ffn = randomised(FeedForward(16, 32))
     assert_same(*plain_and_eager(ffn, x))

@@ -14,11 +14,12 @@ from .eager import apply_layer_norm, apply_linear, apply_mlp, eager_inference
 __all__ = ["MultiHeadAttention", "FeedForward", "SelfAttentionLayer", "dropped"]
 
 
-#: heads x queries x keys up to which batch-1 inference computes attention as two products and a
-#: softmax: 0.09-0.13 against 0.10-0.14 ms for 78 x 127 tokens, 4 heads, one thread, where the
-#: call count decides; above it the fused kernel wins (small preset, 472 x 504 tokens: a forward
-#: 23.4-24.3 -> 18.5-19.6 ms), its score matrices never written out whole
-PRODUCT_ATTENTION_SCORES = 1 << 16
+#: scores of a call (batch x heads x queries x keys) up to which inference computes attention as
+#: two products and a softmax: 0.09 against 0.10 ms for one sample of 78 x 127 tokens, 4 heads,
+#: one thread, where the call count decides; above it the fused kernel wins, its score matrices
+#: never written out whole (the small preset's 472 x 504 tokens: a forward 23.4-29.4 -> 18.5-21.9
+#: ms; 32 samples of 78 x 127 tokens: 8.0 -> 3.1 ms an attention)
+PRODUCT_ATTENTION_SCORES = 1 << 17
 
 
 def dropped(drop: nn.Dropout, x: torch.Tensor) -> torch.Tensor:
@@ -51,7 +52,7 @@ class MultiHeadAttention(nn.Module):
         q = self._split(apply_linear(self.q_proj, query, eager))
         k = self._split(apply_linear(self.k_proj, context, eager))
         v = self._split(apply_linear(self.v_proj, context, eager))
-        if eager and q.shape[1] * q.shape[2] * k.shape[2] <= PRODUCT_ATTENTION_SCORES:
+        if eager and q.shape[0] * q.shape[1] * q.shape[2] * k.shape[2] <= PRODUCT_ATTENTION_SCORES:
             o = torch.matmul(torch.matmul(q, k.transpose(-1, -2)).mul_(q.shape[-1] ** -0.5).softmax(-1), v)
         else:
             o = F.scaled_dot_product_attention(q, k, v, dropout_p=self.dropout if self.training else 0.0)
