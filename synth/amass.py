@@ -21,6 +21,7 @@ import numpy as np
 
 from smpl_layer.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 
+from . import npz_rows
 from .geometry import Z_UP_TO_Y_UP
 from .motion import Motion, MotionSource, SequenceInfo, Skipped
 
@@ -118,25 +119,41 @@ def _gender(z):
         return "neutral"
 
 
-def read_sequence(path: Union[str, os.PathLike]) -> Dict[str, Any]:
+def read_sequence(path: Union[str, os.PathLike], frames: Optional[np.ndarray] = None) -> Dict[str, Any]:
     """Read and check one AMASS file; raises BadSequence with a reason.
 
     Returns {"poses": (N, 156|165|72|66), "trans": (N, 3), "fps": float, "gender": str,
-    "betas": (S,) float64 or None}.
+    "betas": (S,) float64 or None, "num_frames": N}. With ``frames`` ((n,) native frame
+    numbers) "poses" and "trans" hold those n frames only, read in place where the file
+    allows (``npz_rows``), and only they are checked for NaN and inf; "num_frames" is still
+    the file's N. Reading a whole file is for a first look at it (a scan): it checks every
+    member's CRC.
     """
     try:
         with np.load(path, allow_pickle=False) as z:
             keys = set(z.files)
+
+            def rows(key):  # (frames asked for or all, the member's shape)
+                if frames is None:
+                    a = z[key]
+                    return a, a.shape
+                return npz_rows.member_rows(z, key, frames)
+
             if "poses" in keys:
-                poses = z["poses"]
+                poses, shape = rows("poses")
             elif {"root_orient", "pose_body"} <= keys:  # split-key variant of the newer releases
-                parts = [z["root_orient"], z["pose_body"]]
-                if "pose_hand" in keys:
-                    parts.append(z["pose_hand"])
-                poses = np.concatenate(parts, axis=1)  # root, body[, left + right hand]: SMPL+H order
+                names = ["root_orient", "pose_body"] + (["pose_hand"] if "pose_hand" in keys else [])
+                parts = [rows(k) for k in names]
+                counts = [s[0] if len(s) else None for _, s in parts]
+                if len(set(counts)) != 1 or any(len(s) != 2 for _, s in parts):
+                    raise BadSequence(f"{', '.join(repr(k) for k in names)} should be (N, 3k) arrays of one N, "
+                                      f"found shapes {', '.join(str(s) for _, s in parts)}")
+                # root, body[, left + right hand]: SMPL+H order
+                poses = np.concatenate([a for a, _ in parts], axis=1)
+                shape = (counts[0], sum(s[1] for _, s in parts))
             else:
                 raise BadSequence(f"no 'poses' array (keys: {sorted(keys)})")
-            trans = z["trans"] if "trans" in keys else None
+            trans, trans_shape = rows("trans") if "trans" in keys else (None, None)
             rate_key = "mocap_framerate" if "mocap_framerate" in keys else (
                 "mocap_frame_rate" if "mocap_frame_rate" in keys else None)
             if rate_key is None:
@@ -149,16 +166,16 @@ def read_sequence(path: Union[str, os.PathLike]) -> Dict[str, Any]:
     except Exception as e:  # noqa: BLE001 - any failure to parse a file makes it unusable, not the run
         raise BadSequence(f"unreadable ({type(e).__name__}: {str(e)[:120]})") from None
     poses = np.asarray(poses)
-    if poses.ndim != 2 or poses.shape[1] not in LAYOUTS:
-        raise BadSequence(f"'poses' should be (N, 156|165|72|66), found {poses.shape}")
-    n = poses.shape[0]
+    if len(shape) != 2 or shape[1] not in LAYOUTS:
+        raise BadSequence(f"'poses' should be (N, 156|165|72|66), found {tuple(shape)}")
+    n = shape[0]
     if n == 0:
         raise BadSequence("no frames")
     if trans is None:
-        trans = np.zeros((n, 3))
+        trans, trans_shape = np.zeros((len(poses), 3)), (n, 3)
     trans = np.asarray(trans)
-    if trans.shape != (n, 3):
-        raise BadSequence(f"'trans' should be ({n}, 3) like 'poses', found {trans.shape}")
+    if tuple(trans_shape) != (n, 3):
+        raise BadSequence(f"'trans' should be ({n}, 3) like 'poses', found {tuple(trans_shape)}")
     if not (np.isfinite(fps) and fps > 0):
         raise BadSequence(f"frame rate should be a positive number, found {fps}")
     if not np.issubdtype(poses.dtype, np.floating) or not np.issubdtype(trans.dtype, np.floating):
@@ -167,7 +184,7 @@ def read_sequence(path: Union[str, os.PathLike]) -> Dict[str, Any]:
         raise BadSequence("'poses' or 'trans' contains NaN or inf")
     if betas is not None and not np.isfinite(betas).all():
         raise BadSequence("'betas' contains NaN or inf")
-    return {"poses": poses, "trans": trans, "fps": fps, "gender": gender, "betas": betas}
+    return {"poses": poses, "trans": trans, "fps": fps, "gender": gender, "betas": betas, "num_frames": int(n)}
 
 
 def to_smpl_pose(poses: np.ndarray) -> np.ndarray:
@@ -273,19 +290,21 @@ class AmassSource(MotionSource):
         """Native frames ``frames`` (n,) of sequence ``index`` as a y-up SMPL Motion (pose (n, 72), trans (n, 3))."""
         info = self._seqs[index]
         path = os.path.join(self.root, info.name)
+        frames = np.asarray(frames, np.int64)
+        if len(frames) and (frames.min() < 0 or frames.max() >= info.num_frames):
+            raise IndexError(f"{path}: frames {frames.min()}..{frames.max()} asked of {info.num_frames}")
         try:
-            d = read_sequence(path)
+            d = read_sequence(path, frames)  # the scan read it whole; now only the frames used
         except BadSequence as e:  # it was fine when scanned: the plan cannot skip it any more
             raise BadSequence(f"{path}: {e} (the file changed since it was scanned; rerun to rescan)") from None
-        if d["poses"].shape[0] != info.num_frames:
-            raise BadSequence(f"{path}: changed since it was scanned ({d['poses'].shape[0]} frames, "
+        if d["num_frames"] != info.num_frames:
+            raise BadSequence(f"{path}: changed since it was scanned ({d['num_frames']} frames, "
                               f"expected {info.num_frames}); rerun to rescan")
-        frames = np.asarray(frames)
-        pose = to_smpl_pose(d["poses"][frames])
+        pose = to_smpl_pose(d["poses"])
         j0 = None
         if self.rest_pelvis is not None and d["betas"] is not None:
             j0 = self.rest_pelvis(d["betas"])
-        pose[:, :3], trans = z_up_to_y_up(pose[:, :3], d["trans"][frames], j0)
+        pose[:, :3], trans = z_up_to_y_up(pose[:, :3], d["trans"], j0)
         betas = None if d["betas"] is None else d["betas"].astype(np.float32)
         return Motion(pose.astype(np.float32), trans.astype(np.float32), betas, info.gender)
 
