@@ -2,7 +2,7 @@
 `python benchmarks/bench_generate.py [--model open] [--samples 8192] [--workers 1,2]`.
 
 Rows: samples/s end to end for vertices float16 and joints-only (no vertices), from the
-procedural source and from AMASS-format files written for the run; per worker (samples
+procedural source, the shipped CMU motion set and AMASS-format files written for the run; per worker (samples
 over the time spent inside the worker on its shards) and wall clock (including process
 start-up and the manifest); MB/s written; the ratio to the layer's single-core
 throughput on the path generation uses (full mesh for float16, keypoint-subset skinning
@@ -78,8 +78,8 @@ def measure(cfg, layer, rounds):
 def main():
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--model", default="open", help="body model (default: the shipped open model)")
-    ap.add_argument("--samples", type=int, default=8192, help="joints-only samples per run (default 8192)")
-    ap.add_argument("--vertex-samples", type=int, default=2048, help="vertices-float16 samples per run")
+    ap.add_argument("--samples", type=int, default=12288, help="joints-only samples per run (default 12288)")
+    ap.add_argument("--vertex-samples", type=int, default=12288, help="vertices-float16 samples per run")
     ap.add_argument("--workers", default="1,2", help="worker counts for the scaling rows")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--no-amass", action="store_true")
@@ -94,7 +94,7 @@ def main():
           "| wall samples/s | MB/s per worker | MB/s wall | bytes/sample |")
     print("|" + "---|" * 10)
     tmp = tempfile.mkdtemp(prefix="bench_amass_")
-    sources = ["procedural"] + ([] if args.no_amass else ["amass"])
+    sources = ["procedural", "cmu"] + ([] if args.no_amass else ["amass"])
     try:
         if "amass" in sources:
             write_amass(tmp, files=32, frames=2400)  # 20 s at 120 fps each: 201 samples at 10 fps
@@ -107,13 +107,15 @@ def main():
                 cfg.num_samples = n
                 # three shards per run (the median skips the first one's warm-up), at most the default
                 # 4096 samples: a shard's fixed cost (creating the file, its fsync and rename, ~40 ms
-                # here) then weighs about as in real runs
+                # here) then weighs as in real runs at the defaults
                 cfg.samples_per_shard = max(64, min(4096, -(-n // 3)))
                 # about one pass over the motion (~40 frames per procedural sequence at 10 fps), as in
                 # real use: spreading a few samples over many sequences would bill the source per sample
                 cfg.source.procedural_sequences = max(8, n // 40)
                 if src == "amass":
                     cfg.source.kind, cfg.source.amass_root = "amass", tmp
+                elif src == "cmu":
+                    cfg.source.kind = "cmu"
                 path = "full mesh" if stored != "none" else "coco17 keypoints + joints"
                 r = measure(cfg, layer["full" if stored != "none" else "keypoints"], args.rounds)
                 what = "vertices " + stored if stored != "none" else "joints only"

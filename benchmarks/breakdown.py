@@ -1,7 +1,8 @@
 """Where the time goes, per step, single-threaded (best of --rounds, wall clock):
 
     python benchmarks/breakdown.py layer [--model PATH|open] [--batch 64]
-    python benchmarks/breakdown.py generate [--model open] [--vertices float16|none] [--samples 2048]
+    python benchmarks/breakdown.py generate [--model open] [--vertices float16|none] [--samples 4096]
+                                            [--source procedural|cmu]
 
 ``layer``: the full-mesh forward of ``BodyModel`` split into its steps (the same calls
 ``smpl_layer.lbs`` makes, timed one by one), us per body. Default model: the random
@@ -112,6 +113,7 @@ def run_generate(args):
     cfg = GenerateConfig()
     cfg.body.model, cfg.vertices = args.model, args.vertices
     cfg.num_samples = cfg.samples_per_shard = args.samples
+    cfg.source.kind = args.source
     cfg.source.procedural_sequences = max(8, args.samples // 40)  # about one pass over the motion
     out = tempfile.mkdtemp(prefix="breakdown_")
     spent = defaultdict(float)
@@ -158,7 +160,7 @@ def run_generate(args):
                  "close (the parent fsyncs, hashes, renames)": best["close (the parent fsyncs, hashes, renames)"]}
         steps["other (plan, gender codes, writer set-up)"] = total - sum(steps.values())
         n = args.samples
-        print(f"model {args.model}, vertices {args.vertices}, {n} samples in one shard, procedural source; "
+        print(f"model {args.model}, vertices {args.vertices}, {n} samples in one shard, {args.source} source; "
               f"load average {load_average():.1f}")
         print("| step | us/sample | share |\n|---|---|---|")
         for k, v in steps.items():
@@ -176,7 +178,8 @@ def main():
                     help="layer: smpl-sized (default) | open | a file; generate: open (default)")
     ap.add_argument("--batch", type=int, default=64)
     ap.add_argument("--vertices", default="float16", choices=["float16", "float32", "none"])
-    ap.add_argument("--samples", type=int, default=2048)
+    ap.add_argument("--samples", type=int, default=4096, help="generate: samples in the shard")
+    ap.add_argument("--source", default="procedural", choices=["procedural", "cmu"], help="generate: motion source")
     ap.add_argument("--rounds", type=int, default=7)
     args = ap.parse_args()
     if args.what == "layer":
