@@ -63,3 +63,43 @@ def test_root_upright_in_y_up(src):
     mo = src.load_many([(k, np.arange(5)) for k in range(16)])
     R = axis_angle_to_matrix(np.concatenate([m.pose[:, :3] for m in mo]).astype(np.float64))
     assert (R[:, 1, 1] > 0.7).all()  # leans at most ~45 degrees (squats, sitting down)
+
+
+def _all_pairs_collisions(J):
+    """Every capsule pair measured exactly (the check before pairs were culled on a bound)."""
+    a, b, c, d = (J[:, skeleton._IDX[:, i]] for i in range(4))
+    return np.any(skeleton.segment_distance(a, b, c, d) < skeleton._MIN_DIST, axis=1)
+
+
+def test_culled_collision_check_decides_as_every_pair_measured():
+    rng = np.random.default_rng(3)
+    E = rng.uniform(-180, 180, (3000, 24, 3))  # wild poses: most collide somewhere
+    J = skeleton.forward_kinematics(skeleton.local_rotations(E))
+    src = ProceduralSource(seed=2, num_sequences=40, perturbation_deg=30.0)
+    _, _, _, rot = src._euler_many([(k, np.arange(s.num_frames) / 10.0) for k, s in enumerate(src.sequences())])
+    J = np.concatenate([J, skeleton.forward_kinematics(rot)])
+    # and frames scaled so that their closest pair (relative to its threshold) sits at the
+    # threshold, within rounding, on either side: distances scale with the skeleton
+    a, b, c, d = (J[:, skeleton._IDX[:, i]] for i in range(4))
+    ratio = skeleton.segment_distance(a, b, c, d) / skeleton._MIN_DIST
+    free = np.nonzero(ratio.min(axis=1) > 1)[0][:3]
+    edge = [J[f] * (1 + eps) / ratio[f].min() for f in free for eps in (-1e-12, -1e-15, 0.0, 1e-15, 1e-12, 1e-9)]
+    J = np.concatenate([J, np.array(edge)])
+    want = _all_pairs_collisions(J)
+    assert 0.05 < want.mean() < 0.95  # both answers well represented
+    assert want[-18:].any() and not want[-18:].all()
+    np.testing.assert_array_equal(skeleton.collisions(J), want)
+
+
+def test_perturbation_per_sequence_equals_the_whole_shard_formula(src):
+    """The terms of every sequence stacked into one (T, 2, 24, 3) product, as the source computed
+    them before: the same bits."""
+    reqs = [(k, np.arange(s.num_frames) / 10.0) for k, s in enumerate(src.sequences())]
+    pert = np.concatenate([np.repeat(src._params(k)[3][None], len(t), axis=0) for k, t in reqs])
+    amp, freq, phase = pert[:, 0], pert[:, 1], pert[:, 2]
+    tt = np.concatenate([t for _, t in reqs])[:, None, None, None]
+    want = np.sum(amp * np.sin(2 * np.pi * freq * tt + phase), axis=1)
+    want[:, 0] = 0.0
+    from synth.procedural.source import perturbation
+    got = np.concatenate([perturbation(src._params(k)[3], t) for k, t in reqs])
+    assert got.tobytes() == want.tobytes()

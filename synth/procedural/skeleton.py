@@ -93,13 +93,33 @@ def _segment_distance_planes(P1, Q1, P2, Q2):
 
 _IDX = np.array([[CAPSULES[a][0], CAPSULES[a][1], CAPSULES[b][0], CAPSULES[b][1]] for a, b in PAIRS])
 _MIN_DIST = np.array([CONTACT * (CAPSULES[a][2] + CAPSULES[b][2]) for a, b in PAIRS])
+_CAPSULE_ENDS = np.array([CAPSULES[c][:2] for c in CAPSULES]).T  # (2, C) joint ids
+_PAIR_CAPSULES = np.array([[list(CAPSULES).index(c) for c in pair] for pair in PAIRS]).T  # (2, P)
+# Pairs are culled on a bound, then measured exactly: the margin keeps rounding in the bound
+# (~1e-16 m) from culling a pair whose exact distance could fall under its threshold.
+_CULL_MARGIN = 1e-9
 
 
 def collisions(joints: np.ndarray) -> np.ndarray:
-    """(T, 25, 3) posed joints -> (T,) bool: some pair of capsules interpenetrates."""
+    """(T, 25, 3) posed joints -> (T,) bool: some pair of capsules interpenetrates.
+
+    Points of a segment lie within half its length of its midpoint, so two segments are at
+    least |m1 - m2| - h1 - h2 apart; only pairs that bound does not clear (~13% of them for
+    procedural motion) get the exact distance, which decides as if every pair had.
+    """
     planes = np.ascontiguousarray(np.moveaxis(joints, -1, 0))  # (3, T, 25)
-    d = _segment_distance_planes(*(planes[:, :, _IDX[:, i]] for i in range(4)))
-    return np.any(d < _MIN_DIST, axis=1)
+    a, b = planes[:, :, _CAPSULE_ENDS[0]], planes[:, :, _CAPSULE_ENDS[1]]  # (3, T, C)
+    mid = (a + b) * 0.5
+    bone = b - a
+    half = np.sqrt(bone[0] * bone[0] + bone[1] * bone[1] + bone[2] * bone[2]) * 0.5  # (T, C)
+    gap = mid[:, :, _PAIR_CAPSULES[0]] - mid[:, :, _PAIR_CAPSULES[1]]  # (3, T, P)
+    reach = half[:, _PAIR_CAPSULES[0]] + half[:, _PAIR_CAPSULES[1]] + (_MIN_DIST + _CULL_MARGIN)
+    t, p = np.nonzero(gap[0] * gap[0] + gap[1] * gap[1] + gap[2] * gap[2] < reach * reach)
+    bad = np.zeros(len(joints), bool)
+    if len(t):
+        d = _segment_distance_planes(*(planes[:, t, _IDX[p, i]] for i in range(4)))
+        bad[t[d < _MIN_DIST[p]]] = True
+    return bad
 
 
 def local_rotations(euler_deg: np.ndarray, root_deg: Optional[np.ndarray] = None) -> np.ndarray:

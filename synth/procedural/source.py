@@ -26,6 +26,18 @@ def _rng(seed, k):
     return np.random.default_rng(np.random.SeedSequence([int(seed), _TAG_SEQUENCE, int(k)]))
 
 
+def perturbation(pert: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """The smooth perturbation of a sequence's local angles, degrees (T, 24, 3), root row 0.
+
+    pert (3, 2, 24, 3): amplitude, frequency (Hz) and phase of two sinusoids per angle; t (T,)
+    seconds. Per sequence, so the (T, 2, 24, 3) terms of a shard never exist at once.
+    """
+    amp, freq, phase = pert
+    delta = np.sum(amp * np.sin(2 * np.pi * freq * t[:, None, None, None] + phase), axis=1)
+    delta[:, 0] = 0.0
+    return delta
+
+
 class ProceduralSource(MotionSource):
     kind = "procedural"
 
@@ -73,7 +85,7 @@ class ProceduralSource(MotionSource):
         lens = np.array([len(t) for _, t in requests], np.int64)
         starts = np.concatenate([[0], np.cumsum(lens)])
         T = int(starts[-1])
-        E0, root, trans, pert = np.empty((T, 24, 3)), np.empty((T, 3)), np.empty((T, 3)), np.empty((T, 3, 2, 24, 3))
+        E0, root, trans, delta = np.empty((T, 24, 3)), np.empty((T, 3)), np.empty((T, 3)), np.empty((T, 24, 3))
         params = [self._params(k) for k, _ in requests]
         for prim in sorted({p[0] for p in params}):
             which = [i for i, p in enumerate(params) if p[0] == prim]
@@ -83,11 +95,8 @@ class ProceduralSource(MotionSource):
             per_frame = [{key: np.repeat([params[i][j][key] for i in which], n) for key in params[which[0]][j]}
                          for j in (1, 2)]
             E0[rows], root[rows], trans[rows] = PRIMITIVES[prim][1](per_frame[0], t, per_frame[1])
-            pert[rows] = np.repeat(np.stack([params[i][3] for i in which]), n, axis=0)
-        amp, freq, phase = pert[:, 0], pert[:, 1], pert[:, 2]
-        tt = np.concatenate([t for _, t in requests])[:, None, None, None]
-        delta = np.sum(amp * np.sin(2 * np.pi * freq * tt + phase), axis=1)
-        delta[:, 0] = 0.0
+        for i, (_, t) in enumerate(requests):
+            delta[starts[i]:starts[i + 1]] = perturbation(params[i][3], t)
         E0 = limits.clip(E0)
         E = limits.clip(E0 + delta)
         rot = euler_xyz(np.radians(E))
