@@ -8,7 +8,9 @@ limit the path is held to. Batch > 1: the compute limit, the single-core sgemm r
 divided by the layer's FLOPs per body. Batch 1, full mesh: the memory limit, the bare
 pose-corrective product ``feature (1, P) @ posedirs (P, 3V)`` (it reads the whole
 matrix once per body; for a model without pose correctives, the shape-blend product
-the layer cannot avoid).
+the layer cannot avoid). Below that row, the rate of the call's blend and transform
+products alone, on the operands the layer keeps: the most a call can reach while its
+products keep the shapes that keep its bits.
 """
 import single_thread  # noqa: F401 - first: one BLAS thread before numpy / torch are imported
 
@@ -45,6 +47,17 @@ def matvec_call(model, P, nb):
     rows = np.ascontiguousarray(M[1:1 + P] if P else M[:1 + nb])
     f = np.random.default_rng(0).normal(0, 0.1, (1, rows.shape[0])).astype(np.float32)
     return lambda: f @ rows
+
+
+def products_call(model, K):
+    """The two products of a batch-1 full-mesh call with their operands, nothing else: the blend
+    (1, K) @ (K, 3V) and the transforms (12, J) @ (J, V). No implementation that computes these
+    two (the shapes the layer keeps so that its bits never change) runs faster than this."""
+    M, Wt = model._full.M[:K], model._full.Wt
+    rng = np.random.default_rng(0)
+    coef = rng.normal(0, 0.1, (1, K)).astype(np.float32)
+    A = rng.normal(0, 0.5, (12, Wt.shape[0])).astype(np.float32)
+    return lambda: (np.matmul(coef, M), np.matmul(A, Wt))
 
 
 def flops_full(V, J, K):
@@ -104,7 +117,7 @@ def main():
             reg[k, rng.choice(V, 12, replace=False)] = 1 / 12
         model.add_keypoint_set("coco17", reg, [f"k{i}" for i in range(17)])
     n_sub = int(np.count_nonzero(np.any(model.keypoint_set("coco17").regressor != 0, axis=0)))
-    sgemm, matvec = sgemm_call(), matvec_call(model, P, nb)
+    sgemm, matvec, products = sgemm_call(), matvec_call(model, P, nb), products_call(model, 1 + P + nb)
     sgemm_flops = 2 * SGEMM_N ** 3
     prev = PreviousLayer(model)
     f_full = flops_full(V, J, 1 + P + nb)
@@ -135,9 +148,14 @@ def main():
              lambda: prev.keypoints(pose, betas, keypoint_set="coco17"),
              None if B == 1 else (sgemm, sgemm_flops / f_sub)),
         ]
+        floor = None
         for name, ours, before, limit in rows:
             fns = [ours, before] + ([ref] if smplx_rate is None else []) + ([limit[0]] if limit else [])
+            if B == 1 and name == "full":
+                fns.append(products)
             calls = best_rates(fns, 1, rounds=TIMING["rounds"])
+            if B == 1 and name == "full":
+                floor = calls.pop()
             r, r0 = calls[0] * B, calls[1] * B
             if smplx_rate is None:  # smplx always computes the full mesh: timed once per batch
                 smplx_rate = calls[2] * B
@@ -149,6 +167,9 @@ def main():
             saved = 1e6 * B * (1 / r0 - 1 / r)
             print(f"{name:<7} {B:>5} {r:>10,.0f} {r0:>9,.0f} {smplx_rate:>7,.0f} {r / smplx_rate:>7.1f}x {lim} "
                   f"{saved:>13.1f}")
+            if floor is not None and name == "full":
+                print(f"{'':<7} {'':>5} {floor:>10,.0f}  <- the call's blend and transform products alone: "
+                      f"{100 * floor / cap:.1f}% of the limit, the layer at {100 * r / floor:.1f}% of them")
     print("smplx: smplx.SMPL full forward (vertices + joints), torch CPU, 1 thread, no_grad; previous: the layer "
           "before its speed-up, same path; us/call saved: previous minus ours, per call of the batch.")
     print(f"load average at end {os.getloadavg()[0]:.2f}")
