@@ -113,10 +113,22 @@ _STATE = {}
 
 def _init_worker(cfg_dict, source, plan, out_dir, counter):
     os.environ["OPENBLAS_NUM_THREADS"] = "1"  # already set for the child; kept for clarity
+    _opencv_one_thread()
     cfg = GenerateConfig.from_dict(cfg_dict)
     bodies = load_bodies(cfg.body.model, cfg.body.gendered, cfg.body.keypoints, cfg.body.keypoint_regressor)
     _STATE.update(cfg=cfg, bodies=bodies, source=source, plan=plan, out=out_dir, counter=counter,
                   attrs=shard_attrs(cfg, bodies, plan, source))
+
+
+def _opencv_one_thread():
+    """A worker is one core's worth of work. OpenCV (the float16 rounding, JPEG encoding) would
+    otherwise run a thread per core in every worker: with a worker per core, that
+    oversubscribes the cores, and a worker's rate counts more than one core."""
+    try:
+        import cv2
+    except ImportError:
+        return
+    cv2.setNumThreads(1)
 
 
 def shard_attrs(cfg: GenerateConfig, bodies: Bodies, plan: Plan, source: MotionSource) -> Dict[str, object]:
