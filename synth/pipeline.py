@@ -86,17 +86,20 @@ def make_samples(bodies: Bodies, pose_world: np.ndarray, trans_world: np.ndarray
         pose[m, :3] = root
         # the pelvis of a posed body sits at J0 + trans whatever the pose: trans = -J0 centres it
         trans[m] = -model.rest_joints(b)[:, 0].astype(np.float32)
-        whole = len(m) == B  # one model for the chunk (the usual case): its mesh lands in place
-        k_, j_, v_ = _forward(model, bodies.keypoints, pose[m], b, trans[m], cfg.needs_vertices,
-                              vertices_out if whole else None)
+        # a model's rows of the chunk as one run (one model for the chunk, or one per sequence of
+        # a mixed-gender chunk): its mesh lands in place in the caller's buffer, with no copy
+        run = vertices_out is not None and m[-1] - m[0] + 1 == len(m)
+        dst = vertices_out[m[0]:m[-1] + 1] if run else None
+        k_, j_, v_ = _forward(model, bodies.keypoints, pose[m], b, trans[m], cfg.needs_vertices, dst)
         kp[m], joints[m] = k_, j_
         if v_ is not None:
-            if whole:
+            if len(m) == B and dst is None:  # one model and no buffer: the call's own array
                 verts = v_
             else:
                 if verts is None:
                     verts = vertices_out if vertices_out is not None else np.empty((B,) + v_.shape[1:], np.float32)
-                verts[m] = v_
+                if dst is None:
+                    verts[m] = v_
     cam = recipe.fit_camera(kp, cc.size, cc.margin)
     a, d = recipe.sample_similarity(keys, jc.scale, jc.shift_px)
     camera = recipe.apply_similarity_to_camera(cam, a, d, cc.size).astype(np.float32)

@@ -100,3 +100,21 @@ def test_keypoint_sets_smpl24_and_user_h36m17(scratch):
     assert out["keypoints_3d"].shape == (16, 17, 3)
     kp = bh.neutral.keypoints(out["pose"], out["betas"], out["trans"], "h36m17")
     np.testing.assert_allclose(kp, out["keypoints_3d"], atol=1e-5)
+
+
+@pytest.mark.parametrize("genders", [["male"] * 5 + ["female"] * 7, ["male", "female"] * 6, ["female"] * 12])
+def test_mesh_written_into_the_callers_buffer_equals_a_fresh_one(genders):
+    """Mixed-gender chunks: a model's rows in one run land in the buffer in place, others are
+    copied there; either way every array has the bytes of a call without a buffer."""
+    bodies = load_bodies("open", keypoints="coco17")
+    cfg = GenerateConfig()
+    cfg.vertices = "float16"
+    pose, trans, betas, _, keys = _batch(12, seed=3)
+    g = np.array(genders, object)
+    fresh = make_samples(bodies, pose, trans, betas, g, keys, cfg)
+    buf = np.full((12, bodies.neutral.num_vertices, 3), np.nan, np.float32)
+    into = make_samples(bodies, pose, trans, betas, g, keys, cfg, buf)
+    assert np.shares_memory(into["vertices"], buf)
+    assert set(into) == set(fresh) and all(into[k].tobytes() == fresh[k].tobytes() for k in fresh)
+    neutral = make_samples(bodies, pose, trans, betas, np.array(["neutral"] * 12, object), keys, cfg)
+    assert not np.allclose(neutral["vertices"], fresh["vertices"], atol=1e-3)  # the genders' models differ
