@@ -2,7 +2,7 @@
 
     python benchmarks/breakdown.py layer [--model PATH|open] [--batch 64]
     python benchmarks/breakdown.py generate [--model open] [--vertices float16|none] [--samples 4096]
-                                            [--source procedural|cmu]
+                                            [--source procedural|cmu|amass]
 
 ``layer``: the full-mesh forward of ``BodyModel`` split into its steps (the same calls
 ``smpl_layer.lbs`` makes, timed one by one), us per body. Default model: the random
@@ -116,6 +116,10 @@ def run_generate(args):
     cfg.source.kind = args.source
     cfg.source.procedural_sequences = max(8, args.samples // 40)  # about one pass over the motion
     out = tempfile.mkdtemp(prefix="breakdown_")
+    if args.source == "amass":  # the files bench_generate.py writes: 32 takes of 20 s at 120 fps
+        from benchmarks.bench_generate import write_amass
+        cfg.source.amass_root = os.path.join(out, "amass")
+        write_amass(cfg.source.amass_root, files=32, frames=2400)
     spent = defaultdict(float)
 
     def timed(owner, name, label):
@@ -179,7 +183,8 @@ def main():
     ap.add_argument("--batch", type=int, default=64)
     ap.add_argument("--vertices", default="float16", choices=["float16", "float32", "none"])
     ap.add_argument("--samples", type=int, default=4096, help="generate: samples in the shard")
-    ap.add_argument("--source", default="procedural", choices=["procedural", "cmu"], help="generate: motion source")
+    ap.add_argument("--source", default="procedural", choices=["procedural", "cmu", "amass"],
+                    help="generate: motion source")
     ap.add_argument("--rounds", type=int, default=7)
     args = ap.parse_args()
     if args.what == "layer":
