@@ -1,12 +1,12 @@
 """Generation throughput next to the body layer's own, in the same run:
-`python benchmarks/bench_generate.py [--model open] [--samples 8192] [--workers 1,2]`.
+`python benchmarks/bench_generate.py [--model open] [--samples 12288] [--workers 1,2]`.
 
 Rows: samples/s end to end for vertices float16 and joints-only (no vertices), from the
-procedural source, the shipped CMU motion set and AMASS-format files written for the run; per worker (samples
-over the time spent inside the worker on its shards) and wall clock (including process
-start-up and the manifest); MB/s written; the ratio to the layer's single-core
-throughput on the path generation uses (full mesh for float16, keypoint-subset skinning
-for joints-only). Then worker scaling (wall clock). Timings are best of --rounds.
+procedural source, the shipped CMU motion set and AMASS-format files written for the run;
+per worker (samples over the time spent inside the worker on its shards) and wall clock
+(including process start-up and the manifest); MB/s written; the ratio to the layer's
+single-core throughput on the path generation uses (full mesh for float16, keypoint-subset
+skinning for joints-only). Then worker scaling (wall clock). Timings are best of --rounds.
 """
 import single_thread  # noqa: F401 - first: one BLAS thread before numpy is imported
 
