@@ -124,8 +124,8 @@ def read_sequence(path: Union[str, os.PathLike], frames: Optional[np.ndarray] = 
 
     Returns {"poses": (N, 156|165|72|66), "trans": (N, 3), "fps": float, "gender": str,
     "betas": (S,) float64 or None, "num_frames": N}. With ``frames`` ((n,) native frame
-    numbers) "poses" and "trans" hold those n frames only, read in place where the file
-    allows (``npz_rows``), and only they are checked for NaN and inf; "num_frames" is still
+    numbers) "poses" and "trans" hold those n frames only, read without the rest of the
+    file where it allows (``npz_rows``), and only they are checked for NaN and inf; "num_frames" is still
     the file's N. Reading a whole file is for a first look at it (a scan): it checks every
     member's CRC.
     """

@@ -1,17 +1,16 @@
-"""Rows of an array inside an ``.npz`` file, read in place.
+"""Rows of an array inside an ``.npz`` file, read without the rest of it.
 
 ``np.load`` reads a member of an ``.npz`` whole and checks its CRC-32 on the way. A generator
 shard uses a few hundred frames of a motion sequence (every 12th frame at 10 of 120 fps), so
 reading the member whole was most of the cost of loading an AMASS sequence. A member that
 ``np.savez`` stored uncompressed is a ``.npy`` file at a fixed place in the zip archive:
-``member_rows`` maps it and copies the rows asked for. A member stored any other way
-(compressed, Fortran order, object arrays, an unusual archive) is read whole through the
-``NpzFile``. Either way the rows are the same bytes as ``z[key][rows]``.
+``member_rows`` reads the span from the first to the last row asked for, and nothing else.
+A member stored any other way (compressed, Fortran order, object arrays, an unusual archive)
+is read whole through the ``NpzFile``. Either way the rows are the same bytes as ``z[key][rows]``.
 
 What this skips is the CRC of the member, so it suits files that were read whole and checked
 once before (a scan), not files seen for the first time.
 """
-import mmap
 import zipfile
 from typing import Tuple
 
@@ -32,16 +31,18 @@ def member_rows(z: np.lib.npyio.NpzFile, key: str, rows: np.ndarray) -> Tuple[np
         return np.take(a, rows, axis=0), a.shape
     offset, shape, dtype = where
     _check_rows(rows, shape)
-    count = int(np.prod(shape, dtype=np.int64))
-    if count == 0 or len(rows) == 0:
-        return np.zeros((len(rows),) + tuple(shape[1:]), dtype), shape
-    start = offset - offset % mmap.ALLOCATIONGRANULARITY
-    length = offset - start + count * dtype.itemsize
-    with mmap.mmap(z.fid.fileno(), length, offset=start, access=mmap.ACCESS_READ) as m:
-        a = np.frombuffer(m, dtype, count, offset - start).reshape(shape)
-        out = np.take(a, rows, axis=0)  # a copy: the mapping closes below
-        del a
-    return out, shape
+    if len(rows) == 0:
+        return np.zeros((0,) + tuple(shape[1:]), dtype), shape
+    # the rows' span in one read (one copy; mapping the member and gathering from the mapping
+    # cost ~2x more, a page fault per strided row)
+    row_bytes = int(np.prod(shape[1:], dtype=np.int64)) * dtype.itemsize
+    first, last = int(rows.min()), int(rows.max())
+    span = np.empty((last - first + 1,) + tuple(shape[1:]), dtype)
+    z.fid.seek(offset + first * row_bytes)
+    got = z.fid.readinto(memoryview(span).cast("B"))
+    if got != span.nbytes:
+        raise ValueError(f"member {key}.npy ends {span.nbytes - got} bytes short")
+    return np.take(span, rows - first, axis=0), shape
 
 
 def _check_rows(rows, shape):

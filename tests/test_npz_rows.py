@@ -1,4 +1,4 @@
-"""Rows read in place from .npz members (synth.npz_rows) and the AMASS loads built on them."""
+"""Rows read from .npz members without the rest of them (synth.npz_rows), and the AMASS loads built on them."""
 import os
 import zipfile
 
