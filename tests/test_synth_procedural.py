@@ -5,6 +5,7 @@ import pytest
 from smpl_layer.rotations import axis_angle_to_matrix
 from synth.config import PRIMITIVES
 from synth.procedural import ProceduralSource, limits, skeleton
+from synth.procedural.source import perturbation
 
 
 @pytest.fixture(scope="module")
@@ -100,6 +101,5 @@ def test_perturbation_per_sequence_equals_the_whole_shard_formula(src):
     tt = np.concatenate([t for _, t in reqs])[:, None, None, None]
     want = np.sum(amp * np.sin(2 * np.pi * freq * tt + phase), axis=1)
     want[:, 0] = 0.0
-    from synth.procedural.source import perturbation
     got = np.concatenate([perturbation(src._params(k)[3], t) for k, t in reqs])
     assert got.tobytes() == want.tobytes()
