@@ -148,14 +148,11 @@ def main():
              lambda: prev.keypoints(pose, betas, keypoint_set="coco17"),
              None if B == 1 else (sgemm, sgemm_flops / f_sub)),
         ]
-        floor = None
         for name, ours, before, limit in rows:
+            with_floor = B == 1 and name == "full"
             fns = [ours, before] + ([ref] if smplx_rate is None else []) + ([limit[0]] if limit else [])
-            if B == 1 and name == "full":
-                fns.append(products)
-            calls = best_rates(fns, 1, rounds=TIMING["rounds"])
-            if B == 1 and name == "full":
-                floor = calls.pop()
+            calls = best_rates(fns + ([products] if with_floor else []), 1, rounds=TIMING["rounds"])
+            floor = calls.pop() if with_floor else None
             r, r0 = calls[0] * B, calls[1] * B
             if smplx_rate is None:  # smplx always computes the full mesh: timed once per batch
                 smplx_rate = calls[2] * B
@@ -167,7 +164,7 @@ def main():
             saved = 1e6 * B * (1 / r0 - 1 / r)
             print(f"{name:<7} {B:>5} {r:>10,.0f} {r0:>9,.0f} {smplx_rate:>7,.0f} {r / smplx_rate:>7.1f}x {lim} "
                   f"{saved:>13.1f}")
-            if floor is not None and name == "full":
+            if with_floor:
                 print(f"{'':<7} {'':>5} {floor:>10,.0f}  <- the call's blend and transform products alone: "
                       f"{100 * floor / cap:.1f}% of the limit, the layer at {100 * r / floor:.1f}% of them")
     print("smplx: smplx.SMPL full forward (vertices + joints), torch CPU, 1 thread, no_grad; previous: the layer "
