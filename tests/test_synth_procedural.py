@@ -4,6 +4,7 @@ import pytest
 
 from smpl_layer.rotations import axis_angle_to_matrix
 from synth.config import PRIMITIVES
+from synth.geometry import euler_xyz_quat
 from synth.procedural import ProceduralSource, limits, skeleton
 from synth.procedural.source import perturbation
 
@@ -21,9 +22,9 @@ def test_all_primitives_balanced(src):
 
 def test_limits_and_no_self_intersection(src):
     reqs = [(k, np.arange(s.num_frames) / 10.0) for k, s in enumerate(src.sequences())]
-    E, root, trans, rot = src._euler_many(reqs)
+    E, root, trans, _ = src._euler_many(reqs)
     assert limits.within(E).all()
-    assert not skeleton.collisions(skeleton.forward_kinematics(rot)).any()
+    assert not skeleton.collisions(skeleton.forward_kinematics(skeleton.local_rotations(E))).any()
     # the perturbations are really there (not all frames fell back to the clean primitive)
     E0 = np.concatenate([src.euler(k, t)[0] for k, t in reqs[:4]])
     assert np.abs(E0).max() > 30
@@ -77,8 +78,8 @@ def test_culled_collision_check_decides_as_every_pair_measured():
     E = rng.uniform(-180, 180, (3000, 24, 3))  # wild poses: most collide somewhere
     J = skeleton.forward_kinematics(skeleton.local_rotations(E))
     src = ProceduralSource(seed=2, num_sequences=40, perturbation_deg=30.0)
-    _, _, _, rot = src._euler_many([(k, np.arange(s.num_frames) / 10.0) for k, s in enumerate(src.sequences())])
-    J = np.concatenate([J, skeleton.forward_kinematics(rot)])
+    E_src = src._euler_many([(k, np.arange(s.num_frames) / 10.0) for k, s in enumerate(src.sequences())])[0]
+    J = np.concatenate([J, skeleton.forward_kinematics(skeleton.local_rotations(E_src))])
     # and frames scaled so that their closest pair (relative to its threshold) sits at the
     # threshold, within rounding, on either side: distances scale with the skeleton
     a, b, c, d = (J[:, skeleton._IDX[:, i]] for i in range(4))
@@ -103,3 +104,48 @@ def test_perturbation_per_sequence_equals_the_whole_shard_formula(src):
     want[:, 0] = 0.0
     got = np.concatenate([perturbation(src._params(k)[3], t) for k, t in reqs])
     assert got.tobytes() == want.tobytes()
+
+
+def test_joint_planes_match_forward_kinematics():
+    E = np.random.default_rng(4).uniform(-120, 120, (500, 24, 3))
+    E[:, 0] = 0.0
+    want = skeleton.forward_kinematics(skeleton.local_rotations(E))
+    got = skeleton.joint_planes(skeleton.rotation_planes(euler_xyz_quat(np.radians(E))))
+    np.testing.assert_allclose(np.moveaxis(got, 0, -1), want, rtol=0, atol=1e-12)
+
+
+def _at_threshold(E_hit, E_free):
+    """Frames (n, 24, 3) on both sides of the collision boundary between two poses, as close to
+    it as float64 allows: bisection on a * E_hit + (1 - a) * E_free with the exact check."""
+    def hit(a):
+        E = (a * E_hit + (1.0 - a) * E_free)[None]
+        return skeleton.collisions(skeleton.forward_kinematics(skeleton.local_rotations(E)))[0]
+    lo, hi = 0.0, 1.0  # free at lo, colliding at hi
+    for _ in range(80):
+        mid = 0.5 * (lo + hi)
+        if mid in (lo, hi):
+            break
+        lo, hi = (lo, mid) if hit(mid) else (mid, hi)
+    return np.array([a * E_hit + (1.0 - a) * E_free for a in (lo, hi, lo - 1e-13, hi + 1e-13, lo - 1e-10)])
+
+
+def test_intersecting_decides_as_the_exact_check():
+    """The planes path gives the answer of collisions(forward_kinematics(local_rotations(E))) for
+    every frame: wild poses, strongly perturbed procedural motion, and frames at the boundary
+    (where it must hand the frame to the exact path)."""
+    rng = np.random.default_rng(8)
+    wild = rng.uniform(-180, 180, (3000, 24, 3))
+    wild[:, 0] = 0.0
+    src = ProceduralSource(seed=2, num_sequences=40, perturbation_deg=30.0)
+    E_src = src._euler_many([(k, np.arange(s.num_frames) / 10.0) for k, s in enumerate(src.sequences())])[0]
+    legs = np.zeros((24, 3))
+    legs[1, 2] = -45  # the left thigh across the right one
+    arm = np.zeros((24, 3))
+    arm[16, 2], arm[16, 1], arm[18, 1] = -60, -80, -150  # the forearm folded into the chest
+    edges = np.concatenate([_at_threshold(legs, np.zeros((24, 3))), _at_threshold(arm, np.zeros((24, 3)))])
+    E = np.concatenate([wild, E_src, edges])
+    want = skeleton.collisions(skeleton.forward_kinematics(skeleton.local_rotations(E)))
+    assert 0.05 < want.mean() < 0.95
+    assert want[-10:].any() and not want[-10:].all()
+    got = skeleton.intersecting(E, euler_xyz_quat(np.radians(E)))
+    np.testing.assert_array_equal(got, want)

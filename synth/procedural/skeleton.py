@@ -64,6 +64,42 @@ def forward_kinematics(local_rot: np.ndarray) -> np.ndarray:
     return p
 
 
+_HAS_CHILD = np.isin(np.arange(24), _PARENTS25[1:])
+
+
+def rotation_planes(quats: np.ndarray) -> np.ndarray:
+    """(T, 24, 4) unit quaternions (w, x, y, z) -> their rotation matrices as planes (3, 3, 24, T)."""
+    w, x, y, z = np.moveaxis(quats, -1, 0).transpose(0, 2, 1)  # each (24, T)
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
+    R = np.empty((3, 3) + w.shape)
+    R[0, 0], R[0, 1], R[0, 2] = 1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy)
+    R[1, 0], R[1, 1], R[1, 2] = 2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx)
+    R[2, 0], R[2, 1], R[2, 2] = 2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy)
+    return R
+
+
+def joint_planes(rot_planes: np.ndarray) -> np.ndarray:
+    """``forward_kinematics`` on planes: local rotations (3, 3, 24, T) -> posed joints (3, T, 25).
+
+    Each step is a flat elementwise pass over all frames instead of one small BLAS product per
+    frame and joint (~5x faster); the values agree with ``forward_kinematics`` to rounding
+    (~1e-15 m), not bit for bit.
+    """
+    T = rot_planes.shape[-1]
+    G = [rot_planes[:, :, 0]]
+    p = np.empty((3, T, 25))
+    p[:, :, 0] = 0.0
+    for j in range(1, 25):
+        par = _PARENTS25[j]
+        Gp, off = G[par], _OFFSETS[j - 1]
+        p[:, :, j] = p[:, :, par] + Gp[:, 0] * off[0] + Gp[:, 1] * off[1] + Gp[:, 2] * off[2]
+        if j < 24:
+            L = rot_planes[:, :, j]
+            G.append(Gp[:, 0:1] * L[0] + Gp[:, 1:2] * L[1] + Gp[:, 2:3] * L[2] if _HAS_CHILD[j] else None)
+    return p
+
+
 def segment_distance(p1: np.ndarray, q1: np.ndarray, p2: np.ndarray, q2: np.ndarray) -> np.ndarray:
     """Closest distance between segments [p1, q1] and [p2, q2]; (..., 3) arrays -> (...).
 
@@ -73,8 +109,9 @@ def segment_distance(p1: np.ndarray, q1: np.ndarray, p2: np.ndarray, q2: np.ndar
     return _segment_distance_planes(*(np.moveaxis(np.asarray(x, np.float64), -1, 0) for x in (p1, q1, p2, q2)))
 
 
-def _segment_distance_planes(P1, Q1, P2, Q2):
-    """segment_distance on (3, ...) coordinate planes."""
+def _segment_distance_planes(P1, Q1, P2, Q2, with_den=False):
+    """segment_distance on (3, ...) coordinate planes; with_den, also |d1|^2 |d2|^2 - (d1.d2)^2,
+    which is small for near-parallel segments."""
     d1, d2, r = Q1 - P1, Q2 - P2, P1 - P2
 
     def dot(u, v):
@@ -88,7 +125,8 @@ def _segment_distance_planes(P1, Q1, P2, Q2):
     t_c = np.clip(t, 0.0, 1.0)
     s = np.where(t != t_c, np.clip((b * t_c - c) / a, 0.0, 1.0), s)
     diff = r + d1 * s - d2 * t_c
-    return np.sqrt(dot(diff, diff))
+    d = np.sqrt(dot(diff, diff))
+    return (d, den) if with_den else d
 
 
 _IDX = np.array([[CAPSULES[a][0], CAPSULES[a][1], CAPSULES[b][0], CAPSULES[b][1]] for a, b in PAIRS])
@@ -108,17 +146,50 @@ def collisions(joints: np.ndarray) -> np.ndarray:
     procedural motion) get the exact distance, which decides as if every pair had.
     """
     planes = np.ascontiguousarray(np.moveaxis(joints, -1, 0))  # (3, T, 25)
+    t, p = _near_pairs(planes)
+    bad = np.zeros(len(joints), bool)
+    if len(t):
+        d = _segment_distance_planes(*(planes[:, t, _IDX[p, i]] for i in range(4)))
+        bad[t[d < _MIN_DIST[p]]] = True
+    return bad
+
+
+def _near_pairs(planes):
+    """(frame, pair) indices of the pairs the midpoint bound does not clear; planes (3, T, 25)."""
     a, b = planes[:, :, _CAPSULE_ENDS[0]], planes[:, :, _CAPSULE_ENDS[1]]  # (3, T, C)
     mid = (a + b) * 0.5
     bone = b - a
     half = np.sqrt(bone[0] * bone[0] + bone[1] * bone[1] + bone[2] * bone[2]) * 0.5  # (T, C)
     gap = mid[:, :, _PAIR_CAPSULES[0]] - mid[:, :, _PAIR_CAPSULES[1]]  # (3, T, P)
     reach = half[:, _PAIR_CAPSULES[0]] + half[:, _PAIR_CAPSULES[1]] + (_MIN_DIST + _CULL_MARGIN)
-    t, p = np.nonzero(gap[0] * gap[0] + gap[1] * gap[1] + gap[2] * gap[2] < reach * reach)
-    bad = np.zeros(len(joints), bool)
+    return np.nonzero(gap[0] * gap[0] + gap[1] * gap[1] + gap[2] * gap[2] < reach * reach)
+
+
+# A pair measured on ``joint_planes`` decides on its own when its distance clears the threshold
+# by this much (the two kinematics differ by ~1e-15 m) and the bones are not near parallel,
+# where the segment distance switches formulas; other frames take the exact path.
+_DECIDE_MARGIN = 1e-9
+_NEAR_PARALLEL = 1e-9  # |d1|^2 |d2|^2 sin^2 of the bones' angle; the formula switches at 1e-12
+
+
+def intersecting(euler_deg: np.ndarray, quats: np.ndarray) -> np.ndarray:
+    """(T,) bool: ``collisions(forward_kinematics(local_rotations(euler_deg)))``, the same answer
+    for every frame, computed mostly on planes.
+
+    euler_deg (T, 24, 3) local angles, root row 0; quats (T, 24, 4) their quaternions
+    (``geometry.euler_xyz_quat`` of the radians), which a caller converting poses has anyway.
+    A frame with a pair within ``_DECIDE_MARGIN`` of its threshold, or with near-parallel
+    bones, is decided by the exact path.
+    """
+    planes = joint_planes(rotation_planes(quats))
+    t, p = _near_pairs(planes)
+    bad = np.zeros(len(euler_deg), bool)
     if len(t):
-        d = _segment_distance_planes(*(planes[:, t, _IDX[p, i]] for i in range(4)))
+        d, den = _segment_distance_planes(*(planes[:, t, _IDX[p, i]] for i in range(4)), with_den=True)
         bad[t[d < _MIN_DIST[p]]] = True
+        unsure = np.unique(t[(np.abs(d - _MIN_DIST[p]) < _DECIDE_MARGIN) | (den < _NEAR_PARALLEL)])
+        if len(unsure):
+            bad[unsure] = collisions(forward_kinematics(local_rotations(euler_deg[unsure])))
     return bad
 
 

@@ -14,7 +14,7 @@ from typing import List, Sequence, Tuple
 
 import numpy as np
 
-from ..geometry import euler_xyz, euler_xyz_quat, quat_to_axis_angle
+from ..geometry import euler_xyz_quat, quat_to_axis_angle
 from ..motion import Motion, MotionSource, SequenceInfo
 from . import limits, skeleton
 from .primitives import PRIMITIVES, sample_style
@@ -99,20 +99,19 @@ class ProceduralSource(MotionSource):
             delta[starts[i]:starts[i + 1]] = perturbation(params[i][3], t)
         E0 = limits.clip(E0)
         E = limits.clip(E0 + delta)
-        rot = euler_xyz(np.radians(E))
-        bad = skeleton.collisions(skeleton.forward_kinematics(rot))  # the root row of E is 0: identity
+        q = euler_xyz_quat(np.radians(E))  # the root row of E is 0: identity
+        bad = skeleton.intersecting(E, q)
         if bad.any():
             E[bad] = E0[bad]
-            rot[bad] = euler_xyz(np.radians(E0[bad]))
-        return E, root, trans, rot
+            q[bad] = euler_xyz_quat(np.radians(E0[bad]))
+        return E, root, trans, q
 
     def load(self, index: int, frames: np.ndarray) -> Motion:
         return self.load_many([(index, frames)])[0]
 
     def load_many(self, requests: Sequence[Tuple[int, np.ndarray]]) -> List[Motion]:
         times = [np.asarray(f, np.float64) / self.fps for _, f in requests]
-        E, root, trans, _ = self._euler_many([(k, t) for (k, _), t in zip(requests, times)])
-        q = euler_xyz_quat(np.radians(E))
+        E, root, trans, q = self._euler_many([(k, t) for (k, _), t in zip(requests, times)])
         q[:, 0] = skeleton.root_quat(root)
         pose = quat_to_axis_angle(q).reshape(len(E), 72).astype(np.float32)
         trans = trans.astype(np.float32)
