@@ -149,3 +149,24 @@ def test_intersecting_decides_as_the_exact_check():
     assert want[-10:].any() and not want[-10:].all()
     got = skeleton.intersecting(E, euler_xyz_quat(np.radians(E)))
     np.testing.assert_array_equal(got, want)
+
+
+def test_source_output_equals_the_exact_check_flow(monkeypatch):
+    """Against the source before the planes check: decisions by the exact check, quaternions of
+    the final angles computed in one pass. The same bytes, fallback frames included."""
+    src = ProceduralSource(seed=2, num_sequences=40, perturbation_deg=30.0)
+    reqs = [(k, np.arange(s.num_frames) / 10.0) for k, s in enumerate(src.sequences())]
+    E, root, _, q = src._euler_many(reqs)
+    want_q = euler_xyz_quat(np.radians(E))
+    assert q.tobytes() == want_q.tobytes()
+    frames = [(k, np.arange(s.num_frames)) for k, s in enumerate(src.sequences())]
+    got = src.load_many(frames)
+    calls = []
+
+    def exact(E, q):
+        calls.append(skeleton.collisions(skeleton.forward_kinematics(skeleton.local_rotations(E))))
+        return calls[-1]
+    monkeypatch.setattr(skeleton, "intersecting", exact)
+    want = src.load_many(frames)
+    assert 0.01 < calls[0].mean() < 0.9  # frames fell back to the clean primitive pose
+    assert b"".join(m.pose.tobytes() for m in got) == b"".join(m.pose.tobytes() for m in want)

@@ -80,7 +80,9 @@ class ProceduralSource(MotionSource):
         """Evaluate several sequences, then limit and check all their frames in one batch.
 
         Sequences of one primitive are evaluated together (their parameters repeated over
-        their frames): a shard costs 8 primitive calls, not one per sequence.
+        their frames): a shard costs 8 primitive calls, not one per sequence. Returns the
+        angles E (T, 24, 3) degrees, root (T, 3), trans (T, 3) and the local quaternions of E
+        (T, 24, 4), root row identity.
         """
         lens = np.array([len(t) for _, t in requests], np.int64)
         starts = np.concatenate([[0], np.cumsum(lens)])
