@@ -66,7 +66,10 @@ def layer_steps(model, pose, betas, trans):
             t["transform GEMM"], c = t["transform GEMM"] + clock() - c, clock()
             T[:, :, :3] *= vp[s2 - s:e2 - s]
             t["multiply"], c = t["multiply"] + clock() - c, clock()
-            acc = np.sum(T, axis=2, out=_scratch("posed", (e2 - s2, 3, V)))
+            acc = T[:, :, 0]
+            np.add(acc, T[:, :, 1], out=acc)
+            acc += T[:, :, 2]
+            acc += T[:, :, 3]
             t["sum"], c = t["sum"] + clock() - c, clock()
             dst = out[s2:e2]
             for k in range(3):

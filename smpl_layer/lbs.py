@@ -238,9 +238,13 @@ def skin(M: np.ndarray, Wt: np.ndarray, coef: np.ndarray, A_stacked: np.ndarray,
             T = np.matmul(A_stacked[12 * s2:12 * e2], Wt, out=_scratch("transforms", (12 * (e2 - s2), V)))
             T = T.reshape(e2 - s2, 3, 4, V)
             T[:, :, :3] *= vp[s2 - s:e2 - s]  # in place: rotation columns times rest coordinates
-            # ((R0 x + R1 y) + R2 z) + t per coordinate, summed into contiguous rows (a reduction
-            # into the strided output costs 4x more), then interleaved by three strided copies
-            acc = np.sum(T, axis=2, out=_scratch("posed", (e2 - s2, 3, V)))
+            # ((R0 x + R1 y) + R2 z) + t per coordinate, summed in place into the first column's
+            # contiguous rows (a reduction into the strided output costs 4x more; a separate sum
+            # array one more pass), then interleaved by three strided copies
+            acc = T[:, :, 0]
+            np.add(acc, T[:, :, 1], out=acc)
+            acc += T[:, :, 2]
+            acc += T[:, :, 3]
             dst = out[s2:e2]
             for k in range(3):
                 if trans is None:
