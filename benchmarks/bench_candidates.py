@@ -3,15 +3,18 @@ place, in the same run, single-threaded: `python benchmarks/bench_candidates.py`
 
 Each row: the candidate, its time and the time of the path in place (best of --rounds,
 wall clock), and whether its output is bit-identical to the layer's (the generator's
-datasets must not change by a byte). Kept: OpenCV float16 rounding, raw (direct) chunk
-writes, sha256 alongside the fsync. Rejected (they change bits, or gain nothing): forward
-kinematics in float32, forward kinematics as one 3x4 homogeneous product per run, the
-transform pass cut into vertex blocks, blend products of 256 bodies.
+datasets must not change by a byte). Kept: the transform columns summed in place, OpenCV
+float16 rounding, raw (direct) chunk writes, sha256 alongside the fsync. Rejected (they
+change bits, or gain nothing): forward kinematics in float32, forward kinematics as one 3x4
+homogeneous product per run, the transform pass cut into vertex blocks, blend products of
+256 bodies, the vertex chunks written through HDF5's core driver or through a Python file
+object that merges writes.
 """
 import single_thread  # noqa: F401 - first: one BLAS thread before numpy is imported
 
 # isort: split
 import argparse  # noqa: E402
+import io  # noqa: E402
 import os  # noqa: E402
 import shutil  # noqa: E402
 import tempfile  # noqa: E402
@@ -72,6 +75,26 @@ def skin_vertex_blocks(M, Wt, coef, A_stacked, block=2048):
     return out
 
 
+def skin_separate_sum(M, Wt, coef, A_stacked):
+    """``lbs.skin`` as it was before its sums went in place: the four columns of the transforms
+    summed by ``np.sum`` into an array of their own (the same adds in the same order)."""
+    B, K = coef.shape
+    V = Wt.shape[1]
+    out = np.empty((B, V, 3), np.float32)
+    for s in range(0, B, lbs.BATCH_CHUNK):
+        e = min(s + lbs.BATCH_CHUNK, B)
+        vp = np.matmul(coef[s:e], M[:K], out=_scratch("blend", (e - s, 3 * V))).reshape(e - s, 1, 3, V)
+        for s2 in range(s, e, lbs.TRANSFORM_CHUNK):
+            e2 = min(s2 + lbs.TRANSFORM_CHUNK, e)
+            T = np.matmul(A_stacked[12 * s2:12 * e2], Wt, out=_scratch("transforms", (12 * (e2 - s2), V)))
+            T = T.reshape(e2 - s2, 3, 4, V)
+            T[:, :, :3] *= vp[s2 - s:e2 - s]
+            acc = np.sum(T, axis=2, out=_scratch("posed", (e2 - s2, 3, V)))
+            for k in range(3):
+                out[s2:e2, :, k] = acc[:, k]
+    return out
+
+
 def layer_rows(model, label, rounds):
     rng = np.random.default_rng(1)
     rows = []
@@ -99,6 +122,10 @@ def layer_rows(model, label, rounds):
         same = skin_vertex_blocks(M, Wt, coef, A).tobytes() == ref.tobytes()
         rows.append((f"{label}, batch {B}: transform pass in 2048-vertex blocks", tb,
                      best_time(lambda: lbs.skin(M, Wt, coef, A), rounds), "yes" if same else "no"))
+        same = skin_separate_sum(M, Wt, coef, A).tobytes() == ref.tobytes()
+        rows.append((f"{label}, batch {B}: transform columns summed in place (kept) vs into their own array",
+                     best_time(lambda: lbs.skin(M, Wt, coef, A), rounds),
+                     best_time(lambda: skin_separate_sum(M, Wt, coef, A), rounds), "yes" if same else "no"))
     return rows
 
 
@@ -122,6 +149,111 @@ def blend_chunk_rows(model, label, rounds, bodies=256, sizes=(65, 130)):
     t0 = best_time(lambda: lbs.skin(M, Wt, coef, A), rounds)
     return [(f"{label}, batch {bodies}: blend products of {bodies} bodies instead of {lbs.BATCH_CHUNK}", t, t0,
              "yes" if same else f"no (batches {', '.join(map(str, sizes))} differ)")]
+
+
+class CoalescingFile(io.RawIOBase):
+    """A file for h5py's Python file-object driver that merges consecutive writes into one
+    ``pwrite`` of up to 4 MB: a 41 kB write costs about twice its share of a large one here,
+    the kernel's cost being per call more than per byte."""
+
+    LIMIT = 4 << 20
+
+    def __init__(self, path):
+        super().__init__()
+        self.fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_TRUNC, 0o644)
+        self.pos, self.start, self.pending, self.size = 0, 0, bytearray(), 0
+
+    def readable(self):
+        return True
+
+    def writable(self):
+        return True
+
+    def seekable(self):
+        return True
+
+    def seek(self, offset, whence=os.SEEK_SET):
+        end = max(self.size, self.start + len(self.pending))
+        self.pos = {os.SEEK_SET: 0, os.SEEK_CUR: self.pos, os.SEEK_END: end}[whence] + offset
+        return self.pos
+
+    def tell(self):
+        return self.pos
+
+    def write(self, b):
+        n = memoryview(b).nbytes
+        if not (self.pending and self.pos == self.start + len(self.pending)):
+            self.flush()
+            self.start = self.pos
+        self.pending += b
+        self.pos += n
+        if len(self.pending) >= self.LIMIT:
+            self.flush()
+        return n
+
+    def readinto(self, b):
+        self.flush()
+        n = os.preadv(self.fd, [b], self.pos)
+        self.pos += n
+        return n
+
+    def truncate(self, size=None):
+        self.flush()
+        size = self.pos if size is None else size
+        os.ftruncate(self.fd, size)
+        self.size = size
+        return size
+
+    def flush(self):
+        if self.pending:
+            view, done = memoryview(self.pending), 0
+            while done < len(view):
+                done += os.pwrite(self.fd, view[done:], self.start + done)
+            self.size = max(self.size, self.start + len(view))
+            self.pending = bytearray()
+
+    def close(self):
+        if not self.closed:
+            self.flush()
+            os.close(self.fd)
+        super().close()
+
+
+def vertex_file_rows(rounds, samples=1024, vertices=6890):
+    """A shard's float16 vertex chunks written through other HDF5 file drivers, against the
+    default (sec2) driver with raw chunk writes; times include the close, bytes compared."""
+    import h5py
+
+    from synth.shards import sha256_file
+    h = np.random.default_rng(3).normal(0, 0.5, (samples, vertices, 3)).astype(np.float16)
+    d = tempfile.mkdtemp(prefix="bench_cand_")
+    path = os.path.join(d, "v.h5")
+
+    def write(how):
+        if os.path.exists(path):
+            os.remove(path)
+        handle = CoalescingFile(path) if how == "file object" else None
+        kw = dict(driver="core", backing_store=True, block_size=h.nbytes + (1 << 20)) if how == "core" else {}
+        with h5py.File(handle or path, "w", libver=("v110", "v110"), **kw) as f:
+            ds = f.create_dataset("vertices", h.shape, dtype="float16", chunks=(1,) + h.shape[1:], track_times=False)
+            for i in range(len(h)):
+                ds.id.write_direct_chunk((i, 0, 0), h[i])
+        if handle is not None:
+            handle.close()
+        return sha256_file(path)
+    try:
+        want = write("sec2")
+        t0 = best_time(lambda: write("sec2"), rounds)
+        rows = []
+        for how, what in (("core", "HDF5 core driver (the file built in memory, written at close)"),
+                          ("file object", "writes merged by a Python file object (h5py's file-object driver)")):
+            same = write(how) == want
+            rows.append((f"{samples:,} float16 vertex chunks of {vertices:,} vertices: {what} vs the default driver",
+                         best_time(lambda how=how: write(how), rounds), t0,
+                         "yes" if same else "no (the file's layout differs)"))
+        return rows
+    finally:
+        shutil.rmtree(d, ignore_errors=True)
 
 
 def writer_rows(rounds):
@@ -196,6 +328,7 @@ def main():
     finally:
         shutil.rmtree(d, ignore_errors=True)
     rows += writer_rows(args.rounds)
+    rows += vertex_file_rows(args.rounds)
     print("| candidate | candidate ms | in place ms | speed-up | bit-identical |")
     print("|---|---|---|---|---|")
     for name, t, t0, same in rows:
