@@ -66,10 +66,7 @@ def layer_steps(model, pose, betas, trans):
             t["transform GEMM"], c = t["transform GEMM"] + clock() - c, clock()
             T[:, :, :3] *= vp[s2 - s:e2 - s]
             t["multiply"], c = t["multiply"] + clock() - c, clock()
-            acc = T[:, :, 0]
-            np.add(acc, T[:, :, 1], out=acc)
-            acc += T[:, :, 2]
-            acc += T[:, :, 3]
+            acc = lbs.sum_transform_columns(T)
             t["sum"], c = t["sum"] + clock() - c, clock()
             dst = out[s2:e2]
             for k in range(3):

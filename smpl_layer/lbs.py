@@ -207,6 +207,20 @@ def forward_kinematics(rotmats: np.ndarray, joints: np.ndarray, parents: np.ndar
 
 # ---- skinning ---------------------------------------------------------------------
 
+def sum_transform_columns(T: np.ndarray) -> np.ndarray:
+    """((R0 x + R1 y) + R2 z) + t per coordinate, in place.
+
+    T (n, 3, 4, V) float32, its rotation columns already multiplied by the rest coordinates.
+    Returns the (n, 3, V) view of T's first column that holds the sums: contiguous rows (a
+    reduction into the strided output costs 4x more; a sum array of its own, one more pass).
+    """
+    acc = T[:, :, 0]
+    np.add(acc, T[:, :, 1], out=acc)
+    acc += T[:, :, 2]
+    acc += T[:, :, 3]
+    return acc
+
+
 def skin(M: np.ndarray, Wt: np.ndarray, coef: np.ndarray, A_stacked: np.ndarray, trans: Optional[np.ndarray] = None,
          batch_chunk: int = BATCH_CHUNK, transform_chunk: int = TRANSFORM_CHUNK,
          out: Optional[np.ndarray] = None) -> np.ndarray:
@@ -238,13 +252,7 @@ def skin(M: np.ndarray, Wt: np.ndarray, coef: np.ndarray, A_stacked: np.ndarray,
             T = np.matmul(A_stacked[12 * s2:12 * e2], Wt, out=_scratch("transforms", (12 * (e2 - s2), V)))
             T = T.reshape(e2 - s2, 3, 4, V)
             T[:, :, :3] *= vp[s2 - s:e2 - s]  # in place: rotation columns times rest coordinates
-            # ((R0 x + R1 y) + R2 z) + t per coordinate, summed in place into the first column's
-            # contiguous rows (a reduction into the strided output costs 4x more; a separate sum
-            # array one more pass), then interleaved by three strided copies
-            acc = T[:, :, 0]
-            np.add(acc, T[:, :, 1], out=acc)
-            acc += T[:, :, 2]
-            acc += T[:, :, 3]
+            acc = sum_transform_columns(T)  # then interleaved by three strided copies
             dst = out[s2:e2]
             for k in range(3):
                 if trans is None:
