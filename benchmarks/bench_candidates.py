@@ -8,7 +8,8 @@ float16 rounding, raw (direct) chunk writes, sha256 alongside the fsync. Rejecte
 change bits, or gain nothing): forward kinematics in float32, forward kinematics as one 3x4
 homogeneous product per run, the transform pass cut into vertex blocks, blend products of
 256 bodies, the vertex chunks written through HDF5's core driver or through a Python file
-object that merges writes.
+object that merges writes. Also timed, as a measure and not a candidate: the same chunk writes
+into a file whose pages are already in the page cache (what fresh pages cost).
 """
 import single_thread  # noqa: F401 - first: one BLAS thread before numpy is imported
 
@@ -241,6 +242,13 @@ def vertex_file_rows(rounds, samples=1024, vertices=6890):
         if handle is not None:
             handle.close()
         return sha256_file(path)
+
+    def rewrite_in_place():  # same sizes at the same addresses: HDF5 overwrites each chunk where it is
+        with h5py.File(path, "r+") as f:
+            ds = f["vertices"]
+            for i in range(len(h)):
+                ds.id.write_direct_chunk((i, 0, 0), h[i])
+        return sha256_file(path)
     try:
         want = write("sec2")
         t0 = best_time(lambda: write("sec2"), rounds)
@@ -251,6 +259,10 @@ def vertex_file_rows(rounds, samples=1024, vertices=6890):
             rows.append((f"{samples:,} float16 vertex chunks of {vertices:,} vertices: {what} vs the default driver",
                          best_time(lambda how=how: write(how), rounds), t0,
                          "yes" if same else "no (the file's layout differs)"))
+        write("sec2")
+        rows.append((f"the same {samples:,} chunk writes into the chunks of the file just written (its pages already"
+                     " in the page cache: not a way to write a shard, what fresh pages cost on this machine)",
+                     best_time(rewrite_in_place, rounds), t0, "yes" if rewrite_in_place() == want else "no"))
         return rows
     finally:
         shutil.rmtree(d, ignore_errors=True)

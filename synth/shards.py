@@ -215,7 +215,7 @@ class ShardWriter:
     def close_unpublished(self) -> str:
         """Close the file and return its temporary path, to be handed to ``publish_shard``: the
         generator's workers return here and their parent publishes, so the final fsync's wait
-        for the disk and the sha256 (~0.3 ms per 81 kB sample; this CPU has no SHA extensions)
+        for the disk and the sha256 (0.05-0.3 ms per 81 kB sample, depending on the CPU's SHA support)
         overlap the worker's next shard. The background fsync of this file is left running
         (the publishing fsync covers whatever it has not pushed yet); an error it has already
         met is raised here."""
