@@ -39,6 +39,13 @@ def best_time(fn, rounds):
     return best
 
 
+def write_chunks(ds, h):
+    """Each sample of ``h`` into its one-sample chunk of ``ds`` by a raw chunk write, as the
+    shard writer writes them."""
+    for i in range(len(h)):
+        ds.id.write_direct_chunk((i, 0, 0), h[i])
+
+
 def fk_homogeneous(rotmats, joints, parents, runs):
     """Forward kinematics with [R | t] of each run as one 3x4 product (the translation then sums
     inside the product instead of in a separate add)."""
@@ -237,17 +244,14 @@ def vertex_file_rows(rounds, samples=1024, vertices=6890):
         kw = dict(driver="core", backing_store=True, block_size=h.nbytes + (1 << 20)) if how == "core" else {}
         with h5py.File(handle or path, "w", libver=("v110", "v110"), **kw) as f:
             ds = f.create_dataset("vertices", h.shape, dtype="float16", chunks=(1,) + h.shape[1:], track_times=False)
-            for i in range(len(h)):
-                ds.id.write_direct_chunk((i, 0, 0), h[i])
+            write_chunks(ds, h)
         if handle is not None:
             handle.close()
         return sha256_file(path)
 
     def rewrite_in_place():  # same sizes at the same addresses: HDF5 overwrites each chunk where it is
         with h5py.File(path, "r+") as f:
-            ds = f["vertices"]
-            for i in range(len(h)):
-                ds.id.write_direct_chunk((i, 0, 0), h[i])
+            write_chunks(f["vertices"], h)
         return sha256_file(path)
     try:
         want = write("sec2")
@@ -287,8 +291,7 @@ def writer_rows(rounds):
                 ds = f.create_dataset("vertices", h.shape, dtype="float16", chunks=(1,) + h.shape[1:],
                                       track_times=False)
                 if direct:
-                    for i in range(len(h)):
-                        ds.id.write_direct_chunk((i, 0, 0), h[i])
+                    write_chunks(ds, h)
                 else:
                     ds[...] = h
         rows.append(("256 float16 vertex chunks: raw chunk writes (kept) vs h5py slicing",
