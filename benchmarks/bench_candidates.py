@@ -6,10 +6,11 @@ wall clock), and whether its output is bit-identical to the layer's (the generat
 datasets must not change by a byte). Kept: the transform columns summed in place, OpenCV
 float16 rounding, raw (direct) chunk writes, sha256 alongside the fsync. Rejected (they
 change bits, or gain nothing): forward kinematics in float32, forward kinematics as one 3x4
-homogeneous product per run, the transform pass cut into vertex blocks, blend products of
-256 bodies, the vertex chunks written through HDF5's core driver or through a Python file
-object that merges writes. Also timed, as a measure and not a candidate: the same chunk writes
-into a file whose pages are already in the page cache (what fresh pages cost).
+homogeneous product per run, the transform pass cut into vertex blocks, the transform product
+over each vertex's weighted joints only, blend products of 256 bodies, the vertex chunks
+written through HDF5's core driver or through a Python file object that merges writes. Also
+timed, as a measure and not a candidate: the same chunk writes into a file whose pages are
+already in the page cache (what fresh pages cost).
 """
 import single_thread  # noqa: F401 - first: one BLAS thread before numpy is imported
 
@@ -103,6 +104,50 @@ def skin_separate_sum(M, Wt, coef, A_stacked):
     return out
 
 
+def skin_by_weight_groups(M, Wt):
+    """``lbs.skin`` with the transform product over the joints a vertex is bound to, not all of them.
+
+    Vertices are reordered by their heaviest joint; each group's product runs over the joints
+    with a nonzero weight in it (about 4-5 of 24 for these models), and the posed vertices go
+    back to the model's order through ``np.take``. Returns skin(coef, A_stacked) -> (B, V, 3);
+    the reordering is precomputed here, as a model would at load.
+    """
+    J, V = Wt.shape
+    heaviest = Wt.argmax(0)
+    perm = np.argsort(heaviest, kind="stable")
+    inv = np.argsort(perm)
+    Wp = Wt[:, perm]
+    Mp = np.ascontiguousarray(M.reshape(len(M), 3, V)[:, :, perm].reshape(len(M), 3 * V))
+    bounds = np.searchsorted(heaviest[perm], np.arange(J + 1))
+    groups = []
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        if b > a:
+            S = np.nonzero((Wp[:, a:b] != 0).any(1))[0]
+            groups.append((a, b, S, np.ascontiguousarray(Wp[S, a:b])))
+
+    def skin(coef, A_stacked):
+        B, K = coef.shape
+        out = np.empty((B, V, 3), np.float32)
+        for s in range(0, B, lbs.BATCH_CHUNK):
+            e = min(s + lbs.BATCH_CHUNK, B)
+            vp = np.matmul(coef[s:e], Mp[:K], out=_scratch("blend", (e - s, 3 * V))).reshape(e - s, 1, 3, V)
+            for s2 in range(s, e, lbs.TRANSFORM_CHUNK):
+                e2 = min(s2 + lbs.TRANSFORM_CHUNK, e)
+                A = A_stacked[12 * s2:12 * e2]
+                T = _scratch("transforms", (12 * (e2 - s2), V))
+                for a, b, S, Wg in groups:
+                    np.matmul(A[:, S], Wg, out=T[:, a:b])
+                T = T.reshape(e2 - s2, 3, 4, V)
+                T[:, :, :3] *= vp[s2 - s:e2 - s]
+                acc = lbs.sum_transform_columns(T)
+                back = _scratch("model order", (e2 - s2, V))
+                for k in range(3):
+                    np.take(acc[:, k], inv, axis=1, out=back)
+                    out[s2:e2, :, k] = back
+        return out
+    return skin
+
+
 def layer_rows(model, label, rounds):
     rng = np.random.default_rng(1)
     rows = []
@@ -130,6 +175,13 @@ def layer_rows(model, label, rounds):
         same = skin_vertex_blocks(M, Wt, coef, A).tobytes() == ref.tobytes()
         rows.append((f"{label}, batch {B}: transform pass in 2048-vertex blocks", tb,
                      best_time(lambda: lbs.skin(M, Wt, coef, A), rounds), "yes" if same else "no"))
+        grouped = skin_by_weight_groups(M, Wt)
+        v = grouped(coef, A)
+        differ = v != ref
+        rows.append((f"{label}, batch {B}: transform product over each vertex's weighted joints only",
+                     best_time(lambda: grouped(coef, A), rounds), best_time(lambda: lbs.skin(M, Wt, coef, A), rounds),
+                     "yes" if not differ.any() else
+                     f"no ({100 * differ.mean():.1f}% of coordinates differ, up to {np.abs(v - ref).max():.1e} m)"))
         same = skin_separate_sum(M, Wt, coef, A).tobytes() == ref.tobytes()
         rows.append((f"{label}, batch {B}: transform columns summed in place (kept) vs into their own array",
                      best_time(lambda: lbs.skin(M, Wt, coef, A), rounds),
