@@ -64,16 +64,22 @@ def fk_homogeneous(rotmats, joints, parents, runs):
     return H[..., 3]
 
 
+def skin_chunks(B):
+    """(s, e, passes): the blend-product chunks of a batch of B bodies and, per chunk, its
+    transform passes [(s2, e2), ...], cut as ``lbs.skin`` cuts them."""
+    for s in range(0, B, lbs.BATCH_CHUNK):
+        e = min(s + lbs.BATCH_CHUNK, B)
+        yield s, e, [(s2, min(s2 + lbs.TRANSFORM_CHUNK, e)) for s2 in range(s, e, lbs.TRANSFORM_CHUNK)]
+
+
 def skin_vertex_blocks(M, Wt, coef, A_stacked, block=2048):
     """``lbs.skin`` with the transform product and its application cut into vertex blocks."""
     B, K = coef.shape
     V = Wt.shape[1]
     out = np.empty((B, V, 3), np.float32)
-    for s in range(0, B, lbs.BATCH_CHUNK):
-        e = min(s + lbs.BATCH_CHUNK, B)
+    for s, e, passes in skin_chunks(B):
         vp = np.matmul(coef[s:e], M[:K]).reshape(e - s, 1, 3, V)
-        for s2 in range(s, e, lbs.TRANSFORM_CHUNK):
-            e2 = min(s2 + lbs.TRANSFORM_CHUNK, e)
+        for s2, e2 in passes:
             for v0 in range(0, V, block):
                 v1 = min(v0 + block, V)
                 T = np.matmul(A_stacked[12 * s2:12 * e2], Wt[:, v0:v1]).reshape(e2 - s2, 3, 4, v1 - v0)
@@ -90,11 +96,9 @@ def skin_separate_sum(M, Wt, coef, A_stacked):
     B, K = coef.shape
     V = Wt.shape[1]
     out = np.empty((B, V, 3), np.float32)
-    for s in range(0, B, lbs.BATCH_CHUNK):
-        e = min(s + lbs.BATCH_CHUNK, B)
+    for s, e, passes in skin_chunks(B):
         vp = np.matmul(coef[s:e], M[:K], out=_scratch("blend", (e - s, 3 * V))).reshape(e - s, 1, 3, V)
-        for s2 in range(s, e, lbs.TRANSFORM_CHUNK):
-            e2 = min(s2 + lbs.TRANSFORM_CHUNK, e)
+        for s2, e2 in passes:
             T = np.matmul(A_stacked[12 * s2:12 * e2], Wt, out=_scratch("transforms", (12 * (e2 - s2), V)))
             T = T.reshape(e2 - s2, 3, 4, V)
             T[:, :, :3] *= vp[s2 - s:e2 - s]
@@ -128,11 +132,9 @@ def skin_by_weight_groups(M, Wt):
     def skin(coef, A_stacked):
         B, K = coef.shape
         out = np.empty((B, V, 3), np.float32)
-        for s in range(0, B, lbs.BATCH_CHUNK):
-            e = min(s + lbs.BATCH_CHUNK, B)
+        for s, e, passes in skin_chunks(B):
             vp = np.matmul(coef[s:e], Mp[:K], out=_scratch("blend", (e - s, 3 * V))).reshape(e - s, 1, 3, V)
-            for s2 in range(s, e, lbs.TRANSFORM_CHUNK):
-                e2 = min(s2 + lbs.TRANSFORM_CHUNK, e)
+            for s2, e2 in passes:
                 A = A_stacked[12 * s2:12 * e2]
                 T = _scratch("transforms", (12 * (e2 - s2), V))
                 for a, b, S, Wg in groups:
