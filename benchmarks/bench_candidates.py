@@ -166,28 +166,28 @@ def layer_rows(model, label, rounds):
         r32, j32 = rot.astype(np.float32), rest.astype(np.float32)
         fk32 = lambda: lbs.forward_kinematics(r32, j32, model.parents, model._runs)  # noqa: E731
         j_32, A_32 = fk32()
+        t_fk, t_skin = best_time(fk, rounds), best_time(lambda: lbs.skin(M, Wt, coef, A), rounds)  # what is in place
         dev = np.abs(lbs.skin(M, Wt, coef, A_32.astype(np.float32)) - ref).max()
         rows.append((f"{label}, batch {B}: forward kinematics in float32", best_time(fk32, rounds),
-                     best_time(fk, rounds), f"no (vertices move up to {dev:.1e} m)"))
+                     t_fk, f"no (vertices move up to {dev:.1e} m)"))
         th = best_time(lambda: fk_homogeneous(rot, rest, model.parents, model._runs), rounds)
         same = fk_homogeneous(rot, rest, model.parents, model._runs).tobytes() == np.ascontiguousarray(joints).tobytes()
-        rows.append((f"{label}, batch {B}: kinematics as 3x4 products", th, best_time(fk, rounds),
+        rows.append((f"{label}, batch {B}: kinematics as 3x4 products", th, t_fk,
                      "yes" if same else "no (posed joints differ in the last bits)"))
         tb = best_time(lambda: skin_vertex_blocks(M, Wt, coef, A), rounds)
         same = skin_vertex_blocks(M, Wt, coef, A).tobytes() == ref.tobytes()
-        rows.append((f"{label}, batch {B}: transform pass in 2048-vertex blocks", tb,
-                     best_time(lambda: lbs.skin(M, Wt, coef, A), rounds), "yes" if same else "no"))
+        rows.append((f"{label}, batch {B}: transform pass in 2048-vertex blocks", tb, t_skin,
+                     "yes" if same else "no"))
         grouped = skin_by_weight_groups(M, Wt)
         v = grouped(coef, A)
         differ = v != ref
         rows.append((f"{label}, batch {B}: transform product over each vertex's weighted joints only",
-                     best_time(lambda: grouped(coef, A), rounds), best_time(lambda: lbs.skin(M, Wt, coef, A), rounds),
+                     best_time(lambda: grouped(coef, A), rounds), t_skin,
                      "yes" if not differ.any() else
                      f"no ({100 * differ.mean():.1f}% of coordinates differ, up to {np.abs(v - ref).max():.1e} m)"))
         same = skin_separate_sum(M, Wt, coef, A).tobytes() == ref.tobytes()
         rows.append((f"{label}, batch {B}: transform columns summed in place (kept) vs into their own array",
-                     best_time(lambda: lbs.skin(M, Wt, coef, A), rounds),
-                     best_time(lambda: skin_separate_sum(M, Wt, coef, A), rounds), "yes" if same else "no"))
+                     t_skin, best_time(lambda: skin_separate_sum(M, Wt, coef, A), rounds), "yes" if same else "no"))
     return rows
 
 
