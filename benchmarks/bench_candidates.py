@@ -84,7 +84,7 @@ def skin_vertex_blocks(M, Wt, coef, A_stacked, block=2048):
                 v1 = min(v0 + block, V)
                 T = np.matmul(A_stacked[12 * s2:12 * e2], Wt[:, v0:v1]).reshape(e2 - s2, 3, 4, v1 - v0)
                 T[:, :, :3] *= vp[s2 - s:e2 - s, ..., v0:v1]
-                acc = np.sum(T, axis=2, out=_scratch("posed", (e2 - s2, 3, v1 - v0)))
+                acc = lbs.sum_transform_columns(T)
                 for k in range(3):
                     out[s2:e2, v0:v1, k] = acc[:, k]
     return out
