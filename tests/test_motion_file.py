@@ -153,6 +153,9 @@ def test_held_out_rule():
     split = held_out_split(names, every=8, offset=3)
     val = [n for n, s in zip(names, split) if s == "val"]
     assert val == ["01/01_04", "01/01_12", "02/02_04", "02/02_12", "03/03_04"]  # not "top" (its own folder)
+    split = held_out_split(names, every=8, offset=3, test_folders=("02",))
+    assert [n for n, s in zip(names, split) if s == "test"] == [n for n in names if n.startswith("02/")]
+    assert [n for n, s in zip(names, split) if s == "val"] == ["01/01_04", "01/01_12", "03/03_04"]
 
 
 # ---- the shipped CMU set -----------------------------------------------------------
@@ -167,13 +170,16 @@ def test_shipped_cmu_set():
     assert ACKNOWLEDGEMENT in meta["acknowledgement"] and "resell" in meta["licence"]
     with open(os.path.join(os.path.dirname(CMU_FILE), "LICENSE-CMU.txt")) as f:
         assert ACKNOWLEDGEMENT in f.read()
-    # the held-out clips: the recorded rule applied to the names, ~10-15% of clips, spread over subjects
+    # held-out subjects (test) and held-out clips of the others (val): the recorded rule applied to the names
     rule = meta["split_rule"]
-    assert ms.split == held_out_split(ms.names, rule["every"], rule["offset"])
+    assert ms.split == held_out_split(ms.names, rule["every"], rule["offset"], rule["test_folders"])
     val = [n for n, s in zip(ms.names, ms.split) if s == "val"]
-    assert val == rule["val"] and 0.10 <= len(val) / len(ms.names) <= 0.15
-    assert len({n.split("/")[0] for n in val}) == 8     # every subject has held-out clips
-    assert set(val).isdisjoint(n for n, s in zip(ms.names, ms.split) if s == "train")
+    test = [n for n, s in zip(ms.names, ms.split) if s == "test"]
+    assert val == rule["val"] and test == rule["test"] and 0.10 <= len(val) / len(ms.names) <= 0.15
+    assert {n.split("/")[0] for n in test} == set(rule["test_folders"]) == {"02", "08"}
+    assert len({n.split("/")[0] for n in val}) == 6     # every other subject has held-out clips
+    train = [n for n, s in zip(ms.names, ms.split) if s == "train"]
+    assert set(val).isdisjoint(train) and {n.split("/")[0] for n in test}.isdisjoint(n.split("/")[0] for n in train)
     # whole clips at 30 fps: consecutive stored frames are 4 source frames apart, never frame 0 (T-pose)
     for c in range(len(ms.names)):
         sf = ms.source_frame[ms.offsets[c]:ms.offsets[c + 1]]

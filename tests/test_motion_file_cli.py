@@ -24,11 +24,23 @@ def _shards(d):
     return sorted(os.path.join(d, n) for n in os.listdir(d) if n.startswith("shard-") and n.endswith(".h5"))
 
 
-def test_cmu_val_split_gives_only_held_out_clips(tmp_path):
-    out = tmp_path / "val"
-    _ok(cli("generate", "--source", "cmu", "--split", "val", "--fps", 2, "--out", out, *FAST))
+def test_cmu_split_holds_out_whole_subjects_and_clips():
+    """test: every clip of the held-out subjects; val: clips of the others; no subject in train and test."""
     ms = read_motion_set(CMU_FILE)
-    val = {n: k for n, k, s in zip(ms.names, ms.num_frames, ms.split) if s == "val"}
+    subjects = {s: {n.split("/")[0] for n, t in zip(ms.names, ms.split) if t == s} for s in ("train", "val", "test")}
+    assert subjects["test"] == {"02", "08"}
+    assert not subjects["test"] & (subjects["train"] | subjects["val"])
+    assert subjects["val"] <= subjects["train"]
+    names = {s: {n for n, t in zip(ms.names, ms.split) if t == s} for s in ("train", "val", "test")}
+    assert not names["train"] & names["val"] and len(names["val"]) == 12 and len(names["test"]) == 21
+
+
+@pytest.mark.parametrize("split", ["val", "test"])
+def test_cmu_held_out_split_gives_only_its_clips(tmp_path, split):
+    out = tmp_path / split
+    _ok(cli("generate", "--source", "cmu", "--split", split, "--fps", 2, "--out", out, *FAST))
+    ms = read_motion_set(CMU_FILE)
+    val = {n: k for n, k, s in zip(ms.names, ms.num_frames, ms.split) if s == split}
     seen = set()
     for p in _shards(out):
         with h5py.File(p, "r") as f:
@@ -41,7 +53,7 @@ def test_cmu_val_split_gives_only_held_out_clips(tmp_path):
         seen |= set(names)
     assert seen == set(val)
     m = json.load(open(out / "manifest.json"))
-    assert {s["name"] for s in m["sources"]} == set(val) and m["source"]["split"] == "val"
+    assert {s["name"] for s in m["sources"]} == set(val) and m["source"]["split"] == split
     assert m["source"]["file"] == "cmu_mb.npz" and len(m["source"]["sha256"]) == 64
     # 2 samples per second of every held-out clip
     expected = sum(int(np.ceil((k - 0.5) * 2 / 30)) for k in val.values())
@@ -129,7 +141,6 @@ def test_bad_motion_file_subprocess_no_traceback(tmp_path):
     (("--source", "motion-file"), "needs source.motion_file"),
     (("--source", "cmu", "--motion-file", "x.npz"), "cmu reads the shipped set"),
     (("--mirror",), "option of the motion-file and cmu sources"),
-    (("--source", "cmu", "--split", "test"), "expected clips of split 'test'"),
 ])
 def test_bad_arguments_exit_2(tmp_path, capsys, args, needle):
     code, _, err = _main(capsys, "generate", "--out", tmp_path / "o", *args, *FAST)

@@ -2,13 +2,15 @@
 
     python -m tools.build_motion_set BVH_DIR --out FILE [--fps 30] [--skeleton auto]
         [--name NAME] [--licence FILE] [--acknowledgement TEXT] [--description TEXT]
-        [--val-every 8 --val-offset 3] [--pose-dtype auto|float16|float32] [--strict]
+        [--val-every 8 --val-offset 3] [--test-folders 02,08] [--pose-dtype auto|float16|float32] [--strict]
 
 Every ``*.bvh`` under BVH_DIR (sorted) is retargeted to SMPL-24 by ``synth.bvh.load_bvh_smpl``
 and resampled by time to ``--fps`` (sample k at k / fps from the first frame takes the nearest
 frame; a file slower than that keeps its own rate). Clip names are the relative paths without
-``.bvh``. Held-out clips are whole clips: within each folder, in sorted order, clip i is
-``val`` when i mod ``--val-every`` == ``--val-offset`` (spread over subjects and their motions).
+``.bvh``. Two held-out sets: whole subjects, the folders named by ``--test-folders`` (split
+``test``: people, capture days and motions the training data never saw), and whole clips of the
+other subjects: within each folder, in sorted order, clip i is ``val`` when i mod ``--val-every``
+== ``--val-offset`` (spread over subjects and their motions).
 Files that cannot be read are reported and skipped (listed in the metadata); ``--strict``
 stops instead. The metadata records the command, date, versions, the source files' sha256,
 the licence text and acknowledgement, the split rule and the float16 error on the open model.
@@ -32,14 +34,19 @@ def clip_name(rel):
     return rel[:-4] if rel.lower().endswith(".bvh") else rel
 
 
-def held_out_split(names, every=VAL_EVERY, offset=VAL_OFFSET):
-    """names (sorted) -> ["train" | "val"]: per folder, the i-th clip is val when i % every == offset."""
+def held_out_split(names, every=VAL_EVERY, offset=VAL_OFFSET, test_folders=()):
+    """names (sorted) -> ["train" | "val" | "test"]: every clip of a folder in ``test_folders`` is
+    test (held-out subjects); in the other folders the i-th clip is val when i % every == offset."""
     index, split = {}, []
+    test_folders = set(test_folders)
     for n in names:
         folder = n.rpartition("/")[0]
         i = index.get(folder, 0)
         index[folder] = i + 1
-        split.append("val" if every > 0 and i % every == offset else "train")
+        if folder in test_folders:
+            split.append("test")
+        else:
+            split.append("val" if every > 0 and i % every == offset else "train")
     return split
 
 
@@ -110,6 +117,8 @@ def parse_args(argv=None):
     p.add_argument("--description", default="", help="what the data is and where it comes from")
     p.add_argument("--val-every", type=int, default=VAL_EVERY, help="held-out period per folder (0: none)")
     p.add_argument("--val-offset", type=int, default=VAL_OFFSET, help="held-out clip index within the period")
+    p.add_argument("--test-folders", default="", metavar="A,B",
+                   help="folders (subjects) held out whole as split test (default: none)")
     p.add_argument("--pose-dtype", choices=["auto", "float16", "float32"], default="auto",
                    help="auto: float16 where its joint error stays under synth.motion_file.FLOAT16_MAX_MM")
     p.add_argument("--strict", action="store_true", help="stop on the first file that cannot be converted")
@@ -151,7 +160,13 @@ def main(argv=None):
         print(f"build_motion_set: error: {root}: none of the {len(files)} BVH files could be converted",
               file=sys.stderr)
         return 2
-    for c, s in zip(clips, held_out_split([c.name for c in clips], args.val_every, args.val_offset)):
+    test_folders = [f for f in args.test_folders.split(",") if f]
+    missing = sorted(set(test_folders) - {c.name.rpartition("/")[0] for c in clips})
+    if missing:
+        print(f"build_motion_set: error: --test-folders: no clips in {', '.join(missing)}", file=sys.stderr)
+        return 2
+    for c, s in zip(clips, held_out_split([c.name for c in clips], args.val_every, args.val_offset,
+                                          test_folders)):
         c.split = s
     pose = np.concatenate([c.pose for c in clips])
     dtype, err = choose_dtype(pose, args.pose_dtype)
@@ -166,17 +181,20 @@ def main(argv=None):
                   "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
                   "package_version": __version__, "numpy": np.__version__, "fps": args.fps,
                   "resampling": "by time: sample k at k / fps after the first frame takes the nearest frame"},
-        "split_rule": {"rule": "per folder, sorted: clip i is val when i % every == offset",
-                       "every": args.val_every, "offset": args.val_offset,
-                       "val": [c.name for c in clips if c.split == "val"]},
+        "split_rule": {"rule": "the test folders' clips are test (held-out subjects); in the other folders, "
+                               "sorted: clip i is val when i % every == offset",
+                       "every": args.val_every, "offset": args.val_offset, "test_folders": test_folders,
+                       "val": [c.name for c in clips if c.split == "val"],
+                       "test": [c.name for c in clips if c.split == "test"]},
         "pose_dtype": dtype,
         "float16_error_mm": dict(err, model="open (neutral, mean shape)", threshold_max_mm=FLOAT16_MAX_MM),
         "skipped": skipped,
     }
     write_motion_set(args.out, clips, meta, dtype)
-    nval = sum(c.split == "val" for c in clips)
-    fval = sum(len(c.pose) for c in clips if c.split == "val")
-    print(f"{args.out}: {len(clips)} clips ({nval} val), {len(pose)} frames ({fval} val) at {args.fps:g} fps, "
+    n = {s: sum(c.split == s for c in clips) for s in ("val", "test")}
+    f = {s: sum(len(c.pose) for c in clips if c.split == s) for s in ("val", "test")}
+    print(f"{args.out}: {len(clips)} clips ({n['val']} val, {n['test']} test), {len(pose)} frames ({f['val']} val, "
+          f"{f['test']} test) at {args.fps:g} fps, "
           f"{os.path.getsize(args.out) / 1e6:.2f} MB, pose {dtype} (float16 joint error max "
           f"{err['max_mm']:.3f} mm, mean {err['mean_mm']:.4f} mm), {len(skipped)} skipped, {time.time() - t0:.1f} s")
     return 0
