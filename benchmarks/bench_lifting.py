@@ -10,7 +10,8 @@ Every run is a fresh ``xformer train`` process (``--threads`` intra-op threads, 
 that a CPU-second is a second on an idle core; no periodic validation; the cosine spanning the
 budget: ``schedule.horizon=time`` for the timed runs),
 then ``xformer eval`` of its last checkpoint (never a checkpoint picked on the held-out set)
-with clean 2D input.  Prints one table and writes ``OUT/lifting.json``.
+on the held-out sets as their shards hold them (the standard sets: clean and detector-like 2D).
+Prints one table and writes ``OUT/lifting.json``.
 """
 from __future__ import annotations
 
@@ -38,13 +39,16 @@ def _cli(args, threads, log):
         raise SystemExit(f"bench_lifting: `xformer {' '.join(args)}` failed ({r.returncode}); see {log}")
 
 
-def make_data(out: Path, train_samples: int, val_samples: int, threads: int, log: Path, source_args):
-    """The demo's recipe: training and held-out shards (held-out motions, clean framing)."""
-    from tools.cmd_demo import generation_commands
+def make_data(out: Path, train_samples: int, val_samples: int, threads: int, log: Path, source: str):
+    """The demo's recipe: training shards and the standard held-out sets, clean and noisy."""
+    from tools import heldout_sets
+    from tools.cmd_demo import training_command
 
-    for args in generation_commands(out, train_samples, val_samples, min(2, threads), source_args):
+    _cli(training_command(out, train_samples, source, min(2, threads)), threads, log)
+    val = heldout_sets.generation_commands(out / "heldout", val_samples, workers=min(2, threads))
+    for args in val.values():
         _cli(args, threads, log)
-    return out / "train", {"heldout": out / "val"}
+    return out / "train", {n: out / "heldout" / n for n in val}
 
 
 def train_run(label, train_dir, val, out, threads, log, minutes=0.0, samples=0, extra=(), run_name=None,
@@ -80,14 +84,14 @@ def train_run(label, train_dir, val, out, threads, log, minutes=0.0, samples=0, 
            "samples_per_s": seen / max(secs, 1e-9), "process_s": wall}
     ev = run_dir / "eval.json"
     _cli(["eval", str(run_dir / "checkpoints" / "last.pt"), *[f"{k}={v}" for k, v in val.items()],
-          "--json", str(ev), "--clean-input"], threads, log)
+          "--json", str(ev)], threads, log)
     sources = json.loads(ev.read_text())["sources"]
     res["eval"] = {name: {k: d["kp"].get(k) for k in ("mpjpe", "pa_mpjpe", "pve")} for name, d in sources.items()}
     return res
 
 
 def format_table(rows, title):
-    names = sorted({n for r in rows for n in r["eval"]})
+    names = list(dict.fromkeys(n for r in rows for n in r["eval"]))
     w = max(18, max(len(r["model"]) for r in rows) + 2)
     head = f"{'model':{w}s}{'params':>10s}{'samples/s':>11s}{'samples':>10s}{'train s':>9s}"
     for n in names:
@@ -127,10 +131,7 @@ def main(argv=None):
         train_dir = Path(a.train)
         val = dict(v.split("=", 1) if "=" in v else (Path(v).name, v) for v in a.val)
     else:
-        from tools.cmd_demo import source_arguments
-
-        train_dir, val = make_data(out / "data", a.train_samples, a.val_samples, a.threads, log,
-                                   source_arguments(a.source))
+        train_dir, val = make_data(out / "data", a.train_samples, a.val_samples, a.threads, log, a.source)
     if not val:
         raise SystemExit("bench_lifting: give --val NAME=DIR (held-out shards)")
     load = os.getloadavg()

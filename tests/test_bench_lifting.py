@@ -21,11 +21,12 @@ def test_lifting_benchmark_trains_and_evaluates_both_networks(tmp_path):
         assert set(rows) == {"keypoint branch", "MLP lifter"}
         assert rows["MLP lifter"]["params"] == 4_335_688  # Martinez et al.: 1024 wide, 2 residual blocks
         for row in rows.values():
-            e = row["eval"]["heldout"]
-            assert e["mpjpe"] > e["pa_mpjpe"] > 0 and row["samples"] > 0
-            assert f"{e['mpjpe']:.1f}" in r.stdout
-        assert rows["keypoint branch"]["eval"]["heldout"]["pve"] > 0
-        assert rows["MLP lifter"]["eval"]["heldout"]["pve"] is None
+            assert list(row["eval"]) == ["subjects", "subjects_noisy", "procedural", "procedural_noisy"]
+            for e in row["eval"].values():
+                assert e["mpjpe"] > e["pa_mpjpe"] > 0 and row["samples"] > 0
+                assert f"{e['mpjpe']:.1f}" in r.stdout
+        assert rows["keypoint branch"]["eval"]["subjects_noisy"]["pve"] > 0
+        assert rows["MLP lifter"]["eval"]["subjects_noisy"]["pve"] is None
     same = {row["model"]: row["samples"] for row in rep["same_samples"]}
     assert same["keypoint branch"] == 512 // 128 * 128 and same["MLP lifter"] == 512 // 256 * 256
     assert "same process CPU budget" in r.stdout and "same number of samples" in r.stdout

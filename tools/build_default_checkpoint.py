@@ -1,18 +1,19 @@
 """Build the shipped ``default`` checkpoint (``train/checkpoints/default.pt``) and its model-card facts.
 
-    python tools/build_default_checkpoint.py --out build/default_ckpt            # ~35 CPU-minutes
+    python tools/build_default_checkpoint.py --out build/default_ckpt            # 2 x --minutes CPU-minutes
     python tools/build_default_checkpoint.py --out /tmp/x --minutes 0.05 --train-samples 256   # smoke run
 
 Every step is an ``xformer`` command run in this process, so the card's ``commands`` are
 exactly what ran:
 
-1. training shards from the shipped CMU motion set's training clips with pose variety
+1. training shards from the shipped CMU motion set's training subjects with pose variety
    (mirrored clips, one perturbed copy, random poses within joint limits), the paper's
-   rotation / crop / jitter; held-out shards from the 14 held-out CMU clips and from the
-   procedural primitives the training data never saw (clean framing);
+   rotation / crop / jitter and the detector-like 2D errors; the standard held-out sets
+   (``tools.heldout_sets``: held-out subjects, held-out procedural primitives and held-out clips,
+   each clean and with detector-like 2D errors);
 2. the keypoint branch (``keypoint_mocap``) and the MLP peer (``lifter_mocap``), each for the
    same process-CPU minutes on one thread (``train.clock=cpu``);
-3. ``xformer eval`` of both last checkpoints on both held-out sets (clean 2D);
+3. ``xformer eval`` of both last checkpoints on every held-out set;
 4. the keypoint branch's weights-only file with the card facts (``python -m train.weights``).
 """
 from __future__ import annotations
@@ -27,7 +28,6 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 VARIETY = ["--mirror", "--perturbed-copies", "1", "--random-poses", "2000"]
-HELDOUT_FRAMING = ["--shift-px", "0", "--scale", "1", "1"]
 RUNS = (("keypoint branch", "keypoint_mocap"), ("MLP lifter (peer)", "lifter_mocap"))
 
 
@@ -50,15 +50,15 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     out = Path(a.out)
     data, commands = out / "data", []
-    gen = ["generate", "--model", "open", "--workers", str(a.workers), "--quiet", "--samples-per-shard", "2048"]
+    from tools import heldout_sets
+    from tools.cmd_demo import training_command
+
     t0 = time.time()
-    _cli(gen + ["--out", str(data / "train"), "--num-samples", str(a.train_samples), "--seed", "1",
-                "--source", "cmu", "--split", "train"] + VARIETY, commands)
-    val = {"heldout_cmu": data / "val_cmu", "heldout_procedural": data / "val_procedural"}
-    _cli(gen + ["--out", str(val["heldout_cmu"]), "--num-samples", str(a.val_samples), "--seed", "2",
-                "--source", "cmu", "--split", "val"] + HELDOUT_FRAMING, commands)
-    _cli(gen + ["--out", str(val["heldout_procedural"]), "--num-samples", str(a.val_samples), "--seed", "3",
-                "--primitives", "sit,kick,turn", "--procedural-seed", "2"] + HELDOUT_FRAMING, commands)
+    _cli(training_command(data, a.train_samples, "cmu", a.workers) + VARIETY, commands)
+    val = heldout_sets.generation_commands(data / "heldout", a.val_samples, sets=tuple(heldout_sets.SETS),
+                                           workers=a.workers)
+    for argv in val.values():
+        _cli(argv, commands)
 
     from tools.cmd_demo import trained_run
 
@@ -70,16 +70,17 @@ def main(argv=None) -> int:
               "train.clock=cpu", "train.threads=1", "train.val_every=0", "train.ckpt_every=500",
               "train.progress=false", "data.val={}"], commands)
         ev = run / "eval.json"
-        _cli(["eval", str(run / "checkpoints" / "last.pt"), *[f"{k}={v}" for k, v in val.items()],
-              "--clean-input", "--json", str(ev)], commands)
+        _cli(["eval", str(run / "checkpoints" / "last.pt"), *[f"{k}={data / 'heldout' / k}" for k in val],
+              "--json", str(ev)], commands)
         sources = json.loads(ev.read_text())["sources"]
         results[label] = dict(trained_run(run), config=config, heldout={
             name: {k: s["kp"].get(k) for k in ("mpjpe", "pa_mpjpe", "pve")} for name, s in sources.items()})
 
     card = {
         "network": "XFormer keypoint branch (keypoint_mocap), open body model, COCO-17 input",
-        "data": {"motion": "shipped CMU motion set (synth/data/cmu_mb.npz), training clips, with pose variety",
-                 "training_samples": a.train_samples, "heldout": {k: str(v.name) for k, v in val.items()},
+        "data": {"motion": "shipped CMU motion set (synth/data/cmu_mb.npz), training subjects' clips, with pose "
+                           "variety and detector-like 2D errors",
+                 "training_samples": a.train_samples, "heldout": {k: heldout_sets.label(k) for k in val},
                  "licence": "CMU Graphics Lab Motion Capture Database (free to use and redistribute with "
                             "CMU's acknowledgement, synth/data/LICENSE-CMU.txt); open body model Apache-2.0 / CC0"},
         "budget": f"{a.minutes:g} process-CPU minutes per network, one thread",

@@ -1,14 +1,16 @@
 """`xformer demo`: the main job end to end on built-in defaults, from nothing.
 
 1. load the shipped open body model and print a summary;
-2. generate a MoCap training set from the shipped CMU motions (training clips) and a
-   held-out set from other, whole clips (``--source procedural`` uses the procedural
-   primitives instead: held-out sets then hold other primitives);
+2. generate a MoCap training set from the shipped CMU motions (training subjects' clips;
+   ``--source procedural``: the procedural primitives walk / run / squat / reach / wave) with
+   the detector-like 2D errors of the recipe, and the standard held-out sets
+   (``tools.heldout_sets``: held-out CMU subjects and held-out procedural primitives, each
+   clean and with detector-like errors);
 3. render an inspect sheet of the training data (when offscreen GL is available);
 4. train the keypoint branch (``keypoint_mocap``) for ``--minutes`` of CPU time (one thread,
    process CPU time: other jobs on the machine do not shift the budget between the two runs);
 5. train the MLP lifter peer (``lifter_mocap``) on the same shards for the same time;
-6. evaluate both last checkpoints on the held-out motions and print them side by side.
+6. evaluate both last checkpoints on the held-out sets and print them side by side.
 """
 import json
 import sys
@@ -16,9 +18,9 @@ import time
 from pathlib import Path
 
 from smpl_layer import BodyModel, BodyModelError
+from tools import heldout_sets
 
 TRAIN_PRIMITIVES = "walk,run,squat,reach,wave"
-HELDOUT_PRIMITIVES = "sit,kick,turn"
 #: label -> ready config; the keypoint branch first, its peer second
 RUNS = (("keypoint branch", "keypoint_mocap"), ("MLP lifter (peer)", "lifter_mocap"))
 
@@ -37,23 +39,13 @@ def add_arguments(p):
     p.add_argument("--summary-only", action="store_true", help="only print the body model summary")
 
 
-def source_arguments(source):
-    """``xformer generate`` flags of the (training, held-out) sets of a demo source."""
-    if source == "cmu":
-        return ["--source", "cmu", "--split", "train"], ["--source", "cmu", "--split", "val"]
-    return (["--primitives", TRAIN_PRIMITIVES, "--procedural-seed", "1"],
-            ["--primitives", HELDOUT_PRIMITIVES, "--procedural-seed", "2"])
-
-
-def generation_commands(data, train_samples, val_samples, workers=2, extra=None, model="open"):
-    """The two ``xformer generate`` argument lists: training set (the paper's recipe) and held-out
-    set (other motions, other seed, no crop jitter: framed like the training data's mean)."""
-    train_src, val_src = extra if extra is not None else source_arguments("cmu")
-    gen = ["generate", "--model", model, "--workers", str(workers), "--quiet", "--samples-per-shard", "2048"]
-    data = Path(data)
-    return [gen + ["--out", str(data / "train"), "--num-samples", str(train_samples), "--seed", "1"] + train_src,
-            gen + ["--out", str(data / "val"), "--num-samples", str(val_samples), "--seed", "2",
-                   "--shift-px", "0", "--scale", "1", "1"] + val_src]
+def training_command(data, samples, source="cmu", workers=2, model="open"):
+    """The ``xformer generate`` argv of the training set: the paper's recipe plus detector-like 2D errors."""
+    src = ["--source", "cmu", "--split", "train"] if source == "cmu" else \
+        ["--primitives", TRAIN_PRIMITIVES, "--procedural-seed", "1"]
+    return ["generate", "--model", model, "--workers", str(workers), "--quiet", "--samples-per-shard", "2048",
+            "--out", str(Path(data) / "train"), "--num-samples", str(samples), "--seed", "1", *src,
+            *heldout_sets.DETECTOR_NOISE]
 
 
 def _step(title):
@@ -70,20 +62,28 @@ def run_cli(argv, who: str = "xformer demo"):
         raise SystemExit(f"{who}: `xformer {' '.join(argv)}` failed with exit code {rc}")
 
 
+def _cell(kp):
+    return f"{kp['mpjpe']:.1f} / {kp['pa_mpjpe']:.1f}"
+
+
 def comparison_table(results):
-    """{label: eval JSON} -> the side-by-side lines the demo prints (computed from the files)."""
-    lines = [f"   {'network':20s}{'params':>10s}{'samples':>10s}{'MPJPE':>9s}{'PA-MPJPE':>10s}{'PVE':>8s}"]
+    """{label: {"params", "samples", "sets": {name: kp metrics}}} -> the side-by-side lines the demo prints.
+
+    One column per held-out set (MPJPE / PA-MPJPE, mm), then a verdict per set on the first two networks."""
+    names = list(next(iter(results.values()))["sets"])
+    lines = ["   MPJPE / PA-MPJPE (mm) of the last checkpoints on"]
+    lines += [f"     [{i + 1}] {heldout_sets.label(n)}" for i, n in enumerate(names)]
+    lines.append(f"   {'network':20s}{'params':>10s}{'samples':>10s}" + "".join(f"{f'[{i + 1}]':>14s}"
+                                                                        for i in range(len(names))))
     for label, r in results.items():
-        kp = r["eval"]["branches"]["kp"]
-        pve = f"{kp['pve']:8.1f}" if kp.get("pve") is not None else f"{'-':>8s}"
-        lines.append(f"   {label:20s}{r['params']:>10,d}{r['samples']:>10,d}{kp['mpjpe']:9.1f}"
-                     f"{kp['pa_mpjpe']:10.1f}{pve}")
+        lines.append(f"   {label:20s}{r['params']:>10,d}{r['samples']:>10,d}"
+                     + "".join(f"{_cell(r['sets'][n]):>14s}" for n in names))
     (a, ra), (b, rb) = list(results.items())[:2]
-    ka, kb = ra["eval"]["branches"]["kp"], rb["eval"]["branches"]["kp"]
-    ahead = ka["mpjpe"] <= kb["mpjpe"] and ka["pa_mpjpe"] <= kb["pa_mpjpe"]
-    verdict = "ahead of" if ahead else "NOT ahead of"
-    lines.append(f"   the {a} is {verdict} the {b}: MPJPE {ka['mpjpe']:.1f} vs {kb['mpjpe']:.1f} mm, "
-                 f"PA-MPJPE {ka['pa_mpjpe']:.1f} vs {kb['pa_mpjpe']:.1f} mm (held-out clips, clean 2D)")
+    for n in names:
+        ka, kb = ra["sets"][n], rb["sets"][n]
+        verdict = "ahead of" if ka["mpjpe"] <= kb["mpjpe"] and ka["pa_mpjpe"] <= kb["pa_mpjpe"] else "NOT ahead of"
+        lines.append(f"   the {a} is {verdict} the {b}: MPJPE {ka['mpjpe']:.1f} vs {kb['mpjpe']:.1f} mm, "
+                     f"PA-MPJPE {ka['pa_mpjpe']:.1f} vs {kb['pa_mpjpe']:.1f} mm ({heldout_sets.label(n)})")
     return lines
 
 
@@ -115,14 +115,17 @@ def run(args):
     t_all = time.time()
     written = {}
 
-    what = "the shipped CMU motions (training clips / held-out clips)" if args.source == "cmu" else \
-        f"procedural motion ({TRAIN_PRIMITIVES} / held-out {HELDOUT_PRIMITIVES})"
-    t = _step(f"generate {args.train_samples} training and {args.val_samples} held-out samples from {what}")
-    for argv in generation_commands(data, args.train_samples, args.val_samples, args.workers,
-                                    source_arguments(args.source), args.model):
+    what = "the shipped CMU motions (training subjects)" if args.source == "cmu" else \
+        f"procedural motion ({TRAIN_PRIMITIVES})"
+    t = _step(f"generate {args.train_samples} training samples from {what} with detector-like 2D errors, and "
+              f"{args.val_samples} of each held-out set, clean and with detector-like 2D errors")
+    run_cli(training_command(data, args.train_samples, args.source, args.workers, args.model))
+    heldout = heldout_sets.generation_commands(data / "heldout", args.val_samples, workers=args.workers,
+                                               model=args.model)
+    for argv in heldout.values():
         run_cli(argv)
     written["training shards"] = data / "train"
-    written["held-out shards"] = data / "val"
+    written["held-out shards"] = data / "heldout"
     print(f"   {time.time() - t:.0f} s")
 
     if "inspect" in SUBCOMMANDS:
@@ -139,23 +142,25 @@ def run(args):
     for label, config in RUNS[:1] if args.no_peer else RUNS:
         run_dir = out / "runs" / config
         t = _step(f"train the {label} ({config}) on the same shards for {args.minutes:g} min on CPU")
-        run_cli(["train", "--config", config, "--data", f"mocap={data / 'train'}", "--val", f"heldout={data / 'val'}",
-              f"train.out_dir={run_dir}", f"train.max_minutes={args.minutes}", "train.max_steps=100000000",
-              "schedule.horizon=time", "train.clock=cpu", "train.threads=1", f"model.body_model={args.model}",
-              "train.val_every=0", "train.ckpt_every=0"])
+        run_cli(["train", "--config", config, "--data", f"mocap={data / 'train'}", f"train.out_dir={run_dir}",
+                 f"train.max_minutes={args.minutes}", "train.max_steps=100000000", "schedule.horizon=time",
+                 "train.clock=cpu", "train.threads=1", f"model.body_model={args.model}", "train.val_every=0",
+                 "train.ckpt_every=0", "data.val={}"])
         print(f"   {time.time() - t:.0f} s")
         ev = run_dir / "eval_heldout.json"
-        run_cli(["eval", str(run_dir / "checkpoints" / "last.pt"), f"heldout={data / 'val'}", "--json", str(ev),
-              "--clean-input"])
-        results[label] = dict(trained_run(run_dir), eval=json.loads(ev.read_text()))
+        run_cli(["eval", str(run_dir / "checkpoints" / "last.pt"),
+                 *[f"{n}={data / 'heldout' / n}" for n in heldout], "--json", str(ev)])
+        evaluation = json.loads(ev.read_text())
+        results[label] = dict(trained_run(run_dir), eval=evaluation,
+                              sets={n: evaluation["sources"][n]["kp"] for n in heldout})
         written[f"{label} run"] = run_dir
 
-    t = _step("held-out motions, last checkpoints, clean 2D input")
+    t = _step("held-out sets, last checkpoints")
     if len(results) > 1:
         print("\n".join(comparison_table(results)))
     (out / "comparison.json").write_text(json.dumps(
-        {k: {"params": v["params"], "samples": v["samples"], "kp": v["eval"]["branches"]["kp"]}
-         for k, v in results.items()}, indent=1))
+        {k: {"params": v["params"], "samples": v["samples"], "sets": v["sets"]} for k, v in results.items()},
+        indent=1))
     written["comparison (JSON)"] = out / "comparison.json"
     print(f"\n== done in {(time.time() - t_all) / 60:.1f} min; written:")
     for k, v in written.items():
