@@ -44,7 +44,7 @@ def make_data(out: Path, train_samples: int, val_samples: int, threads: int, log
     from tools import heldout_sets
     from tools.cmd_demo import training_command
 
-    _cli(training_command(out, train_samples, source, min(2, threads)), threads, log)
+    _cli(training_command(out / "train", train_samples, source, min(2, threads)), threads, log)
     val = heldout_sets.generation_commands(out / "heldout", val_samples, workers=min(2, threads))
     for args in val.values():
         _cli(args, threads, log)

@@ -54,7 +54,7 @@ def main(argv=None) -> int:
     from tools.cmd_demo import training_command
 
     t0 = time.time()
-    _cli(training_command(data, a.train_samples, "cmu", a.workers) + VARIETY, commands)
+    _cli(training_command(data / "train", a.train_samples, "cmu", a.workers) + VARIETY, commands)
     val = heldout_sets.generation_commands(data / "heldout", a.val_samples, sets=tuple(heldout_sets.SETS),
                                            workers=a.workers)
     for argv in val.values():

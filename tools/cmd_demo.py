@@ -39,13 +39,13 @@ def add_arguments(p):
     p.add_argument("--summary-only", action="store_true", help="only print the body model summary")
 
 
-def training_command(data, samples, source="cmu", workers=2, model="open"):
-    """The ``xformer generate`` argv of the training set: the paper's recipe plus detector-like 2D errors."""
+def training_command(out, samples, source="cmu", workers=2, model="open", detector_noise=True):
+    """The ``xformer generate`` argv of a training set in ``out``: the paper's recipe plus detector-like 2D errors."""
     src = ["--source", "cmu", "--split", "train"] if source == "cmu" else \
         ["--primitives", TRAIN_PRIMITIVES, "--procedural-seed", "1"]
     return ["generate", "--model", model, "--workers", str(workers), "--quiet", "--samples-per-shard", "2048",
-            "--out", str(Path(data) / "train"), "--num-samples", str(samples), "--seed", "1", *src,
-            *heldout_sets.DETECTOR_NOISE]
+            "--out", str(out), "--num-samples", str(samples), "--seed", "1", *src,
+            *(heldout_sets.DETECTOR_NOISE if detector_noise else ())]
 
 
 def _step(title):
@@ -119,7 +119,7 @@ def run(args):
         f"procedural motion ({TRAIN_PRIMITIVES})"
     t = _step(f"generate {args.train_samples} training samples from {what} with detector-like 2D errors, and "
               f"{args.val_samples} of each held-out set, clean and with detector-like 2D errors")
-    run_cli(training_command(data, args.train_samples, args.source, args.workers, args.model))
+    run_cli(training_command(data / "train", args.train_samples, args.source, args.workers, args.model))
     heldout = heldout_sets.generation_commands(data / "heldout", args.val_samples, workers=args.workers,
                                                model=args.model)
     for argv in heldout.values():
