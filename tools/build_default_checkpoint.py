@@ -22,6 +22,7 @@ import argparse
 import json
 import os
 import platform
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -39,6 +40,17 @@ def _cli(argv, commands):
     run_cli(argv, who="build_default_checkpoint")
 
 
+def _cli_parallel(argvs, commands):
+    """Run each ``xformer ARGV`` as its own process, all at once; exit if any fails."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT), OMP_NUM_THREADS="1")
+    procs = [subprocess.Popen([sys.executable, "-m", "tools.cli", *argv], cwd=ROOT, env=env) for argv in argvs]
+    codes = [p.wait() for p in procs]
+    commands.extend("xformer " + " ".join(argv) for argv in argvs)
+    for argv, rc in zip(argvs, codes):
+        if rc:
+            raise SystemExit(f"build_default_checkpoint: `xformer {' '.join(argv)}` failed with exit code {rc}")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--out", required=True, help="work folder (data, runs, evaluations, card.json)")
@@ -46,6 +58,8 @@ def main(argv=None) -> int:
     p.add_argument("--train-samples", type=int, default=30000)
     p.add_argument("--val-samples", type=int, default=1000)
     p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--parallel", action="store_true",
+                   help="train the two networks at the same time, one process each (same CPU budget each)")
     p.add_argument("--weights", default=None, help="weights file to write (default: OUT/default.pt)")
     a = p.parse_args(argv)
     out = Path(a.out)
@@ -62,13 +76,18 @@ def main(argv=None) -> int:
 
     from tools.cmd_demo import trained_run
 
+    trains = {config: ["train", "--config", config, "--data", f"cmu={data / 'train'}",
+                       f"train.out_dir={out / 'runs' / config}", f"train.max_minutes={a.minutes}",
+                       "train.max_steps=100000000", "schedule.horizon=time", "train.clock=cpu", "train.threads=1",
+                       "train.val_every=0", "train.ckpt_every=500", "train.progress=false", "data.val={}"]
+              for _, config in RUNS}
+    if a.parallel:  # budgets are process CPU time: two processes on two cores do not shift them
+        _cli_parallel(list(trains.values()), commands)
     results = {}
     for label, config in RUNS:
         run = out / "runs" / config
-        _cli(["train", "--config", config, "--data", f"cmu={data / 'train'}", f"train.out_dir={run}",
-              f"train.max_minutes={a.minutes}", "train.max_steps=100000000", "schedule.horizon=time",
-              "train.clock=cpu", "train.threads=1", "train.val_every=0", "train.ckpt_every=500",
-              "train.progress=false", "data.val={}"], commands)
+        if not a.parallel:
+            _cli(trains[config], commands)
         ev = run / "eval.json"
         _cli(["eval", str(run / "checkpoints" / "last.pt"), *[f"{k}={data / 'heldout' / k}" for k in val],
               "--json", str(ev)], commands)

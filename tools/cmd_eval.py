@@ -3,7 +3,8 @@
 Prints the keypoint branch, the image branch (samples with images) and the
 fused output, overall and per source (and per sequence with
 ``--per-sequence``), and writes everything as JSON (``--json``, default
-``<checkpoint>.eval.json``).  DATA is a path (kind detected) or NAME=PATH.
+``<checkpoint>.eval.json``).  DATA is a path (kind detected) or NAME=PATH; ``--heldout DIR``
+adds the standard held-out sets (``tools/heldout_sets.py``), generated there on first use.
 The field's ``.npz`` files are evaluated under ``--protocol`` (tools/eval_protocols.py).
 """
 import json
@@ -18,6 +19,10 @@ def add_arguments(p):
                    "'default' (the shipped one, also used when only DATA is given)")
     p.add_argument("data", nargs="*", help="data to evaluate on: PATH or NAME=PATH (mocap/images/coco shards, "
                    "or the field's .npz files with --protocol)")
+    p.add_argument("--heldout", metavar="DIR", default=None,
+                   help="also evaluate the standard held-out sets (held-out CMU subjects and procedural primitives, "
+                        "clean and with detector-like 2D errors), generated into DIR unless already there")
+    p.add_argument("--heldout-samples", type=int, default=1000, help="samples of each standard held-out set")
     p.add_argument("--json", default=None, help="where to write the results (default: next to the checkpoint)")
     p.add_argument("--batch-size", type=int, default=128)
     p.add_argument("--workers", type=int, default=0)
@@ -87,7 +92,21 @@ def _default_checkpoint(args):
     return None
 
 
+def _add_heldout_sets(args):
+    """Generate the standard held-out sets missing under ``args.heldout`` and append them to ``args.data``."""
+    from tools import heldout_sets
+    from tools.cmd_demo import run_cli
+
+    root = Path(args.heldout)
+    for name, argv in heldout_sets.generation_commands(root, args.heldout_samples).items():
+        if not (root / name / "manifest.json").exists():
+            run_cli(argv, who="xformer eval")
+        args.data.append(f"{name}={root / name}")
+
+
 def run(args):
+    if args.heldout:  # `xformer eval CKPT --heldout DIR [DATA ...]`
+        _add_heldout_sets(args)
     rc = _default_checkpoint(args)
     if rc is not None:
         return rc
