@@ -23,12 +23,18 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_lifting import _cli, format_table, train_run  # noqa: E402
 
 VARIETY = ("--mirror", "--perturbed-copies", "1", "--random-poses", "2000")
+
+
+def _rates(scale):
+    return tuple(f for kind in ("jitter", "miss", "swap") for f in (f"--detector-{kind}-scale", str(scale)))
+
+
 #: row -> (training sets: {name: (extra generate flags, sampling weight)}, what the row changes)
 ROWS = {
     "recipe": ({"cmu": ((), 1.0)}, "CMU training subjects, the paper's rotation / crop / jitter, detector-like 2D"),
     "clean-2d": ({"cmu_clean": (("--no-detector-noise",), 1.0)}, "the same without detector-like 2D errors"),
-    "noise-x0.5": ({"cmu_half": (("--detector-noise-scale", "0.5"), 1.0)}, "detector error rates halved"),
-    "noise-x2": ({"cmu_double": (("--detector-noise-scale", "2"), 1.0)}, "detector error rates doubled"),
+    "noise-x0.5": ({"cmu_half": (_rates(0.5), 1.0)}, "jitter, miss and swap rates halved"),
+    "noise-x2": ({"cmu_double": (_rates(2), 1.0)}, "jitter, miss and swap rates doubled"),
     "pose-variety": ({"cmu_variety": (VARIETY, 1.0)}, "+ mirrored clips, a perturbed copy, 2,000 random poses"),
     "mean-shape": ({"cmu_mean_shape": (("--betas-std", "0"), 1.0)}, "every body the mean shape"),
     "shapes-x1.5": ({"cmu_wide_shape": (("--betas-std", "1.5"), 1.0)}, "shapes drawn 1.5x wider"),
