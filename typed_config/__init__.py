@@ -125,10 +125,27 @@ def from_dict(cls, data, where="", base=None):
         raise ConfigError(f"{where or 'config'}: {e}") from None
 
 
+#: field metadata: leave the field out of ``to_dict`` while it holds its default. A field added
+#: later with this flag keeps the dicts (and hashes) of configs written before it existed, which
+#: ``from_dict`` reads back to the same config since the missing key takes the default.
+OMIT_DEFAULT = "omit_default"
+
+
+def _default_of(f):
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    return dataclasses.MISSING
+
+
 def to_dict(obj):
-    """Dataclasses (nested), dicts, lists and tuples -> plain dicts and lists."""
+    """Dataclasses (nested), dicts, lists and tuples -> plain dicts and lists.
+
+    Fields marked ``metadata={OMIT_DEFAULT: True}`` are left out while equal to their default."""
     if dataclasses.is_dataclass(obj):
-        return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+        return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)
+                if not (f.metadata.get(OMIT_DEFAULT) and getattr(obj, f.name) == _default_of(f))}
     if isinstance(obj, dict):
         return {k: to_dict(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
