@@ -11,9 +11,12 @@ import math
 import os
 import typing
 from dataclasses import dataclass, field
-from typing import Any, List, Mapping, Optional, Tuple, Union
+from typing import Any, Dict, List, Mapping, Optional, Tuple, Union
 
-from typed_config import ConfigError, coerce, from_dict, to_dict, unknown_key, yaml_error
+from typed_config import OMIT_DEFAULT, ConfigError, coerce, from_dict, to_dict, unknown_key, yaml_error
+
+from .detector_noise import TYPES as KEYPOINT_TYPES
+from .detector_noise import default_rates
 
 PRIMITIVES = ("walk", "run", "squat", "reach", "wave", "sit", "kick", "turn")
 KEYPOINT_SETS = ("coco17", "smpl24", "h36m17")
@@ -83,13 +86,53 @@ class JitterConfig:
 
 
 @dataclass
+class DetectorNoiseConfig:
+    """Detector-like 2D errors (noise.model detector; docs/synth.md "Detector-like 2D errors").
+
+    Rates are per keypoint type (synth.detector_noise.TYPES; Pose2Mesh's by default), radii
+    on the COCO OKS scale of the person: good within the ``good_ks`` radius, jitter between
+    it and ``jitter_ks``'s, miss between that and ``miss_ks``'s."""
+    area_factor: float = 0.53                 # s^2 / the person's box area (COCO: segment area ~0.5-0.6 of it)
+    good_ks: float = 0.85
+    jitter_ks: float = 0.50
+    miss_ks: float = 0.10
+    jitter_rate: Dict[str, float] = field(default_factory=lambda: default_rates()["jitter"])
+    miss_rate: Dict[str, float] = field(default_factory=lambda: default_rates()["miss"])
+    swap_rate: Dict[str, float] = field(default_factory=lambda: default_rates()["swap"])  # per L/R pair
+    jitter_scale: float = 1.0                 # multiplies every jitter rate
+    miss_scale: float = 1.0                   # multiplies every miss rate
+    swap_scale: float = 1.0                   # multiplies every swap rate
+    bias: float = 0.5                         # per-sequence bias: at most this fraction of the good radius
+    truncation_prob: float = 0.1              # share of crops cut at a border
+    truncation_cut: Tuple[float, float] = (0.1, 0.5)   # fraction of the keypoints' box beyond the border
+    truncation_sides: Tuple[float, float, float, float] = (0.2, 0.2, 0.2, 0.4)  # left, right, top, bottom
+    occlusion_rate_factor: float = 2.0        # self-occluded keypoints: jitter and miss rates times this
+    occlusion_missing_prob: float = 0.2       # self-occluded keypoints: chance of being missing
+    face_absent_prob: float = 0.1             # share of samples without nose, eyes, ears
+    head_absent_prob: float = 0.1             # share without neck and head (sets that have them)
+    dropout_prob: float = 0.03                # any keypoint missing at random (WHAM masks 3%)
+    confidence_factor: Tuple[float, float] = (0.7, 1.0)  # per-sample factor on the OKS of the error
+    confidence_noise: float = 0.05            # std of the per-keypoint score noise
+
+
+NOISE_MODELS = ("none", "gaussian", "detector")
+
+
+@dataclass
 class NoiseConfig:
-    """Detector-like corruption of the input keypoints only (off by default: not in the paper)."""
+    """Corruption of the input keypoints only (off by default: not in the paper).
+
+    model gaussian (the default; its parameters all 0 leave the inputs exact) uses std_px ..
+    dropout_prob; detector uses ``detector``; none feeds the exact keypoints. ``model`` and
+    ``detector`` appear in the stored config only when they differ from their defaults, so
+    the datasets of configs without them keep their bytes."""
+    model: str = field(default="gaussian", metadata={OMIT_DEFAULT: True})  # none | gaussian | detector
     std_px: float = 0.0
     per_keypoint: str = "uniform"   # uniform | coco_oks (std scaled by the COCO OKS sigmas)
     outlier_prob: float = 0.0
     outlier_px: float = 25.0
     dropout_prob: float = 0.0
+    detector: DetectorNoiseConfig = field(default_factory=DetectorNoiseConfig, metadata={OMIT_DEFAULT: True})
 
 
 @dataclass
@@ -222,4 +265,35 @@ def validate(cfg: GenerateConfig) -> GenerateConfig:
          f"noise.per_keypoint must be uniform or coco_oks, got {n.per_keypoint!r}")
     for k in ("outlier_prob", "dropout_prob"):
         need(0 <= getattr(n, k) <= 1, f"noise.{k} must be in [0, 1], got {getattr(n, k)}")
+    need(n.model in NOISE_MODELS, f"noise.model must be one of {', '.join(NOISE_MODELS)}, got {n.model!r}")
+    gaussian = NoiseConfig(model=n.model, detector=n.detector)
+    need(n.model == "gaussian" or n == gaussian,
+         f"noise.std_px, per_keypoint, outlier_prob, outlier_px and dropout_prob are the gaussian model's; "
+         f"noise.model {n.model} does not use them")
+    _validate_detector(n.detector, need)
     return cfg
+
+
+def _validate_detector(d: DetectorNoiseConfig, need) -> None:
+    need(1 > d.good_ks > d.jitter_ks > d.miss_ks > 0,
+         f"noise.detector: expected 1 > good_ks > jitter_ks > miss_ks > 0, got {d.good_ks}, {d.jitter_ks}, "
+         f"{d.miss_ks}")
+    need(d.area_factor > 0, f"noise.detector.area_factor must be > 0, got {d.area_factor}")
+    for name in ("jitter_rate", "miss_rate", "swap_rate"):
+        rates = getattr(d, name)
+        unknown = sorted(set(rates) - set(KEYPOINT_TYPES))
+        need(not unknown, f"noise.detector.{name}: unknown keypoint types {unknown}; known: {list(KEYPOINT_TYPES)}")
+        absent = [t for t in KEYPOINT_TYPES if t not in rates]
+        need(not absent, f"noise.detector.{name}: give a rate for every keypoint type; missing {absent}")
+        bad = {t: r for t, r in rates.items() if not 0 <= r <= 1}
+        need(not bad, f"noise.detector.{name}: rates must be in [0, 1], got {bad}")
+    for name in ("jitter_scale", "miss_scale", "swap_scale", "bias", "occlusion_rate_factor", "confidence_noise"):
+        need(getattr(d, name) >= 0, f"noise.detector.{name} must be >= 0, got {getattr(d, name)}")
+    for name in ("truncation_prob", "occlusion_missing_prob", "face_absent_prob", "head_absent_prob",
+                 "dropout_prob"):
+        need(0 <= getattr(d, name) <= 1, f"noise.detector.{name} must be in [0, 1], got {getattr(d, name)}")
+    _range("noise.detector.truncation_cut", d.truncation_cut, 0.0, 1.0)
+    need(min(d.truncation_sides) >= 0 and sum(d.truncation_sides) > 0,
+         f"noise.detector.truncation_sides must be >= 0 with a positive sum, got {list(d.truncation_sides)}")
+    _range("noise.detector.confidence_factor", d.confidence_factor, 0.0, 1.0)
+    need(d.confidence_factor[1] > 0, "noise.detector.confidence_factor must not be all 0")

@@ -79,3 +79,18 @@ def keypoint_visibility(keypoints_3d: np.ndarray, target: np.ndarray, depth: np.
     occluded = surface < kp[..., 2] - occlusion_m
     vis = np.where(inside, np.where(occluded, OCCLUDED, VISIBLE), NOT_IN_CROP)
     return vis.astype(np.uint8)
+
+
+def blank_outside(images: np.ndarray, window: np.ndarray) -> np.ndarray:
+    """Black out, in place, the pixels of images (N, H, W, 3) outside windows (N, 4) x0, y0, x1, y1.
+
+    A pixel (column c, row r) is kept when its centre (c + 0.5, r + 0.5) lies in [x0, x1) x [y0, y1),
+    the test the keypoints take, so no kept keypoint falls on a blank pixel's centre side."""
+    n, h, w = images.shape[:3]
+    cx, cy = np.arange(w) + 0.5, np.arange(h) + 0.5
+    for i in range(n):
+        x0, y0, x1, y1 = window[i]
+        keep = ((cy >= y0) & (cy < y1))[:, None] & ((cx >= x0) & (cx < x1))[None, :]
+        if not keep.all():
+            images[i][~keep] = 0
+    return images

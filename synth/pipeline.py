@@ -9,7 +9,9 @@
    (``trans = -J0`` puts the pelvis at the origin exactly);
 3. orthographic crop camera fitted to the keypoints' box, then the crop-level
    similarity jitter applied to the camera, so targets follow exactly;
-4. detector noise and dropout on the input keypoints only.
+4. corruption of the input keypoints only (``noise.model``): the Gaussian noise,
+   outliers and dropout of ``recipe.detector_noise``, or the detector-like errors of
+   ``synth.detector_noise`` (which also reads the posed body's depth order).
 """
 from typing import Dict, Optional, Tuple
 
@@ -18,7 +20,7 @@ import numpy as np
 from smpl_layer import BodyModel, rotate_about_pelvis
 from smpl_layer.rotations import axis_angle_to_matrix
 
-from . import recipe
+from . import detector_noise, recipe
 from .bodies import Bodies
 from .config import GenerateConfig
 from .geometry import camera_rotation, canonical_transform
@@ -56,17 +58,20 @@ def _forward(model: BodyModel, kset_name: str, pose: np.ndarray, betas: np.ndarr
 
 def make_samples(bodies: Bodies, pose_world: np.ndarray, trans_world: np.ndarray, betas: np.ndarray,
                  genders: np.ndarray, keys: np.ndarray, cfg: GenerateConfig,
-                 vertices_out: Optional[np.ndarray] = None) -> Dict[str, np.ndarray]:
+                 vertices_out: Optional[np.ndarray] = None,
+                 sequence_keys: Optional[np.ndarray] = None) -> Dict[str, np.ndarray]:
     """Samples of a chunk.
 
     bodies: synth.bodies.Bodies; pose_world (B, 72) y-up world axis-angle, trans_world
     (B, 3), betas (B, NUM_BETAS) float32, genders (B,) str, keys (B,) int64 sample keys,
-    cfg: GenerateConfig. Returns a dict of arrays named as the shard datasets, plus
+    cfg: GenerateConfig; sequence_keys (B,) int64 keys of the samples' motion sequences
+    (``synth.rng.sequence_key``), read by the detector noise's per-sequence bias (None:
+    each sample its own sequence). Returns a dict of arrays named as the shard datasets, plus
     ``vertices`` float32 when the config needs the mesh: written into ``vertices_out`` when
     given (a (B, V, 3) float32 C-contiguous array the caller reuses chunk after chunk).
     """
     B = pose_world.shape[0]
-    rc, cc, jc, nc = cfg.rotation, cfg.crop, cfg.jitter, cfg.noise
+    rc, cc, jc = cfg.rotation, cfg.crop, cfg.jitter
     angles = recipe.sample_angles(keys, rc.roll_deg, rc.pitch_deg, rc.yaw_deg)
     R_aug = camera_rotation(angles[:, 0], angles[:, 1], angles[:, 2])
     G = R_aug @ canonical_transform(axis_angle_to_matrix(pose_world[:, :3].astype(np.float64)))
@@ -104,8 +109,8 @@ def make_samples(bodies: Bodies, pose_world: np.ndarray, trans_world: np.ndarray
     a, d = recipe.sample_similarity(keys, jc.scale, jc.shift_px)
     camera = recipe.apply_similarity_to_camera(cam, a, d, cc.size).astype(np.float32)
     target = recipe.project(kp, camera).astype(np.float32)
-    inputs = recipe.detector_noise(keys, target, nc.std_px, nc.per_keypoint, nc.outlier_prob, nc.outlier_px,
-                                   nc.dropout_prob)
+    inputs = input_keypoints(keys, keys if sequence_keys is None else sequence_keys, target, kp, joints,
+                             bodies, cfg)
     out = {
         "keypoints_2d": inputs, "keypoints_2d_target": target, "keypoints_3d": kp, "joints_3d": joints,
         "camera": camera, "pose": pose, "betas": betas.astype(np.float32), "global_rotation": angles.astype(np.float32),
@@ -115,3 +120,20 @@ def make_samples(bodies: Bodies, pose_world: np.ndarray, trans_world: np.ndarray
         out["vertices"] = verts
     return out
 
+
+
+def input_keypoints(keys: np.ndarray, sequence_keys: np.ndarray, target: np.ndarray, keypoints_3d: np.ndarray,
+                    joints_3d: np.ndarray, bodies: Bodies, cfg: GenerateConfig) -> np.ndarray:
+    """(B, K, 3) float32 input keypoints (crop pixels, confidence; missing: 0, 0, 0) by ``noise.model``.
+
+    keys, sequence_keys (B,); target (B, K, 2) exact crop pixels; keypoints_3d (B, K, 3),
+    joints_3d (B, 24, 3) root-relative camera frame."""
+    nc = cfg.noise
+    if nc.model == "detector":
+        names = bodies.neutral.keypoint_set(bodies.keypoints).names
+        return detector_noise.apply(keys, sequence_keys, target, keypoints_3d, joints_3d, names, bodies.keypoints,
+                                    cfg.crop.size, nc.detector).keypoints
+    if nc.model == "none":
+        return np.concatenate([target, np.ones(target.shape[:2] + (1,))], axis=2).astype(np.float32)
+    return recipe.detector_noise(keys, target, nc.std_px, nc.per_keypoint, nc.outlier_prob, nc.outlier_px,
+                                 nc.dropout_prob)

@@ -9,6 +9,7 @@ samples are grouped into chunks, shards, workers or array jobs.
 A sample's key is ``sample_key(seed, global_index)`` (stored per sample as
 ``seed`` in the shards); its j-th uniform variate is ``uniform(key, j)``.
 """
+import hashlib
 from typing import Sequence, Union
 
 import numpy as np
@@ -26,6 +27,9 @@ SLOT_NOISE = 64        # 2K: Gaussian pairs (Box-Muller)
 SLOT_OUTLIER = 512     # 3K: outlier flag, then a Gaussian pair
 SLOT_DROPOUT = 1024    # K
 SLOT_RENDER = 4096     # a seed for the renderer's own Generator
+SLOT_DETECTOR = 8192   # the detector-noise recipe (synth.detector_noise): 16 fields of 256 slots
+
+_TAG_SEQUENCE = np.uint64(0x5E0_0E9CE)  # keeps sequence keys apart from sample keys of the same seed
 
 
 def mix(z: Union[int, np.ndarray]) -> np.ndarray:
@@ -46,6 +50,19 @@ def sample_key(seed: int, index: np.ndarray) -> np.ndarray:
     with np.errstate(over="ignore"):
         s = mix(np.uint64(int(seed) & ((1 << 64) - 1)) + _GOLDEN)
         k = mix(s + (_u64(index) + np.uint64(1)) * _GOLDEN)
+    return (k & _MASK63).astype(np.int64)
+
+
+def sequence_key(seed: int, names: Sequence[str]) -> np.ndarray:
+    """(N,) int64 keys in [0, 2^63) of motion sequences, from a run seed and their names (N,).
+
+    Keyed by name, not by position in the source, so a sequence's numbers do not move when
+    other sequences are added, left out or reordered."""
+    h = np.array([int.from_bytes(hashlib.blake2b(str(n).encode(), digest_size=8).digest(), "little")
+                  for n in names], dtype=np.uint64)
+    with np.errstate(over="ignore"):
+        s = mix(np.uint64(int(seed) & ((1 << 64) - 1)) + _TAG_SEQUENCE * _GOLDEN)
+        k = mix(s ^ mix(h))
     return (k & _MASK63).astype(np.int64)
 
 

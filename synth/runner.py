@@ -186,6 +186,9 @@ def generate_shard(shard: int) -> Dict[str, object]:
     seq, frames = plan.locate(g)
     keys = R.sample_key(cfg.seed, g)
     used = np.unique(seq)
+    seq_keys = None
+    if cfg.noise.model == "detector":  # the per-sequence bias: one key per motion, by its name
+        seq_keys = R.sequence_key(cfg.seed, [plan.names[i] for i in used])[np.searchsorted(used, seq)]
     local = np.searchsorted(used, seq).astype(np.int32)
     pose, trans, betas, genders = _motions(st, seq, frames)
     file_frames = np.empty_like(frames)
@@ -207,7 +210,8 @@ def generate_shard(shard: int) -> Dict[str, object]:
             c1 = min(c0 + CHUNK, stop - start)
             sl = slice(c0, c1)
             out = make_samples(bodies, pose[sl], trans[sl], betas[sl], genders[sl], keys[sl], cfg,
-                               None if vbuf is None else vbuf[:c1 - c0])
+                               None if vbuf is None else vbuf[:c1 - c0],
+                               None if seq_keys is None else seq_keys[sl])
             out["source_id"] = local[sl]
             out["frame_index"] = file_frames[sl].astype(np.int32)
             out["gender"] = np.array([GENDER_CODES[x] for x in genders[sl]], np.int8)
@@ -264,9 +268,17 @@ def _render(render, cfg, verts, bodies, genders, samples, keys):
         seeds = R.bits(np.asarray(keys), [R.SLOT_RENDER])[:, 0]
         rgb, depth = render.render_rgb(verts, faces, camera, size, seeds, background_dir=cfg.background_dir,
                                        vertex_labels=model.vertex_labels, return_depth=True)
+        vis = image_shards.keypoint_visibility(samples["keypoints_3d"], samples["keypoints_2d_target"], depth)
+        if cfg.noise.model == "detector":  # crops cut at a border: no image beyond it, as the inputs see
+            from .detector_noise import inside_window, truncation_window
+            d = cfg.noise.detector
+            win = truncation_window(keys, samples["keypoints_2d_target"], size, d.truncation_prob,
+                                    d.truncation_cut, d.truncation_sides)
+            image_shards.blank_outside(rgb, win)
+            vis = np.where(inside_window(samples["keypoints_2d_target"], win), vis,
+                           image_shards.NOT_IN_CROP).astype(np.uint8)
         out["images"] = [_jpeg(im) for im in rgb]
-        out[image_shards.VISIBILITY] = image_shards.keypoint_visibility(
-            samples["keypoints_3d"], samples["keypoints_2d_target"], depth)
+        out[image_shards.VISIBILITY] = vis
     return out
 
 

@@ -26,9 +26,16 @@ OVERRIDES = {
     "roll": "rotation.roll_deg", "pitch": "rotation.pitch_deg", "yaw": "rotation.yaw_deg",
     "crop_size": "crop.size", "margin": "crop.margin", "shift_px": "jitter.shift_px", "scale": "jitter.scale",
     "noise_px": "noise.std_px", "noise_per_keypoint": "noise.per_keypoint", "outlier_prob": "noise.outlier_prob",
-    "outlier_px": "noise.outlier_px", "dropout": "noise.dropout_prob",
+    "outlier_px": "noise.outlier_px", "dropout": "noise.dropout_prob", "noise_model": "noise.model",
     "vertices": "vertices", "silhouettes": "silhouettes", "images": "images", "num_samples": "num_samples",
     "samples_per_shard": "samples_per_shard", "seed": "seed", "background_dir": "background_dir",
+}
+# detector-noise flags (docs/synth.md "Detector-like 2D errors"); any of them turns the recipe on
+DETECTOR_OVERRIDES = {
+    "detector_jitter_scale": "jitter_scale", "detector_miss_scale": "miss_scale",
+    "detector_swap_scale": "swap_scale", "detector_bias": "bias", "detector_truncation": "truncation_prob",
+    "detector_occluded_missing": "occlusion_missing_prob", "detector_face_absent": "face_absent_prob",
+    "detector_head_absent": "head_absent_prob", "detector_dropout": "dropout_prob",
 }
 
 
@@ -119,6 +126,7 @@ def add_arguments(p):
     g.add_argument("--outlier-prob", type=float, default=S)
     g.add_argument("--outlier-px", type=float, default=S)
     g.add_argument("--dropout", type=float, default=S, help="input keypoint dropout probability (default 0)")
+    _add_detector_arguments(p, S)
     g = p.add_argument_group("stored arrays")
     g.add_argument("--vertices", choices=["none", "float16", "float32"], default=S, help="default float16")
     g.add_argument("--silhouettes", action="store_const", const=True, default=S,
@@ -129,12 +137,37 @@ def add_arguments(p):
                         "the rest are solid, gradient or noise (default: synthetic only)")
 
 
+def _add_detector_arguments(p, S):
+    g = p.add_argument_group("detector-like input errors (default off; docs/synth.md)")
+    g.add_argument("--noise-model", choices=["none", "gaussian", "detector"], default=S,
+                   help="input corruption: gaussian (default; the --noise-px .. --dropout flags, all 0 by "
+                        "default), detector (the recipe below), none (exact inputs)")
+    g.add_argument("--detector-noise", dest="noise_model", action="store_const", const="detector", default=S,
+                   help="detector-like errors with their documented defaults (= --noise-model detector)")
+    for flag, what in (("jitter-scale", "multiply the jitter rates (default 1)"),
+                       ("miss-scale", "multiply the miss rates (default 1)"),
+                       ("swap-scale", "multiply the left/right swap rates (default 1)"),
+                       ("bias", "per-sequence bias, fraction of the good radius (default 0.5)"),
+                       ("truncation", "share of crops cut at a border (default 0.1)"),
+                       ("occluded-missing", "chance a self-occluded keypoint is missing (default 0.2)"),
+                       ("face-absent", "share of samples without face points (default 0.1)"),
+                       ("head-absent", "share without neck and head, for sets that have them (default 0.1)"),
+                       ("dropout", "chance any keypoint is missing (default 0.03)")):
+        g.add_argument(f"--detector-{flag}", type=float, default=S, metavar="F", help=what)
+
+
 def build_config(args):
     cfg = load_yaml(args.config) if args.config else GenerateConfig()
     for dest, key in OVERRIDES.items():
         v = getattr(args, dest, None)
         if v is not None:
             cfg.replace(key, v)
+    detector = {k: getattr(args, dest) for dest, k in DETECTOR_OVERRIDES.items()
+                if getattr(args, dest, None) is not None}
+    if detector and getattr(args, "noise_model", None) is None:
+        cfg.replace("noise.model", "detector")
+    for k, v in detector.items():
+        cfg.replace(f"noise.detector.{k}", v)
     if args.source is None and args.amass_root is not None and cfg.source.kind == "procedural":
         cfg.replace("source.kind", "amass")  # --amass-root alone means the AMASS source
     if args.source is None and args.motion_file is not None and cfg.source.kind == "procedural":
