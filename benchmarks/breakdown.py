@@ -2,7 +2,7 @@
 
     python benchmarks/breakdown.py layer [--model PATH|open] [--batch 64]
     python benchmarks/breakdown.py generate [--model open] [--vertices float16|none] [--samples 4096]
-                                            [--source procedural|cmu|amass]
+                                            [--source procedural|cmu|amass] [--noise-model detector]
 
 ``layer``: the full-mesh forward of ``BodyModel`` split into its steps (the same calls
 ``smpl_layer.lbs`` makes, timed one by one), us per body. Default model: the random
@@ -115,6 +115,7 @@ def run_generate(args):
     cfg.num_samples = cfg.samples_per_shard = args.samples
     cfg.source.kind = args.source
     cfg.source.procedural_sequences = max(8, args.samples // 40)  # about one pass over the motion
+    cfg.noise.model = args.noise_model
     out = tempfile.mkdtemp(prefix="breakdown_")
     if args.source == "amass":  # the files bench_generate.py writes: 32 takes of 20 s at 120 fps
         from benchmarks.bench_generate import write_amass
@@ -142,6 +143,7 @@ def run_generate(args):
         timed(pipeline, "make_samples", "make_samples")
         timed(model_cls, "__call__", "body layer")
         timed(model_cls, "keypoints", "body layer")
+        timed(pipeline, "input_keypoints", "input keypoints")
         timed(shards, "storage_array", "float16 rounding")
         timed(shards.ShardWriter, "write", "HDF5 writes")
         timed(shards.ShardWriter, "close_unpublished", "close (the parent fsyncs, hashes, renames)")
@@ -158,13 +160,15 @@ def run_generate(args):
             if wall < total:
                 total, best = wall, dict(spent)
         steps = {"motion source": best["motion source"], "body layer": best["body layer"],
-                 "sample math": best["make_samples"] - best["body layer"],
+                 f"input keypoints (noise model {args.noise_model})": best["input keypoints"],
+                 "sample math": best["make_samples"] - best["body layer"] - best["input keypoints"],
                  "float16 rounding": best.get("float16 rounding", 0.0),
                  "HDF5 writes": best["HDF5 writes"] - best.get("float16 rounding", 0.0),
                  "close (the parent fsyncs, hashes, renames)": best["close (the parent fsyncs, hashes, renames)"]}
         steps["other (plan, gender codes, writer set-up)"] = total - sum(steps.values())
         n = args.samples
-        print(f"model {args.model}, vertices {args.vertices}, {n} samples in one shard, {args.source} source; "
+        print(f"model {args.model}, vertices {args.vertices}, {n} samples in one shard, {args.source} source, "
+              f"noise model {args.noise_model}; "
               f"load average {load_average():.1f}")
         print("| step | us/sample | share |\n|---|---|---|")
         for k, v in steps.items():
@@ -186,6 +190,8 @@ def main():
     ap.add_argument("--source", default="procedural", choices=["procedural", "cmu", "amass"],
                     help="generate: motion source")
     ap.add_argument("--rounds", type=int, default=7)
+    ap.add_argument("--noise-model", default="gaussian", choices=["none", "gaussian", "detector"],
+                    help="generate: input corruption (gaussian with its defaults: the paper's exact inputs)")
     args = ap.parse_args()
     if args.what == "layer":
         args.model = args.model or "smpl-sized"

@@ -300,3 +300,48 @@ def test_bad_detector_config_is_a_clear_error():
         GenerateConfig.from_dict({"noise": {"model": "detector", "std_px": 2.0}})
     r = cli("generate", "--out", "unused", "--detector-noise", "--detector-truncation", 1.5)
     assert r.returncode == 2 and "truncation_prob" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_image_crops_cut_as_the_inputs(tmp_path):
+    """RGB crops show nothing beyond the border line; the cut keypoints are not in the crop (code 0)."""
+    try:
+        import synth.render  # noqa: F401
+    except Exception as e:  # noqa: BLE001
+        pytest.skip(f"synth.render not importable: {e}")
+    from scipy.ndimage import binary_dilation
+
+    from synth.image_shards import decode_jpeg
+    out = tmp_path / "img"
+    r = cli("generate", "--out", out, "--quiet", "--num-samples", 8, "--procedural-sequences", 2, "--images", "rgb",
+            "--vertices", "none", "--detector-noise", "--detector-truncation", 1)
+    if r.returncode != 0 and ("EGL" in r.stderr or "GL" in r.stderr or "RenderError" in r.stderr):
+        pytest.skip(f"offscreen GL unavailable: {r.stderr.strip().splitlines()[-1]}")
+    _ok(r)
+    with h5py.File(out / "shard-00000.h5", "r") as f:
+        tgt, keys, vis = f["keypoints_2d_target"][()], f["seed"][()], f["keypoint_visibility"][()]
+        kp = f["keypoints_2d"][()]
+        images = [decode_jpeg(b) for b in f["images"][()]]
+    d = DetectorNoiseConfig()
+    win = D.truncation_window(keys, tgt, SIZE, 1.0, d.truncation_cut, d.truncation_sides)
+    inside = D.inside_window(tgt, win)
+    assert (~inside).any(1).all()
+    assert (vis[~inside] == 0).all() and (kp[~inside] == 0).all()
+    c = np.arange(SIZE) + 0.5
+    for im, (x0, y0, x1, y1) in zip(images, win):
+        keep = ((c >= y0) & (c < y1))[:, None] & ((c >= x0) & (c < x1))[None]
+        blank = ~binary_dilation(keep, iterations=3)  # JPEG rings a few pixels past the line
+        assert blank.sum() > 1000 and im[blank].max() <= 16 and im[keep].mean() > 30
+
+
+@pytest.mark.parametrize("kset", ["coco17", "smpl24"])
+def test_box_ratio_matches_the_mesh(tmp_path, kset):
+    """The keypoints' box -> body box ratio the recipe uses is the median over the projected meshes."""
+    out = tmp_path / kset
+    _ok(cli("generate", "--out", out, "--source", "cmu", "--keypoints", kset, "--num-samples", 600, "--seed", 3,
+            "--quiet"))
+    s = _read(out)
+    cam, v = s["camera"].astype(np.float64), s["vertices"].astype(np.float64)
+    uv = cam[:, None, :1] * (v[..., :2] + cam[:, None, 1:])
+    t = s["keypoints_2d_target"]
+    ratio = np.prod(uv.max(1) - uv.min(1), 1) / np.prod(t.max(1) - t.min(1), 1)
+    assert abs(np.median(ratio) / D.BODY_BOX_OVER_KEYPOINT_BOX[kset] - 1) < 0.05
