@@ -110,17 +110,20 @@ def test_every_layout_gives_the_same_bodies(trained, tmp_path, capsys):
     low_kp = p["keypoints"][0].copy()
     low_kp[:, 2] = 0.1
     low = {"image_id": 2, "category_id": 1, "keypoints": low_kp.ravel().tolist(), "score": 0.1}
-    res = write_coco_results(tmp_path / "res.json", p, extra=[zero, low])  # no bbox: the keypoints' box
+    # no bbox: the keypoints' box; scores 1, as the annotations' labelled keypoints count
+    res = write_coco_results(tmp_path / "res.json", p, extra=[zero, low], score=1.0)
     r, z = _predict(trained["weights"], res, tmp_path / "r")  # a subprocess
     assert "predicted 6 persons, skipped 2 (2 fewer than 6 keypoints)" in r.stdout
     skipped = json.loads((tmp_path / "r" / "skipped.json").read_text())["skipped"]
     assert [(s["image_id"], s["person"]) for s in skipped] == [(1, 2), (2, 2)]
-    op = write_openpose_folder(tmp_path / "openpose", p)
+    op = write_openpose_folder(tmp_path / "openpose", p)  # confidences 0.8
     _, o = _predict(trained["weights"], op, tmp_path / "o", capsys=capsys)
     assert o["image_id"].tolist() == [f"{i:012d}" for i in p["image_id"]]
-    for other in (z, o):
+    _, o_res = _predict(trained["weights"], write_coco_results(tmp_path / "res8.json", p, score=0.8),
+                        tmp_path / "r8", capsys=capsys)
+    for other, base in ((z, ref), (o, o_res)):  # the same keypoints and scores: the same bodies
         for k in ("joints_3d", "vertices", "camera", "keypoints_2d"):
-            np.testing.assert_allclose(other[k], ref[k], atol=2e-5, err_msg=k)
+            np.testing.assert_allclose(other[k], base[k], atol=2e-5, err_msg=k)
 
 
 def test_meshes_load_back_and_overlays_line_up(trained, tmp_path, capsys):
@@ -230,3 +233,16 @@ def test_image_branch_runs_fused(trained, tmp_path, capsys):
     np.testing.assert_allclose(fused["vertices"], want, atol=1e-4)
     np.testing.assert_allclose(kp_only["vertices"], kp_want, atol=1e-4)
     assert np.abs(fused["vertices"] - kp_only["vertices"]).max() > 1e-3
+
+
+def test_network_input_carries_the_detector_score():
+    """A detector's score reaches the network as the keypoint's confidence (capped at 1; 0 when not kept)."""
+    from train.data.crop import crop_from_box
+    from train.predict import network_input
+    kp = np.zeros((1, 17, 3))
+    kp[0, :, :2] = np.arange(34).reshape(17, 2) + 100.0
+    kp[0, :, 2] = np.linspace(0.05, 1.3, 17)
+    kept = kp[..., 2] >= 0.3
+    x = network_input(kp, kept, crop_from_box(np.array([[90.0, 90.0, 60.0, 60.0]])))
+    np.testing.assert_allclose(x[..., 2], np.where(kept, np.minimum(kp[..., 2], 1.0), 0.0), rtol=1e-6)
+    assert (x[~kept] == 0).all() and (x[kept][:, :2] != 0).any()

@@ -78,10 +78,14 @@ def check_predictable(task) -> None:
 
 
 def network_input(keypoints: np.ndarray, labelled: np.ndarray, crop: SquareCrop) -> np.ndarray:
-    """(B, K, 3) image px, (B, K) bool, crops (B,) -> (B, K, 3) float32 x_n, y_n, confidence (0 = missing)."""
+    """(B, K, 3) image px + confidence, (B, K) bool, crops (B,) -> (B, K, 3) float32 x_n, y_n, confidence.
+
+    The confidence is the file's own (a detector's score; 1 for labelled annotations), capped
+    at 1, as the generator's detector-like inputs carry it; 0 where not ``labelled``."""
     xy = crop.to_normalized(keypoints[..., :2])
     m = labelled.astype(np.float64)
-    return np.concatenate([xy * m[..., None], m[..., None]], -1).astype(np.float32)
+    conf = np.clip(keypoints[..., 2], 0.0, 1.0) * m
+    return np.concatenate([xy * m[..., None], conf[..., None]], -1).astype(np.float32)
 
 
 def recenter(joints: np.ndarray, vertices: np.ndarray, camera: np.ndarray, root: int,
