@@ -345,3 +345,23 @@ def test_box_ratio_matches_the_mesh(tmp_path, kset):
     t = s["keypoints_2d_target"]
     ratio = np.prod(uv.max(1) - uv.min(1), 1) / np.prod(t.max(1) - t.min(1), 1)
     assert abs(np.median(ratio) / D.BODY_BOX_OVER_KEYPOINT_BOX[kset] - 1) < 0.05
+
+
+def test_trainer_reads_the_scores(noisy):
+    """Both training readers keep the stored score as the confidence, and a flip moves it with its keypoint."""
+    from train.config import AugmentConfig
+    from train.data.augment import COCO17_FLIP, SMPL24_FLIP, FlipMaps
+    from train.data.shard_source import MocapSource
+    stored = _read(noisy)["keypoints_2d"]
+    index = np.array([0, 7, 999, 1000, 2999])
+    for flip in (0.0, 1.0):
+        src = MocapSource(noisy, augment=AugmentConfig(flip_prob=flip, shift_px=0, scale_min=1, scale_max=1),
+                          flip_maps=FlipMaps(COCO17_FLIP, SMPL24_FLIP, None))
+        perm = COCO17_FLIP if flip else list(range(17))
+        b = src.get_batch(index, np.arange(len(index)), seed=1)
+        np.testing.assert_allclose(b["keypoints_2d"][..., 2], stored[index][:, perm, 2], rtol=1e-6)
+        for row, i in enumerate(index):
+            s = src.get(int(i), np.random.default_rng(0))
+            np.testing.assert_allclose(s["keypoints_2d"][:, 2], stored[i][perm, 2], rtol=1e-6)
+    c = stored[index][..., 2]
+    assert ((c > 0) & (c < 0.99)).sum() > 20  # scores, not 0/1
