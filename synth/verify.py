@@ -111,6 +111,8 @@ def _verify_shard(path, man, rep, model, model_samples):
         d = {k: f[k][()] for k in DATASETS}
         cfg = GenerateConfig.from_dict(attrs["config"])
         _check_invariants(path, d, attrs, cfg, len(f["sources"]), rep)
+        if cfg.noise.model == "detector" and len(rep.problems) == n0:
+            _check_detector_inputs(path, d, attrs, cfg, [_text(x) for x in f["sources"][()]], rep)
         if "vertices" in f:
             sel = np.unique(np.linspace(0, N - 1, min(N, 8)).astype(int))
             v = f["vertices"][sel].astype(np.float32)
@@ -183,12 +185,12 @@ def _check_invariants(path, d, a, cfg, num_sources, rep):
     if (d["camera"][:, 0] <= 0).any():
         rep.problems.append(f"{path}: camera scale s <= 0")
     vis = d["keypoints_2d"][..., 2]
-    if not np.isin(vis, (0.0, 1.0)).all():
-        rep.problems.append(f"{path}: keypoint visibility outside {{0, 1}}")
     if np.abs(d["keypoints_2d"][..., :2][vis == 0]).max(initial=0) > 0:
         rep.problems.append(f"{path}: dropped keypoints carry coordinates")
     n = cfg.noise
-    if n.std_px == 0 and n.outlier_prob == 0:
+    if n.model != "detector" and not np.isin(vis, (0.0, 1.0)).all():
+        rep.problems.append(f"{path}: keypoint visibility outside {{0, 1}}")
+    if n.model == "none" or (n.model == "gaussian" and n.std_px == 0 and n.outlier_prob == 0):
         diff = np.abs(d["keypoints_2d"][..., :2] - d["keypoints_2d_target"])[vis == 1]
         if diff.max(initial=0) > 1e-4:
             rep.problems.append(f"{path}: input keypoints differ from the targets although noise is off")
@@ -205,6 +207,26 @@ def _check_invariants(path, d, a, cfg, num_sources, rep):
     want = R.sample_key(int(a["seed"]), np.arange(first, first + len(d["seed"])))
     if not np.array_equal(d["seed"], want):
         rep.problems.append(f"{path}: per-sample seeds do not match (seed, global index): samples out of place")
+
+
+def _text(x):
+    return x.decode() if isinstance(x, bytes) else str(x)
+
+
+def _check_detector_inputs(path, d, a, cfg, sources, rep):
+    """Detector-like inputs are a pure function of stored arrays: recompute them and compare."""
+    from .detector_noise import apply
+    kp = d["keypoints_2d"]
+    if (kp[..., 2] < 0).any() or (kp[..., 2] > 1).any():
+        rep.problems.append(f"{path}: keypoint confidence outside [0, 1]")
+        return
+    seq = R.sequence_key(cfg.seed, [sources[i] for i in d["source_id"]])
+    want = apply(d["seed"], seq, d["keypoints_2d_target"], d["keypoints_3d"], d["joints_3d"],
+                 list(a["keypoint_names"]), a["keypoint_set"], int(a["crop_size"]), cfg.noise.detector).keypoints
+    err = np.abs(want - kp).max(initial=0)
+    if err > 1e-4:
+        rep.problems.append(f"{path}: keypoints_2d differ from the detector-noise recipe recomputed from the "
+                            f"shard's targets, seeds and sequences by up to {err:.2e}")
 
 
 def _load_checker(attrs, cfg, model):

@@ -365,3 +365,22 @@ def test_trainer_reads_the_scores(noisy):
             np.testing.assert_allclose(s["keypoints_2d"][:, 2], stored[i][perm, 2], rtol=1e-6)
     c = stored[index][..., 2]
     assert ((c > 0) & (c < 0.99)).sum() > 20  # scores, not 0/1
+
+
+def test_verify_recomputes_the_inputs(noisy, tmp_path):
+    import shutil
+
+    from synth.shards import sha256_file
+    r = cli("verify", noisy)
+    assert r.returncode == 0 and "OK" in r.stdout, r.stdout
+    bad = tmp_path / "bad"
+    shutil.copytree(noisy, bad)
+    with h5py.File(bad / "shard-00001.h5", "r+") as f:
+        kp = f["keypoints_2d"][7]
+        k = int(np.argmax(kp[:, 2]))
+        f["keypoints_2d"][7, k, 0] = kp[k, 0] + 0.5  # a moved detection: still a plausible one
+    man = json.loads((bad / "manifest.json").read_text())
+    man["shards"][1]["sha256"] = sha256_file(bad / "shard-00001.h5")
+    (bad / "manifest.json").write_text(json.dumps(man))
+    r = cli("verify", bad)
+    assert r.returncode == 1 and "detector-noise recipe" in r.stdout, r.stdout
