@@ -270,6 +270,8 @@ def validate(cfg: GenerateConfig) -> GenerateConfig:
     need(n.model == "gaussian" or n == gaussian,
          f"noise.std_px, per_keypoint, outlier_prob, outlier_px and dropout_prob are the gaussian model's; "
          f"noise.model {n.model} does not use them")
+    need(n.model == "detector" or n.detector == DetectorNoiseConfig(),
+         f"noise.detector is the detector model's; noise.model {n.model} does not use it (--detector-noise)")
     _validate_detector(n.detector, need)
     return cfg
 

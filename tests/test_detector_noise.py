@@ -300,6 +300,8 @@ def test_bad_detector_config_is_a_clear_error():
         GenerateConfig.from_dict({"noise": {"model": "detector", "std_px": 2.0}})
     r = cli("generate", "--out", "unused", "--detector-noise", "--detector-truncation", 1.5)
     assert r.returncode == 2 and "truncation_prob" in r.stderr and "Traceback" not in r.stderr
+    r = cli("generate", "--out", "unused", "--noise-model", "gaussian", "--detector-bias", 0.2)
+    assert r.returncode == 2 and "noise.detector is the detector model's" in r.stderr
 
 
 def test_image_crops_cut_as_the_inputs(tmp_path):
