@@ -115,13 +115,16 @@ def test_only_the_input_keypoints_change(noisy, tmp_path):
     np.testing.assert_allclose(a["keypoints_2d_target"], proj, atol=1e-3)
 
 
-def test_identical_bytes_whatever_the_workers(noisy, tmp_path):
-    out = tmp_path / "w2"
+def test_identical_bytes_whatever_the_workers_and_jobs(noisy, tmp_path):
+    out, jobs = tmp_path / "w2", tmp_path / "jobs"
     _ok(cli("generate", "--out", out, "--detector-noise", "--workers", 2, *BASE))
+    for i in range(2):
+        _ok(cli("generate", "--out", jobs, "--detector-noise", "--job-index", i, "--job-count", 2, *BASE))
     shards = sorted(n for n in os.listdir(noisy) if n.startswith("shard-"))
     assert len(shards) == 3
     for n in shards:
         assert filecmp.cmp(noisy / n, out / n, shallow=False), n
+        assert filecmp.cmp(noisy / n, jobs / n, shallow=False), n
 
 
 def test_swap_rates(swaps_only):
