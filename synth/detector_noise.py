@@ -16,7 +16,7 @@ from typing import Dict, List, Mapping, Sequence, Tuple
 
 import numpy as np
 
-from smpl_layer import SMPL_PARENTS
+from smpl_layer import SMPL_JOINTS, SMPL_PARENTS
 
 from . import rng as R
 
@@ -141,7 +141,6 @@ def self_occlusion(keypoints_3d: np.ndarray, joints_3d: np.ndarray) -> np.ndarra
     the closest point lies more than its radius nearer the camera; the radius keeps a
     keypoint's own limb, whose surface it sits under, from hiding it.
     """
-    from smpl_layer import SMPL_JOINTS
     kp = np.asarray(keypoints_3d, np.float64)
     j = np.asarray(joints_3d, np.float64)
     child = np.arange(1, 24)
