@@ -40,6 +40,7 @@ ROWS = {
     "shapes-x1.5": ({"cmu_wide_shape": (("--betas-std", "1.5"), 1.0)}, "shapes drawn 1.5x wider"),
     "yaw-180": ({"cmu_yaw180": (("--yaw", "-180", "180"), 1.0)}, "yaw over the whole circle (paper: +-60)"),
     "mix-procedural": ({"cmu": ((), 0.7), "procedural": (None, 0.3)}, "+ 30% procedural primitives"),
+    "samples-100k": ({"cmu_100k": (("--num-samples", "100000"), 1.0)}, "100,000 training samples (base 30,000)"),
 }
 
 

@@ -27,7 +27,7 @@ def test_demo_trains_both_networks_and_compares_their_evaluations(tmp_path):
         assert list(comp[label]["sets"]) == names
         for n in names:  # the printed numbers are the evaluations'
             assert comp[label]["sets"][n] == ev["sources"][n]["kp"]
-            assert ev["sources"][n]["kp"]["count"] == 24
+        assert ev["branches"]["kp"]["count"] == 24 * len(names)
         assert comp[label]["samples"] > 0
     k, m = comp["keypoint branch"]["sets"], comp["MLP lifter (peer)"]["sets"]
     assert k["subjects"]["pve"] is not None and m["subjects"].get("pve") is None
