@@ -73,6 +73,19 @@ _SAFE_GLOBALS = {
 _PY2_MODULES = {"copy_reg": "copyreg", "__builtin__": "builtins"}
 
 
+def _latin1_encode(text, encoding="latin1"):
+    """``_codecs.encode`` as Python 3 pickles at protocol 2 use it: array bytes stored as latin-1 text.
+
+    Only that text-to-bytes step is allowed (the codec registry also holds compressors, which a
+    model file has no use for)."""
+    if encoding.replace("-", "").replace("_", "").lower() not in ("latin1", "iso88591", "l1"):
+        raise pickle.UnpicklingError(f"refused: the pickle asks for _codecs.encode with codec {encoding!r}; "
+                                     "a model file uses only 'latin1'")
+    if not isinstance(text, str):
+        raise pickle.UnpicklingError(f"refused: _codecs.encode of a {type(text).__name__}, expected text")
+    return text.encode("latin1")
+
+
 class _CompatUnpickler(pickle.Unpickler):
     def find_class(self, module, name):
         if module == "chumpy" or module.startswith("chumpy."):
@@ -83,6 +96,8 @@ class _CompatUnpickler(pickle.Unpickler):
             # numpy 2 moved numpy.core to numpy._core; old pickles name the former.
             module = "numpy._core" + module[len("numpy.core"):]
         module = _PY2_MODULES.get(module, module)
+        if (module, name) == ("_codecs", "encode"):
+            return _latin1_encode
         if (module, name) not in _SAFE_GLOBALS and not module.startswith("numpy.dtypes"):
             raise pickle.UnpicklingError(f"refused: the pickle asks for {module}.{name}, which a model file "
                                          f"has no reason to hold (loading it could run code)")

@@ -169,3 +169,16 @@ def write_chumpy_pkl(path, model):
     with open(path, "wb") as f:
         f.write(data)
     return path
+
+
+def write_plain_pkl(path, model, protocol):
+    """Write ``model`` as a Python 3 pickle of plain numpy arrays and a scipy.sparse ``J_regressor``.
+
+    This is what ``pickle.dump`` of a loaded SMPL dict gives (e.g. files re-saved without chumpy);
+    at protocol 2 every array's bytes go through ``_codecs.encode(text, 'latin1')``."""
+    import scipy.sparse
+    obj = dict(model)
+    obj["J_regressor"] = scipy.sparse.csc_matrix(model["J_regressor"])
+    with open(path, "wb") as f:
+        pickle.dump(obj, f, protocol=protocol)
+    return path
