@@ -126,3 +126,75 @@ def write_images(folder, persons, color=(40, 60, 80)):
         img[:] = color
         cv2.imwrite(str(folder / f"{int(iid):012d}.jpg"), img)
     return folder
+
+
+#: Halpe-26 after the 17 COCO keypoints (AlphaPose's documentation): head, neck, hip, toes, heels
+HALPE_EXTRA = ["head", "neck", "hip", "L_big_toe", "R_big_toe", "L_small_toe", "R_small_toe", "L_heel", "R_heel"]
+
+
+def _body_first(persons, k, K, score, fill=7.0):
+    """Person k's keypoints as K x [x, y, score]: the 17 COCO ones first, then filler the readers must ignore."""
+    out = np.full((K, 3), fill)
+    out[:17, :2] = persons["keypoints"][k, :, :2]
+    out[:17, 2] = score
+    return out
+
+
+def _xyxy(b):
+    return [float(b[0]), float(b[1]), float(b[0] + b[2]), float(b[1] + b[3])]
+
+
+def write_mmpose_image(path, persons, k_list, K=17, score=0.8):
+    """One image's MMPose 1.x inferencer file (``pred_out_dir``): a list of instances as
+    ``split_instances`` writes them (``bbox`` a one-element list of xyxy)."""
+    insts = []
+    for k in k_list:
+        kp = _body_first(persons, k, K, score)
+        insts.append({"keypoints": kp[:, :2].tolist(), "keypoint_scores": kp[:, 2].tolist(),
+                      "bbox": [_xyxy(persons["bbox"][k])], "bbox_score": 0.97})
+    path.write_text(json.dumps(insts))
+    return path
+
+
+def write_mmpose_video(path, persons, K=17, score=0.8):
+    """A video's MMPose 1.x inferencer file: ``[{frame_id, instances}]``, frame = image id."""
+    frames = []
+    for iid in sorted(set(persons["image_id"].tolist())):
+        insts = []
+        for k in np.flatnonzero(persons["image_id"] == iid):
+            kp = _body_first(persons, k, K, score)
+            insts.append({"keypoints": kp[:, :2].tolist(), "keypoint_scores": kp[:, 2].tolist(),
+                          "bbox": [_xyxy(persons["bbox"][k])], "bbox_score": 0.97})
+        frames.append({"frame_id": int(iid), "instances": insts})
+    path.write_text(json.dumps(frames))
+    return path
+
+
+def write_alphapose(path, persons, K=17, score=0.8):
+    """AlphaPose's results file: ``image_id`` the image's file name, ``box`` xywh, ``idx`` the track."""
+    rows = [{"image_id": f"{int(persons['image_id'][k]):012d}.jpg", "category_id": 1,
+             "keypoints": _body_first(persons, k, K, score).ravel().tolist(), "score": 2.7,
+             "box": persons["bbox"][k].tolist(), "idx": [float(k)]} for k in range(len(persons["image_id"]))]
+    path.write_text(json.dumps(rows))
+    return path
+
+
+def write_wholebody_results(path, persons, score=0.8):
+    """COCO-WholeBody results: 133 keypoints (body first) in ``keypoints``."""
+    rows = [{"image_id": int(persons["image_id"][k]), "category_id": 1, "score": 0.9,
+             "keypoints": _body_first(persons, k, 133, score).ravel().tolist()}
+            for k in range(len(persons["image_id"]))]
+    path.write_text(json.dumps(rows))
+    return path
+
+
+def write_wholebody_annotations(path, persons):
+    """COCO-WholeBody annotations: the body in ``keypoints``, the rest in their own keys."""
+    write_coco_annotations(path, persons)
+    data = json.loads(path.read_text())
+    for a in data["annotations"]:
+        a.update(foot_kpts=[1.0] * 18, face_kpts=[1.0] * 204, lefthand_kpts=[1.0] * 63, righthand_kpts=[1.0] * 63,
+                 face_box=[0, 0, 1, 1], lefthand_box=[0, 0, 1, 1], righthand_box=[0, 0, 1, 1],
+                 face_valid=True, lefthand_valid=True, righthand_valid=True, foot_valid=True)
+    path.write_text(json.dumps(data))
+    return path

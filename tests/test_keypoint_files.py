@@ -1,9 +1,20 @@
-"""Users' keypoint files: the three layouts, missing keypoints, person selection, the crop rule."""
+"""Users' keypoint files: every layout read, missing keypoints, person selection, the crop rule."""
 import json
 
 import numpy as np
 import pytest
-from real_data_helpers import BODY25, COCO17, write_coco_annotations, write_coco_results, write_openpose_folder
+from real_data_helpers import (
+    BODY25,
+    COCO17,
+    write_alphapose,
+    write_coco_annotations,
+    write_coco_results,
+    write_mmpose_image,
+    write_mmpose_video,
+    write_openpose_folder,
+    write_wholebody_annotations,
+    write_wholebody_results,
+)
 from synth_helpers import scratch, tmp_path  # noqa: F401 (own temp folders: concurrent sessions)
 
 from train.data.crop import crop_from_box, crop_from_center_scale
@@ -89,9 +100,62 @@ def test_openpose_body25_and_coco18(tmp_path):
     assert BODY25.index("mid_hip") == 8  # the helper's table is the documented one
 
 
+def _same_persons(persons, p, score):
+    np.testing.assert_allclose(persons.keypoints[..., :2], p["keypoints"][..., :2])
+    np.testing.assert_allclose(persons.keypoints[..., 2], score)
+
+
+@pytest.mark.parametrize("K", [17, 26, 133])
+def test_mmpose_inferencer_image_and_video_files(tmp_path, K):
+    p = _persons()
+    one = read_keypoint_file(write_mmpose_image(tmp_path / "frame_0007.json", p, [0, 1], K=K))
+    assert one.format == "mmpose" and one.image_id == ["frame_0007", "frame_0007"] and one.person.tolist() == [0, 1]
+    _same_persons(one, {"keypoints": p["keypoints"][:2]}, 0.8)
+    np.testing.assert_allclose(one.bbox, p["bbox"][:2])           # xyxy read back as xywh
+    np.testing.assert_allclose(one.score, 0.97)
+    video = read_keypoint_file(write_mmpose_video(tmp_path / "video.json", p, K=K))
+    assert video.format == "mmpose-video" and video.image_id == [7, 7, 9] and video.person.tolist() == [0, 1, 0]
+    _same_persons(video, p, 0.8)
+    np.testing.assert_allclose(video.bbox, p["bbox"])
+    # a folder of per-image files, as pred_out_dir holds them
+    (tmp_path / "dir").mkdir()
+    write_mmpose_image(tmp_path / "dir" / "a.json", p, [0, 1], K=K)
+    write_mmpose_image(tmp_path / "dir" / "b.json", p, [2], K=K)
+    folder = read_keypoint_file(tmp_path / "dir")
+    assert folder.format == "mmpose" and folder.image_id == ["a", "a", "b"]
+    _same_persons(folder, p, 0.8)
+
+
+@pytest.mark.parametrize("K", [17, 26])
+def test_alphapose_coco17_and_halpe26(tmp_path, K):
+    p = _persons()
+    persons = read_keypoint_file(write_alphapose(tmp_path / "alphapose-results.json", p, K=K))
+    assert persons.format == "alphapose" and persons.image_id == ["000000000007.jpg"] * 2 + ["000000000009.jpg"]
+    _same_persons(persons, p, 0.8)
+    np.testing.assert_allclose(persons.bbox, p["bbox"])           # `box` is xywh
+    assert persons.image_file == persons.image_id                 # ids are file names: images found by name
+
+
+def test_coco_wholebody_results_and_annotations(tmp_path):
+    p = _persons()
+    res = read_keypoint_file(write_wholebody_results(tmp_path / "wb_results.json", p))
+    assert res.format == "coco-wholebody-results" and res.image_id == [7, 7, 9]
+    _same_persons(res, p, 0.8)
+    ann = read_keypoint_file(write_wholebody_annotations(tmp_path / "coco_wholebody_val.json", p))
+    assert ann.format == "coco-wholebody-annotations" and ann.image_file[0] == "000000000007.jpg"
+    _same_persons(ann, p, 1.0)
+    np.testing.assert_allclose(ann.bbox, p["bbox"])
+
+
 @pytest.mark.parametrize("content, needle", [
     ("{not json", "not valid JSON"),
-    (json.dumps({"foo": 1}), "not a COCO annotation file"),
+    (json.dumps({"foo": 1}), "not a keypoint file layout that is read; those are: COCO annotations"),
+    (json.dumps([[1, 2, 3]]), "not a keypoint file layout that is read"),
+    (json.dumps([{"keypoints": [[1.0, 2.0]] * 17}]), "[0].keypoint_scores: missing"),
+    (json.dumps([{"keypoints": [[1.0, 2.0]] * 17, "keypoint_scores": [0.5] * 17, "bbox": [[5, 5, 1, 9]]}]),
+     "[0].bbox: x2 < x1"),
+    (json.dumps([{"frame_id": 0, "instances": [{"keypoints": [[1.0, 2.0]] * 12, "keypoint_scores": [1] * 12}]}]),
+     "[0].instances[0].keypoints: expected K x [x, y] with K in [17, 26, 133, 136], found 12"),
     (json.dumps([{"image_id": 1, "keypoints": [1.0] * 48}]), "[0].keypoints: expected 51 numbers"),
     (json.dumps([{"image_id": 1, "keypoints": [1.0] * 50 + ["x"]}]), "[0].keypoints[50]: expected a finite number"),
     (json.dumps([{"keypoints": [1.0] * 51}]), "[0].image_id: missing"),

@@ -11,9 +11,11 @@ from real_data_helpers import (
     TINY_NET,
     posed_persons,
     tiny_body_file,
+    write_alphapose,
     write_coco_annotations,
     write_coco_results,
     write_images,
+    write_mmpose_video,
     write_openpose_folder,
     write_spin_npz,
 )
@@ -118,7 +120,14 @@ def test_every_layout_gives_the_same_bodies(trained, tmp_path, capsys):
     op = write_openpose_folder(tmp_path / "openpose", p)
     _, o = _predict(trained["weights"], op, tmp_path / "o", capsys=capsys)
     assert o["image_id"].tolist() == [f"{i:012d}" for i in p["image_id"]]
-    for other in (z, o):
+    # the detectors' own files: MMPose 1.x per video (xyxy boxes), AlphaPose Halpe-26 (xywh `box`)
+    _, m = _predict(trained["weights"], write_mmpose_video(tmp_path / "video.json", p, K=133), tmp_path / "m",
+                    capsys=capsys)
+    assert m["image_id"].tolist() == p["image_id"].tolist()
+    _, a = _predict(trained["weights"], write_alphapose(tmp_path / "alphapose-results.json", p, K=26),
+                    tmp_path / "h", capsys=capsys)
+    assert a["image_id"].tolist() == [f"{i:012d}.jpg" for i in p["image_id"]]
+    for other in (z, o, m, a):
         for k in ("joints_3d", "vertices", "camera", "keypoints_2d"):
             np.testing.assert_allclose(other[k], ref[k], atol=2e-5, err_msg=k)
 

@@ -19,7 +19,8 @@ def add_arguments(p):
     p.add_argument("checkpoint", nargs="?", default="default",
                    help="checkpoint file, run folder, or 'default' (the checkpoint shipped with the package)")
     p.add_argument("--keypoints", required=True, metavar="FILE.json",
-                   help="COCO annotations, COCO results list, OpenPose JSON file or folder")
+                   help="COCO / COCO-WholeBody annotations or results, AlphaPose results, MMPose 1.x "
+                        "inferencer JSON, OpenPose JSON (a file, or a folder of per-image files)")
     p.add_argument("--images", metavar="DIR", help="folder of the images (image branch, overlays)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.add_argument("--meshes", choices=["obj", "glb"], help="write one mesh file per person")

@@ -1,25 +1,36 @@
 """Users' 2D keypoint files -> persons with COCO-17 keypoints in image pixels.
 
-Three layouts are read (``read_keypoint_file`` tells them apart by content):
+The layouts read (``read_keypoint_file`` tells them apart by content, see
+:data:`LAYOUTS`):
 
 * **COCO annotations** (``person_keypoints_*.json``): ``images`` (``id``,
   ``file_name``) and ``annotations`` with ``image_id``, ``keypoints`` [x, y, v] x 17,
   ``bbox`` [x, y, w, h]; v = 0 is "not labelled", v = 1 / 2 labelled (confidence 1);
-  ``iscrowd`` annotations are left out;
-* **COCO results** (what MMPose, RTMPose, ViTPose write): a list of ``{image_id,
-  keypoints [x, y, score] x 17, score, bbox?}``; without a ``bbox`` the box is the
-  keypoints' own;
+  ``iscrowd`` annotations are left out.  **COCO-WholeBody annotations** are the same
+  with the feet, face and hands in ``foot_kpts``, ``face_kpts``, ``lefthand_kpts``,
+  ``righthand_kpts`` (not used: the body is in ``keypoints``);
+* **COCO results** (MMPose 0.x, RTMPose, ViTPose): a list of ``{image_id,
+  keypoints [x, y, score] x K, score, bbox?}``; K = 17, or 133 (**COCO-WholeBody
+  results**: the 17 body keypoints first); without a ``bbox`` the box is the keypoints' own;
+* **AlphaPose results**: the same list with ``box`` [x, y, w, h] and ``idx`` (the
+  track) and K = 17 (COCO) or 26 (Halpe-26: the 17 COCO keypoints first, then head,
+  neck, hip, toes and heels), 133 or 136 (Halpe wholebody, body first);
+* **MMPose 1.x inferencer** JSON (``pred_out_dir``): per image a list of instances
+  ``{keypoints [[x, y]] x K, keypoint_scores [K], bbox [[x1, y1, x2, y2]], bbox_score}``
+  (the image id is the file name without ``.json``), per video a list of
+  ``{frame_id, instances}`` (the image id is the frame id); K = 17, 26 or 133, body first;
 * **OpenPose** per-image JSON (``<image>_keypoints.json``, one file or a folder of
   them): ``people[i].pose_keypoints_2d`` [x, y, c] x 25 (BODY_25) or x 18 (the COCO
   model), mapped to COCO-17; the image id is the file name without
   ``_keypoints.json``.  OpenPose's hips sit lower than COCO's: the mapping is by
-  name, not a refit.
+  name, not a refit.  A folder may hold MMPose per-image files instead.
 
 A keypoint is **missing** when its confidence is 0 (its x, y are ignored, even
 (0, 0)) or below ``keypoint_threshold``.  :func:`select_persons` keeps persons with
 at least ``min_keypoints`` labelled keypoints (and a person score of at least
 ``min_score``) and counts the others by reason.  A malformed file raises
-:class:`KeypointFileError` naming the file and the field.
+:class:`KeypointFileError` naming the file and the field; a file of none of these
+layouts raises it with one line listing them.
 """
 from __future__ import annotations
 
@@ -33,9 +44,10 @@ from typing import Dict, List, Sequence, Tuple, Union
 import numpy as np
 
 from .crop import box_from_keypoints
+from .image_folder import IMAGE_SUFFIXES
 
 __all__ = ["KeypointFileError", "Persons", "Selection", "read_keypoint_file", "select_persons",
-           "image_id_array", "BODY25_TO_COCO17", "OPENPOSE18_TO_COCO17", "NUM_COCO"]
+           "image_id_array", "BODY25_TO_COCO17", "OPENPOSE18_TO_COCO17", "NUM_COCO", "LAYOUTS"]
 
 NUM_COCO = 17
 #: COCO-17 keypoint i comes from OpenPose BODY_25 keypoint BODY25_TO_COCO17[i]
@@ -43,6 +55,14 @@ BODY25_TO_COCO17 = [0, 16, 15, 18, 17, 5, 2, 6, 3, 7, 4, 12, 9, 13, 10, 14, 11]
 #: ... and from the 18 keypoints of OpenPose's COCO model (1 is its neck)
 OPENPOSE18_TO_COCO17 = [0, 15, 14, 17, 16, 5, 2, 6, 3, 7, 4, 11, 8, 12, 9, 13, 10]
 _OPENPOSE = {25: ("BODY_25", BODY25_TO_COCO17), 18: ("COCO-18", OPENPOSE18_TO_COCO17)}
+#: keypoint counts whose first 17 are COCO-17's, in COCO order: COCO, Halpe-26, COCO-WholeBody, Halpe-136
+BODY_FIRST = {17: "COCO-17", 26: "Halpe-26", 133: "COCO-WholeBody", 136: "Halpe-136"}
+_BODY_FIRST_TEXT = ", ".join(f"{3 * k}" + (" numbers" if k == 17 else "") + f" ({n}: {k} x [x, y, score])"
+                             for k, n in BODY_FIRST.items())
+#: what ``read_keypoint_file`` reads, as the one line a file of none of them is told
+LAYOUTS = ("COCO annotations (also COCO-WholeBody), COCO / COCO-WholeBody results lists, AlphaPose results "
+           "(COCO-17, Halpe-26), MMPose 1.x inferencer JSON (per image or per video), OpenPose JSON (file or "
+           "folder)")
 
 ImageId = Union[int, str]
 
@@ -56,7 +76,8 @@ class Persons:
     """Every person of a keypoint file, in file order (N of them)."""
 
     source: str                       # the file or folder read
-    format: str                       # coco-annotations | coco-results | openpose
+    format: str                       # coco-annotations | coco-wholebody-annotations | coco-results |
+    #                                   coco-wholebody-results | alphapose | mmpose | mmpose-video | openpose
     image_id: List[ImageId]           # (N,)
     person: np.ndarray                # (N,) int: index of the person among its image's persons in the file
     keypoints: np.ndarray             # (N, 17, 3) float64: x, y image pixels, confidence (0 = missing)
@@ -95,11 +116,27 @@ def _image_id(value, path, where) -> ImageId:
     return value
 
 
-def _coco_keypoints(value, path, where) -> np.ndarray:
-    kp = _numbers(value, path, where, 3 * NUM_COCO, "numbers (17 x [x, y, v])").reshape(NUM_COCO, 3)
+def _coco_keypoints(value, path, where, counts=(NUM_COCO,)) -> np.ndarray:
+    """(17, 3) from [x, y, v] x K, K one of ``counts`` (the body's 17 first)."""
+    n = len(value) // 3 if isinstance(value, list) else -1
+    if n not in counts or len(value) != 3 * n:
+        if counts == (NUM_COCO,):
+            _numbers(value, path, where, 3 * NUM_COCO, "numbers (17 x [x, y, v])")
+        found = len(value) if isinstance(value, list) else type(value).__name__
+        _fail(path, where, f"expected {_BODY_FIRST_TEXT}; found {found}")
+    kp = _numbers(value, path, where).reshape(n, 3)[:NUM_COCO]
     if (kp[:, 2] < 0).any():
         _fail(path, where, "negative visibility / score")
     return kp
+
+
+def _score(entry, key, path, where, default=1.0) -> float:
+    v = entry.get(key, default)
+    if isinstance(v, list) and len(v) == 1:  # MMPose writes some scalars as one-element lists
+        v = v[0]
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        _fail(path, f"{where}.{key}", f"expected a finite number, found {v!r}")
+    return float(v)
 
 
 def _bbox(value, path, where) -> np.ndarray:
@@ -160,7 +197,8 @@ def _read_coco_annotations(data: dict, path) -> Persons:
     anns = data["annotations"]
     if not isinstance(anns, list):
         _fail(path, "annotations", "expected a list")
-    b = _Builder(path, "coco-annotations")
+    wholebody = any(isinstance(a, dict) and "foot_kpts" in a for a in anns)
+    b = _Builder(path, "coco-wholebody-annotations" if wholebody else "coco-annotations")
     for i, a in enumerate(anns):
         iid, kp, box = _coco_entry(a, path, f"annotations[{i}]")
         kp[:, 2] = (kp[:, 2] > 0).astype(np.float64)  # v = 1 (occluded) and 2 (visible) are both labelled
@@ -168,28 +206,106 @@ def _read_coco_annotations(data: dict, path) -> Persons:
     return b.build()
 
 
-def _coco_entry(entry, path, where):
-    """(image id, (17, 3) keypoints, box or None) of one annotation / result object."""
+def _coco_entry(entry, path, where, counts=(NUM_COCO,)):
+    """(image id, (17, 3) keypoints, box or None) of one annotation / result object.
+
+    The box is ``bbox`` (COCO) or ``box`` (AlphaPose), both [x, y, w, h]."""
     if not isinstance(entry, dict):
         _fail(path, where, "expected an object {image_id, keypoints, bbox, ...}")
     for key in ("image_id", "keypoints"):
         if key not in entry:
             _fail(path, f"{where}.{key}", "missing")
     iid = _image_id(entry["image_id"], path, f"{where}.image_id")
-    kp = _coco_keypoints(entry["keypoints"], path, f"{where}.keypoints")
-    box = _bbox(entry["bbox"], path, f"{where}.bbox") if entry.get("bbox") is not None else None
+    kp = _coco_keypoints(entry["keypoints"], path, f"{where}.keypoints", counts)
+    key = "bbox" if entry.get("bbox") is not None else "box"
+    box = _bbox(entry[key], path, f"{where}.{key}") if entry.get(key) is not None else None
     return iid, kp, box
 
 
+def _results_format(data: list) -> str:
+    first = data[0] if data and isinstance(data[0], dict) else {}
+    if "box" in first or "idx" in first:
+        return "alphapose"
+    kp = first.get("keypoints")
+    return "coco-wholebody-results" if isinstance(kp, list) and len(kp) == 3 * 133 else "coco-results"
+
+
 def _read_coco_results(data: list, path) -> Persons:
-    b = _Builder(path, "coco-results")
+    """COCO, COCO-WholeBody and AlphaPose results lists (one reader: they differ only in K and the box key)."""
+    b = _Builder(path, _results_format(data))
     for i, r in enumerate(data):
-        iid, kp, box = _coco_entry(r, path, f"[{i}]")
-        score = r.get("score", 1.0)
-        if isinstance(score, bool) or not isinstance(score, (int, float)) or not math.isfinite(score):
-            _fail(path, f"[{i}].score", f"expected a finite number, found {score!r}")
-        b.add(iid, kp, box, float(score))
+        iid, kp, box = _coco_entry(r, path, f"[{i}]", tuple(BODY_FIRST))
+        # AlphaPose's image ids are the images' file names
+        named = isinstance(iid, str) and Path(iid).suffix.lower() in IMAGE_SUFFIXES
+        b.add(iid, kp, box, _score(r, "score", path, f"[{i}]"), iid if named else "")
     return b.build()
+
+
+# --- MMPose 1.x inferencer ------------------------------------------------------------------------
+def _xyxy(value, path, where) -> np.ndarray:
+    """MMPose's ``bbox`` ([[x1, y1, x2, y2]], or the inner list alone) as [x, y, w, h]."""
+    if isinstance(value, list) and len(value) == 1 and isinstance(value[0], list):
+        value = value[0]
+    b = _numbers(value, path, where, 4, "numbers [[x1, y1, x2, y2]]")
+    if b[2] < b[0] or b[3] < b[1]:
+        _fail(path, where, f"x2 < x1 or y2 < y1 in {b.tolist()}")
+    return np.array([b[0], b[1], b[2] - b[0], b[3] - b[1]])
+
+
+def _mmpose_instance(inst, path, where):
+    """((17, 3) keypoints, box or None, score) of one MMPose 1.x instance."""
+    if not isinstance(inst, dict):
+        _fail(path, where, "expected an object {keypoints, keypoint_scores, bbox, bbox_score}")
+    for key in ("keypoints", "keypoint_scores"):
+        if key not in inst:
+            _fail(path, f"{where}.{key}", "missing")
+    xy, sc = inst["keypoints"], inst["keypoint_scores"]
+    if not isinstance(xy, list) or len(xy) not in BODY_FIRST:
+        found = len(xy) if isinstance(xy, list) else type(xy).__name__
+        _fail(path, f"{where}.keypoints", f"expected K x [x, y] with K in {sorted(BODY_FIRST)}, found {found}")
+    pts = np.stack([_numbers(v, path, f"{where}.keypoints[{k}]", 2, "numbers [x, y]")
+                    for k, v in enumerate(xy[:NUM_COCO])])
+    scores = _numbers(sc, path, f"{where}.keypoint_scores", len(xy), "scores (one per keypoint)")[:NUM_COCO]
+    if (scores < 0).any():
+        _fail(path, f"{where}.keypoint_scores", "negative score")
+    box = _xyxy(inst["bbox"], path, f"{where}.bbox") if inst.get("bbox") is not None else None
+    score = _score(inst, "bbox_score", path, where) if "bbox_score" in inst else float(scores.mean())
+    return np.concatenate([pts, scores[:, None]], 1), box, score
+
+
+def _mmpose_image(data: list, path, image_id, b: "_Builder"):
+    for i, inst in enumerate(data):
+        kp, box, score = _mmpose_instance(inst, path, f"[{i}]")
+        b.add(image_id, kp, box, score, image_id)
+
+
+def _read_mmpose_video(data: list, path) -> Persons:
+    b = _Builder(path, "mmpose-video")
+    for i, frame in enumerate(data):
+        if not isinstance(frame, dict) or "instances" not in frame or not isinstance(frame["instances"], list):
+            _fail(path, f"[{i}].instances", "missing or not a list (expected {frame_id, instances})")
+        fid = _image_id(frame.get("frame_id", i), path, f"[{i}].frame_id")
+        for k, inst in enumerate(frame["instances"]):
+            kp, box, score = _mmpose_instance(inst, path, f"[{i}].instances[{k}]")
+            b.add(fid, kp, box, score)
+    return b.build()
+
+
+def _list_layout(data: list) -> str:
+    """Which list layout, from its first entry: 'mmpose-video', 'mmpose', 'results' or '' (none)."""
+    if not data:
+        return "results"
+    first = data[0]
+    if not isinstance(first, dict):
+        return ""
+    if "instances" in first:
+        return "mmpose-video"
+    kp = first.get("keypoints")
+    if "keypoint_scores" in first or (isinstance(kp, list) and kp and isinstance(kp[0], list)):
+        return "mmpose"
+    if "keypoints" in first or "image_id" in first:
+        return "results"
+    return ""
 
 
 def _openpose_people(data: dict, path, image_id, b: _Builder):
@@ -216,37 +332,51 @@ def _openpose_image_id(path: Path) -> str:
     return stem[:-len("_keypoints")] if stem.endswith("_keypoints") else stem
 
 
-def _read_openpose_folder(folder: Path) -> Persons:
+def _read_folder(folder: Path) -> Persons:
+    """A folder of per-image files: OpenPose's or MMPose 1.x's (told apart by the first file)."""
     files = sorted(folder.glob("*.json"))
     if not files:
-        raise KeypointFileError(f"{folder}: a folder without OpenPose *.json files")
-    b = _Builder(folder, "openpose")
+        raise KeypointFileError(f"{folder}: a folder without OpenPose or MMPose per-image *.json files")
+    first = _load_json(files[0])
+    mmpose = isinstance(first, list)
+    b = _Builder(folder, "mmpose" if mmpose else "openpose")
     for f in files:
         data = _load_json(f)
-        if not isinstance(data, dict) or "people" not in data:
-            _fail(f, "people", "missing (not an OpenPose per-image file)")
-        _openpose_people(data, f, _openpose_image_id(f), b)
+        if mmpose:
+            if not isinstance(data, list) or (data and _list_layout(data) != "mmpose"):
+                _fail(f, "", "not an MMPose per-image file (a list of {keypoints [[x, y]], keypoint_scores})")
+            _mmpose_image(data, f, f.stem, b)
+        else:
+            if not isinstance(data, dict) or "people" not in data:
+                _fail(f, "people", "missing (not an OpenPose per-image file)")
+            _openpose_people(data, f, _openpose_image_id(f), b)
     return b.build()
 
 
 def read_keypoint_file(path) -> Persons:
-    """Read any of the three layouts (a folder: OpenPose per-image files)."""
+    """Read any of the :data:`LAYOUTS` (a folder: OpenPose or MMPose per-image files)."""
     p = Path(path)
     if p.is_dir():
-        return _read_openpose_folder(p)
+        return _read_folder(p)
     if not p.exists():
         raise KeypointFileError(f"{p}: no such file")
     data = _load_json(p)
-    if isinstance(data, list):
+    layout = _list_layout(data) if isinstance(data, list) else ""
+    if layout == "results":
         return _read_coco_results(data, p)
+    if layout == "mmpose-video":
+        return _read_mmpose_video(data, p)
+    if layout == "mmpose":
+        b = _Builder(p, "mmpose")
+        _mmpose_image(data, p, p.stem, b)
+        return b.build()
     if isinstance(data, dict) and "annotations" in data:
         return _read_coco_annotations(data, p)
     if isinstance(data, dict) and "people" in data:
         b = _Builder(p, "openpose")
         _openpose_people(data, p, _openpose_image_id(p), b)
         return b.build()
-    raise KeypointFileError(f"{p}: not a COCO annotation file (no 'annotations'), a COCO results list "
-                            "or an OpenPose file (no 'people')")
+    raise KeypointFileError(f"{p}: not a keypoint file layout that is read; those are: {LAYOUTS}")
 
 
 # --- which persons to predict ---------------------------------------------------------------------
