@@ -198,3 +198,38 @@ def write_wholebody_annotations(path, persons):
                  face_valid=True, lefthand_valid=True, righthand_valid=True, foot_valid=True)
     path.write_text(json.dumps(data))
     return path
+
+
+#: the 17-joint orders as MMPose's body3d dataset files document them (Human3.6M; MPI-INF-3DHP's test set)
+H36M17 = ["pelvis", "R_hip", "R_knee", "R_ankle", "L_hip", "L_knee", "L_ankle", "spine", "thorax", "neck_base",
+          "head", "L_shoulder", "L_elbow", "L_wrist", "R_shoulder", "R_elbow", "R_wrist"]
+MPI3DHP17 = ["head_top", "neck", "R_shoulder", "R_elbow", "R_wrist", "L_shoulder", "L_elbow", "L_wrist", "R_hip",
+             "R_knee", "R_ankle", "L_hip", "L_knee", "L_ankle", "pelvis", "spine", "head"]
+
+
+def _named_3d(joints):
+    """The datasets' joint names on the posed SMPL joints (camera frame, y down): the limbs, pelvis and head
+    by name; thorax / neck = SMPL's neck, spine = SMPL's spine1, the head top 10 cm above the head."""
+    j = {n: joints[:, i] for i, n in enumerate(SMPL24)}
+    out = {n: j[n] for n in SMPL24 if n in SPIN24}
+    out.update(thorax=j["neck"], spine=j["spine1"], neck_base=0.5 * (j["neck"] + j["head"]),
+               head_top=j["head"] + np.array([0.0, -0.1, 0.0]))
+    return out
+
+
+def write_body3d_npz(path, persons, order, imgnames=None):
+    """The persons in a 17-joint file of MMPose's body3d layout (``part`` (N, 17, 3), ``S`` (N, 17, 4)):
+    2D for the limb joints COCO-17 shares (the rest unlabelled), 3D for every joint of ``order``."""
+    n = len(persons["image_id"])
+    part, s = np.zeros((n, 17, 3)), np.zeros((n, 17, 4))
+    named = _named_3d(persons["joints"])
+    for j, name in enumerate(order):
+        if name in COCO17 and "_" in name and name.split("_")[1] not in ("eye", "ear"):
+            part[:, j, :2] = persons["keypoints"][:, COCO17.index(name), :2]
+            part[:, j, 2] = 1.0
+        s[:, j, :3], s[:, j, 3] = named[name], 1.0
+    b = persons["bbox"]
+    names = imgnames if imgnames is not None else np.array([f"images/{int(i):012d}.jpg" for i in persons["image_id"]])
+    np.savez(path, imgname=np.asarray(names, str), center=b[:, :2] + b[:, 2:] / 2,
+             scale=1.25 * b[:, 2:].max(1) / 200.0, part=part, S=s)
+    return path

@@ -211,3 +211,57 @@ def test_eval_cli_tables_and_json(tmp_path, scratch):  # noqa: F811
     assert set(res["groups"]) == {"Eating"} and res["metrics"]["mpjpe"] > 0  # camera 60457274: rows 3, 7
     bad = cli("eval", ck, f"h36m={f}", "--protocol", "3dpw", "--j-regressor", tmp_path / "none.npy")
     assert bad.returncode == 2 and "none.npy" in bad.stderr and "Traceback" not in bad.stderr
+
+
+# --- the 17-joint files of MMPose's body3d datasets ------------------------------------------------------
+@pytest.mark.parametrize("order", ["h36m17", "3dhp17"])
+def test_17_joint_files_read_by_name_and_scored_like_the_24(tmp_path, scratch, order):  # noqa: F811
+    """The same persons in SPIN's 24 and in a 17-joint order: the oracle on the SMPL-named joints scores 0
+    on both (each joint in its slot), an ankle moved by 52 mm gives 52 / 14 on both."""
+    from real_data_helpers import H36M17, MPI3DHP17, write_body3d_npz
+
+    body = tiny_body_file(scratch / "body.npz")
+    p = posed_persons(body, 6, seed=5)
+    names = [f"images/S9_Walking_1.{CAMS[k % 4]}_{k:06d}.jpg" for k in range(6)]
+    f17 = write_body3d_npz(tmp_path / f"{order}.npz", p, H36M17 if order == "h36m17" else MPI3DHP17, names)
+    z = np.load(f17)
+    assert z["part"].shape == (6, 17, 3) and z["S"].shape == (6, 17, 4)
+    src = SpinNpzSource(f17)
+    assert src.arrays.joint_order == order            # told apart by the geometry
+    assert SpinNpzSource(f17, joint_order=order).arrays.joint_order == order
+    inputs = src.keypoint_input(np.arange(6))
+    assert inputs[..., 2].sum(1).tolist() == [12] * 6  # the 12 limb keypoints COCO-17 shares
+
+    def oracle(offset=0.0):
+        return OracleTask(inputs, p["joints"] + offset, np.zeros((6, 5, 3)), np.zeros((5, 3)))
+    for protocol in ("h36m-p1", "3dhp"):
+        r = evaluate_protocol(oracle(), src, ProtocolOptions(protocol))
+        assert r["metrics"]["count"] == 6 and r["metrics"]["mpjpe"] < 1e-9 and r["joints"] == 14
+        assert any("17-joint order: 14 of the 14" in n for n in r["notes"]), r["notes"]
+    off = np.zeros((24, 3))
+    off[SMPL24.index("L_ankle"), 0] = 0.052
+    assert evaluate_protocol(oracle(off), src, ProtocolOptions("h36m-p1"))["metrics"]["mpjpe"] == pytest.approx(52 / 14)
+    # with a Human3.6M regressor MPI-INF-3DHP's 17 are the 14 + pelvis, spine, jaw: a 3DHP file has no jaw
+    if order == "3dhp17":
+        from train.protocol_eval import _joint_order_notes
+
+        assert _joint_order_notes(src.arrays, True) == ["MPI-INF-3DHP's 17-joint order: 16 of the 17 evaluation "
+                                                        "joints (no jaw)"]
+
+
+def test_eval_cli_on_a_17_joint_file(tmp_path, scratch):  # noqa: F811
+    from real_data_helpers import H36M17, write_body3d_npz
+
+    from train.build import build_task
+    from train.checkpoint import save_checkpoint
+
+    body = tiny_body_file(scratch / "body.npz")
+    spec = {"kind": "xformer", "config": "keypoint-only", "body_model": body, "overrides": TINY_NET}
+    ck = save_checkpoint(tmp_path / "ck.pt", {"model": build_task(spec).model.state_dict(), "model_spec": spec,
+                                              "step": 7})
+    f = write_body3d_npz(tmp_path / "h36m_test.npz", posed_persons(body, 4, seed=6), H36M17)
+    r = cli("eval", ck, f"h36m={f}", "--protocol", "h36m-p1", "--json", tmp_path / "r.json")
+    assert r.returncode == 0, r.stderr
+    assert "Human3.6M's 17-joint order: 14 of the 14" in r.stdout
+    bad = cli("eval", ck, f"h36m={f}", "--protocol", "h36m-p1", "--joint-order", "spin24")
+    assert bad.returncode == 2 and "holds 17 joints" in bad.stderr and "Traceback" not in bad.stderr

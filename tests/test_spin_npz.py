@@ -42,13 +42,17 @@ def test_reads_the_layout(tmp_path, persons):
 
 @pytest.mark.parametrize("change, needle", [
     (lambda d: d.pop("center"), "missing key(s) ['center']"),
-    (lambda d: d.update(part=d["part"][:, :17]), "key 'part' should be (N, 24, 3) with N = 4, found (4, 17, 3)"),
+    (lambda d: d.update(part=d["part"][:, :20]), "key 'part' should be (N, 24, 3) (SPIN's joints) or (N, 17, 3) "
+                                                 "(Human3.6M's / MPI-INF-3DHP's) with N = 4, found (4, 20, 3)"),
+    (lambda d: d.update(part=d["part"][:, :17]), "'part' has 17 joints and 'S' 24; expected the same"),
+    (lambda d: d.update(S=d["S"] * 1000), "key 'S' should be metres"),
     (lambda d: d.update(imgname=np.array(list(d["imgname"]), dtype=object)), "stored as Python objects"),
     (lambda d: d["center"].__setitem__((2, 0), np.nan), "key 'center' holds NaN or inf (first at row 2)"),
     (lambda d: d.update(scale=-d["scale"]), "key 'scale' must be > 0"),
     (lambda d: d.update(pose=np.zeros((4, 72))), "has pose but no 'shape'"),
     (lambda d: d.update(gender=np.array(["m", "x", "f", "f"])), "key 'gender' holds ['x']"),
-    (lambda d: d.update(S=np.zeros((4, 17, 4))), "key 'S' should be (N, 24, 4)"),
+    (lambda d: d.update(S=np.zeros((4, 17, 4)), part=d["part"][:, :17]),
+     "without the labelled head, ankles, pelvis and shoulders that tell Human3.6M's order"),
 ])
 def test_bad_files_name_the_key(tmp_path, persons, change, needle):
     f = write_spin_npz(tmp_path / "a.npz", persons)

@@ -24,6 +24,9 @@ def add_protocol_arguments(p):
     p.add_argument("--smpl-model", metavar="PATH",
                    help="licensed SMPL model file or folder (SMPL_MALE/FEMALE/NEUTRAL): the ground truth of files "
                         "without 'S' (3DPW) and PVE")
+    p.add_argument("--joint-order", choices=("auto", "spin24", "h36m17", "3dhp17"), default="auto",
+                   help=".npz data: the joint order of 'part' / 'S' (auto: SPIN's 24, or for 17 joints Human3.6M's "
+                        "or MPI-INF-3DHP's, told by the bodies' geometry)")
     p.add_argument("--frontal-camera", default=H36M_FRONTAL_CAMERA,
                    help=f"h36m-p2: the camera id kept when a file holds several (default {H36M_FRONTAL_CAMERA})")
 
@@ -106,7 +109,7 @@ def run_protocols(args) -> int:
                 raise ConfigError(f"{path!r} does not exist")
             sources.append((name, SpinNpzSource(
                 path, name, keypoint_names=getattr(assets, "keypoint_names", None), image_root=args.image_root or "",
-                image_size=loaded.image_size, max_samples=args.max_samples)))
+                image_size=loaded.image_size, max_samples=args.max_samples, joint_order=args.joint_order)))
         task.to(torch.device(args.device))
         results = [evaluate_protocol(task, src, opts, name) for name, src in sources]
     except (ConfigError, CheckpointError, SpinFileError, ProtocolError, OSError) as e:

@@ -117,6 +117,23 @@ def _ground_truth(src: SpinNpzSource, rows: np.ndarray, opts: ProtocolOptions, w
     return j[:, sel], lab, j[:, _PELVIS_ROW], verts
 
 
+_ORDER_NAMES = {"h36m17": "Human3.6M's", "3dhp17": "MPI-INF-3DHP's"}
+
+
+def _joint_order_notes(a, want17: bool) -> List[str]:
+    """What a 17-joint file holds of the protocol's joints (those it lacks are left out, unlabelled)."""
+    if a.joint_order == "spin24" or a.S is None:
+        return []
+    sel = J17_FROM_SPIN24 if want17 else LSP14_FROM_SPIN24
+    held = (a.S[:, sel, 3] > 0).any(0)
+    note = f"{_ORDER_NAMES[a.joint_order]} 17-joint order: {int(held.sum())} of the {len(sel)} evaluation joints"
+    if not held.all():
+        from .data.spin_npz import SPIN24_NAMES
+
+        note += f" (no {', '.join(SPIN24_NAMES[j] for j, h in zip(sel, held) if not h)})"
+    return [note]
+
+
 @torch.no_grad()
 def evaluate_protocol(task, src: SpinNpzSource, opts: ProtocolOptions, name: str = "") -> Dict:
     """Metrics of ``task`` on ``src`` under ``opts.protocol``: overall and per action / sequence."""
@@ -127,6 +144,7 @@ def evaluate_protocol(task, src: SpinNpzSource, opts: ProtocolOptions, name: str
     notes = list(opts.notes) + [f"prediction joints: {pred_note}"]
     if opts.protocol == "3dhp" and not want17:
         notes.append("MPI-INF-3DHP on the 14 LSP joints (its 17 need the Human3.6M regressor)")
+    notes += _joint_order_notes(src.arrays, want17)
     rows = np.arange(len(src))
     cams = [i.camera for i in src.info]
     if opts.protocol == "h36m-p2":

@@ -10,7 +10,9 @@ center       (N, 2)          crop centre, image pixels
 scale        (N,)            crop side / 200 px
 part         (N, 24, 3)      2D keypoints in pixels + visibility, SPIN's 24-joint order
                              (absent in some 3DPW releases: then images are needed)
+                             or (N, 17, 3) in Human3.6M's or MPI-INF-3DHP's 17-joint order
 S            (N, 24, 4)      optional: 3D joints (metres, camera frame) + confidence
+                             (or (N, 17, 4), the order of ``part``)
 pose, shape  (N, 72), (N,10) optional: SMPL parameters
 has_smpl     (N,)            optional: 1 where pose/shape are valid (default: 1 if present)
 gender       (N,) str        optional: 'm' / 'f' (/ 'n')
@@ -20,6 +22,13 @@ SPIN's order (:data:`SPIN24_NAMES`): 0 R ankle, 1 R knee, 2 R hip, 3 L hip, 4 L 
 5 L ankle, 6 R wrist, 7 R elbow, 8 R shoulder, 9 L shoulder, 10 L elbow, 11 L wrist,
 12 neck, 13 head top, 14 pelvis, 15 thorax, 16 spine, 17 jaw, 18 head, 19 nose, 20 L
 eye, 21 R eye, 22 L ear, 23 R ear.  A joint with confidence 0 is unlabelled.
+
+The 17-joint files (MMPose's Human3.6M body3d files, MPI-INF-3DHP test files) keep
+these keys with their datasets' own orders, :data:`H36M17_NAMES` and
+:data:`MPI3DHP17_NAMES`; they are read into SPIN's slots by name
+(:data:`H36M17_TO_SPIN24`, :data:`MPI3DHP17_TO_SPIN24`), the slots a file lacks
+unlabelled.  Which 17-joint order a file holds is told by its geometry (the head
+above the ankles and the pelvis under the shoulders in one order only), or given.
 
 :func:`read_spin_npz` reads and checks a file (no pickle: string arrays only);
 :class:`SpinNpzSource` turns rows into training / evaluation samples: the 2D of
@@ -47,6 +56,8 @@ from .crop import SquareCrop, crop_from_center_scale
 from .sample import make_sample
 
 __all__ = ["SPIN24_NAMES", "SPIN24_TO_COCO17", "LSP14_FROM_SPIN24", "J17_FROM_SPIN24", "SpinArrays",
+           "H36M17_NAMES", "MPI3DHP17_NAMES", "H36M17_TO_SPIN24", "MPI3DHP17_TO_SPIN24", "JOINT_ORDERS",
+           "joint_order_17",
            "SpinFileError", "read_spin_npz", "SpinNpzSource", "name_mapping", "parse_imgname", "ImageInfo",
            "group_rows"]
 
@@ -61,6 +72,23 @@ LSP14_FROM_SPIN24 = list(range(13)) + [18]
 #: MPI-INF-3DHP's 17: the 14 + pelvis, spine, jaw (SPIN's J24_TO_J17)
 J17_FROM_SPIN24 = LSP14_FROM_SPIN24 + [14, 16, 17]
 PELVIS, R_HIP, L_HIP = 14, 2, 3
+
+#: Human3.6M's 17 joints (MMPose's body3d files, the usual regressor order)
+H36M17_NAMES = ["pelvis", "R_hip", "R_knee", "R_ankle", "L_hip", "L_knee", "L_ankle", "spine", "thorax",
+                "neck_base", "head", "L_shoulder", "L_elbow", "L_wrist", "R_shoulder", "R_elbow", "R_wrist"]
+#: MPI-INF-3DHP's 17 test joints (``univ_annot3`` of the test set)
+MPI3DHP17_NAMES = ["head_top", "neck", "R_shoulder", "R_elbow", "R_wrist", "L_shoulder", "L_elbow", "L_wrist",
+                   "R_hip", "R_knee", "R_ankle", "L_hip", "L_knee", "L_ankle", "pelvis", "spine", "head"]
+#: SPIN slot(s) of each Human3.6M joint, as SPIN's H36M_TO_J17 pairs them: the thorax is
+#: the LSP neck (and SPIN's thorax), the neck base SPIN's jaw, the head SPIN's H36M head
+H36M17_TO_SPIN24 = [(14,), (2,), (1,), (0,), (3,), (4,), (5,), (16,), (12, 15), (17,), (18,), (9,), (10,), (11,),
+                    (8,), (7,), (6,)]
+#: SPIN slot of each MPI-INF-3DHP joint (SPIN's own 3DHP files: head top 13, head 18)
+MPI3DHP17_TO_SPIN24 = [(13,), (12,), (8,), (7,), (6,), (9,), (10,), (11,), (2,), (1,), (0,), (3,), (4,), (5,),
+                       (14,), (16,), (18,)]
+JOINT_ORDERS = {"h36m17": (H36M17_NAMES, H36M17_TO_SPIN24), "3dhp17": (MPI3DHP17_NAMES, MPI3DHP17_TO_SPIN24)}
+#: per 17-joint order: (head, (ankles), pelvis, (shoulders)), for telling the orders apart
+_UPRIGHT = {"h36m17": (10, (3, 6), 0, (11, 14)), "3dhp17": (16, (10, 13), 14, (2, 5))}
 
 
 class SpinFileError(ValueError):
@@ -80,6 +108,7 @@ class SpinArrays:
     has_smpl: Optional[np.ndarray] = None  # (N,) bool
     gender: Optional[np.ndarray] = None    # (N,) 'm' | 'f' | 'n'
     has_part: bool = True                  # False: the file holds no 2D (part is all unlabelled)
+    joint_order: str = "spin24"            # the file's order: spin24 | h36m17 | 3dhp17 (read into SPIN's slots)
 
     def __len__(self):
         return len(self.imgname)
@@ -114,8 +143,64 @@ def _shape_check(arr, key, path, shape, numeric=True):
     return arr
 
 
-def read_spin_npz(path) -> SpinArrays:
-    """Read and check a file of the layout above (raises :class:`SpinFileError`)."""
+def _upright_share(a: np.ndarray, order: str) -> float:
+    """Share of rows of (N, 17, 3+) joints (y down) whose head is above the ankles and pelvis below the
+    shoulders when read in ``order``; rows without those joints labelled do not count."""
+    head, ankles, pelvis, shoulders = _UPRIGHT[order]
+    idx = [head, *ankles, pelvis, *shoulders]
+    lab = (a[:, idx, -1] > 0).all(1) if a.shape[-1] > 2 else np.ones(len(a), bool)
+    if not lab.any():
+        return float("nan")
+    y = a[lab, :, 1]
+    ok = (y[:, head] < y[:, list(ankles)].mean(1)) & (y[:, pelvis] > y[:, list(shoulders)].mean(1))
+    return float(ok.mean())
+
+
+def joint_order_17(part: Optional[np.ndarray], S: Optional[np.ndarray], path="") -> str:
+    """'h36m17' or '3dhp17': the order of a 17-joint file, from its 3D (else its 2D; y down in both)."""
+    for key, a in (("S", S), ("part", part)):
+        if a is None:
+            continue
+        share = {o: _upright_share(a, o) for o in _UPRIGHT}
+        if all(np.isfinite(v) for v in share.values()):
+            h, d = share["h36m17"], share["3dhp17"]
+            if h > 0.5 > d:
+                return "h36m17"
+            if d > 0.5 > h:
+                return "3dhp17"
+            raise SpinFileError(f"{path}: key {key!r} has 17 joints in neither Human3.6M's nor MPI-INF-3DHP's "
+                                f"order as far as the bodies show (upright in {h:.0%} / {d:.0%} of rows); "
+                                "give the order (--joint-order h36m17 | 3dhp17)")
+    raise SpinFileError(f"{path}: 17 joints without the labelled head, ankles, pelvis and shoulders that tell "
+                        "Human3.6M's order from MPI-INF-3DHP's; give the order (--joint-order h36m17 | 3dhp17)")
+
+
+def _to_spin24(a: np.ndarray, order: str) -> np.ndarray:
+    """(N, 17, C) in a 17-joint order -> (N, 24, C) in SPIN's slots (the others all zero: unlabelled)."""
+    out = np.zeros((a.shape[0], 24, a.shape[2]), a.dtype)
+    for j, slots in enumerate(JOINT_ORDERS[order][1]):
+        for s in slots:
+            out[:, s] = a[:, j]
+    return out
+
+
+def _joint_array(z, key, p, n, width):
+    """``key`` as (N, J, width) with J 24 or 17 (S may lack its confidence column: all labelled)."""
+    a = _get(z, key, p)
+    if key == "S" and a.ndim == 3 and a.shape[2] == 3 and a.shape[1] in (17, 24):
+        a = np.concatenate([a, np.ones(a.shape[:2] + (1,), a.dtype)], -1)
+    if a.ndim != 3 or a.shape[0] != n or a.shape[1] not in (17, 24) or a.shape[2] != width:
+        raise SpinFileError(f"{p}: key {key!r} should be (N, 24, {width}) (SPIN's joints) or (N, 17, {width}) "
+                            f"(Human3.6M's / MPI-INF-3DHP's) with N = {n}, found {a.shape}")
+    return _shape_check(a, key, p, a.shape).astype(np.float64)
+
+
+def read_spin_npz(path, joint_order: str = "auto") -> SpinArrays:
+    """Read and check a file of the layout above (raises :class:`SpinFileError`).
+
+    ``joint_order``: 'auto' (24 joints: SPIN's; 17: told by the geometry), 'spin24', 'h36m17', '3dhp17'."""
+    if joint_order not in ("auto", "spin24", *JOINT_ORDERS):
+        raise SpinFileError(f"joint order {joint_order!r}: expected auto, spin24, {', '.join(JOINT_ORDERS)}")
     p = Path(path)
     try:
         z = np.load(p, allow_pickle=False)
@@ -137,16 +222,25 @@ def read_spin_npz(path) -> SpinArrays:
         scale = _shape_check(_get(z, "scale", p), "scale", p, (n,)).astype(np.float64)
         if (scale <= 0).any():
             raise SpinFileError(f"{p}: key 'scale' must be > 0 (row {int(np.argmax(scale <= 0))})")
-        if "part" in keys:
-            part = _shape_check(_get(z, "part", p), "part", p, (n, 24, 3)).astype(np.float64)
-        else:  # some releases (3DPW) hold no 2D: every keypoint unlabelled
-            part = np.zeros((n, 24, 3))
-        out = SpinArrays(str(p), imgname, center, scale, part, has_part="part" in keys)
-        if "S" in keys:
-            s = _get(z, "S", p)
-            if s.ndim == 3 and s.shape[1:] == (24, 3):  # no confidence column: all labelled
-                s = np.concatenate([s, np.ones(s.shape[:2] + (1,), s.dtype)], -1)
-            out.S = _shape_check(s, "S", p, (n, 24, 4)).astype(np.float64)
+        part = _joint_array(z, "part", p, n, 3) if "part" in keys else None
+        S = _joint_array(z, "S", p, n, 4) if "S" in keys else None
+        counts = {k: a.shape[1] for k, a in (("part", part), ("S", S)) if a is not None}
+        if len(set(counts.values())) > 1:
+            raise SpinFileError(f"{p}: 'part' has {counts['part']} joints and 'S' {counts['S']}; expected the same")
+        order = "spin24" if set(counts.values()) <= {24} else joint_order
+        if order == "spin24" and set(counts.values()) == {17}:
+            raise SpinFileError(f"{p}: joint order spin24 given, but the file holds 17 joints")
+        if order == "auto":
+            order = joint_order_17(part, S, p)
+        if order != "spin24":
+            part = None if part is None else _to_spin24(part, order)
+            S = None if S is None else _to_spin24(S, order)
+        if S is not None:
+            _check_metres(S, p)
+        # some releases (3DPW) hold no 2D: every keypoint unlabelled
+        out = SpinArrays(str(p), imgname, center, scale, np.zeros((n, 24, 3)) if part is None else part,
+                         has_part=part is not None, joint_order=order)
+        out.S = S
         if "pose" in keys or "shape" in keys:
             for k in ("pose", "shape"):
                 if k not in keys:
@@ -158,6 +252,15 @@ def read_spin_npz(path) -> SpinArrays:
         if "gender" in keys:
             out.gender = _genders(_get(z, "gender", p), n, p)
     return out
+
+
+def _check_metres(S: np.ndarray, path):
+    """Pelvis-relative joints of a body span about a metre: millimetres would be ~1000 x that."""
+    lab = S[..., 3] > 0
+    rel = np.linalg.norm(S[..., :3] - S[:, PELVIS:PELVIS + 1, :3], axis=-1)[lab & lab[:, PELVIS:PELVIS + 1]]
+    if rel.size and np.median(rel) > 10:
+        raise SpinFileError(f"{path}: key 'S' should be metres; its joints lie a median {np.median(rel):.0f} "
+                            "units from the pelvis (millimetres? divide by 1000)")
 
 
 def _genders(g, n, path) -> np.ndarray:
@@ -214,15 +317,17 @@ class SpinNpzSource:
     ``keypoint_names``: the network's input keypoints (default COCO-17);
     ``joint_names``: its output joints (3D targets by name; None: no 3D targets);
     ``root_index``: its root joint, whose 3D is the SPIN pelvis (else the mid-hip);
-    ``image_root``: folder the ``imgname`` paths are relative to ('' = no images).
+    ``image_root``: folder the ``imgname`` paths are relative to ('' = no images);
+    ``joint_order``: of a 17-joint file (:func:`read_spin_npz`).
     """
 
     def __init__(self, path, name: str = "spin", augment=None, flip_maps=None,
                  keypoint_names: Optional[Sequence[str]] = None, joint_names: Optional[Sequence[str]] = None,
-                 root_index: int = 0, image_root: str = "", image_size: int = 224, max_samples: int = 0):
+                 root_index: int = 0, image_root: str = "", image_size: int = 224, max_samples: int = 0,
+                 joint_order: str = "auto"):
         from ..model import COCO17_NAMES
 
-        self.arrays = path if isinstance(path, SpinArrays) else read_spin_npz(path)
+        self.arrays = path if isinstance(path, SpinArrays) else read_spin_npz(path, joint_order)
         self.name, self.augment, self.flip_maps = name, augment, flip_maps
         self.image_root, self.image_size = (Path(image_root) if image_root else None), int(image_size)
         names = list(keypoint_names) if keypoint_names is not None else list(COCO17_NAMES)
