@@ -105,7 +105,7 @@ def main(argv=None):
 
     env = dict(os.environ, PYTHONPATH=str(ROOT), OMP_NUM_THREADS=str(a.threads))
     cmd = [sys.executable, "-m", "tools.cli", "predict", str(ck), "--keypoints", str(res), "--out",
-           str(tmp / "out"), "--no-progress", "--threads", str(a.threads)]
+           str(tmp / "out"), "--quiet", "--threads", str(a.threads)]
 
     def command():
         r = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=ROOT)

@@ -61,7 +61,7 @@ def import_pyrender() -> types.ModuleType:
     except Exception as e:  # missing package, missing libEGL, ...
         raise RenderError(
             f"cannot import pyrender with PYOPENGL_PLATFORM={os.environ['PYOPENGL_PLATFORM']}: "
-            f"{type(e).__name__}: {e}. Install the render extra (pip install -e '.[render]') "
+            f"{type(e).__name__}: {e}. Install the 'render' extra (pip install 'xformer-mocap[render]') "
             "and the system EGL/Mesa libraries (Debian/Ubuntu: libegl1 libgl1 libegl-mesa0 "
             "libgl1-mesa-dri libgbm1).") from e
 

@@ -79,7 +79,8 @@ def read(path: Union[str, os.PathLike]) -> Dict[str, Any]:
         return json.load(f)
 
 
-def merge(dirs: Iterable[Union[str, os.PathLike]], out: Optional[Union[str, os.PathLike]] = None) -> str:
+def merge(dirs: Iterable[Union[str, os.PathLike]], out: Optional[Union[str, os.PathLike]] = None,
+          progress: bool = False) -> str:
     """Combine the job manifests found in ``dirs`` into ``out``/manifest.json.
 
     Checks every job of one dataset is present, with the same config and plan, and
@@ -126,7 +127,9 @@ def merge(dirs: Iterable[Union[str, os.PathLike]], out: Optional[Union[str, os.P
     if covered != first["num_samples"]:
         raise MergeError(f"the shards hold {covered} samples, the plan {first['num_samples']}")
     os.makedirs(out, exist_ok=True)
-    for idx, (d, s) in sorted(shards.items()):
+    from .progress import progress_bar
+
+    for idx, (d, s) in progress_bar(sorted(shards.items()), desc="merge", unit="shard", enabled=progress):
         src, dst = os.path.join(d, s["file"]), os.path.join(out, s["file"])
         if os.path.abspath(src) != os.path.abspath(dst):
             if not os.path.exists(dst) or sha256_file(dst) != s["sha256"]:

@@ -36,11 +36,11 @@ class Report:
 
 
 def verify_dir(path: Union[str, os.PathLike], model: Union[str, bool, None] = None,
-               model_samples: int = 32) -> Report:
+               model_samples: int = 32, progress: bool = False) -> Report:
     """Verify a dataset folder (with its manifest) or a single shard file.
 
     ``model``: the body model to recompute ``model_samples`` samples per shard with (None: the
-    dataset's own ``body.model``; False: do not recompute).
+    dataset's own ``body.model``; False: do not recompute); ``progress``: a bar over the shards.
     """
     rep = Report()
     path = str(path)
@@ -68,7 +68,10 @@ def verify_dir(path: Union[str, os.PathLike], model: Union[str, bool, None] = No
         elif ".tmp-" in n:
             rep.notes.append(f"{n}: temporary file of an interrupted run (removed by the next generate)")
     expect = 0
-    for s in sorted(man.get("shards", []), key=lambda s: s["index"]):
+    from .progress import progress_bar
+
+    for s in progress_bar(sorted(man.get("shards", []), key=lambda s: s["index"]), desc="verify", unit="shard",
+                          enabled=progress):
         p = os.path.join(path, s["file"])
         if s["file"] != shard_name(s["index"]):
             rep.problems.append(f"{p}: listed as shard {s['index']} under another name")

@@ -22,7 +22,7 @@ def test_outputs_get_the_umask_mode(tmp_path, mask):
     body = tiny_body_file(tmp_path / "body.npz")
     ann = write_coco_annotations(tmp_path / "ann.json", posed_persons(body, 2, seed=0))
     out = tmp_path / "pred"
-    r = cli("predict", "--keypoints", ann, "--out", out, "--meshes", "obj", "--no-progress",
+    r = cli("predict", "--keypoints", ann, "--out", out, "--meshes", "obj", "--quiet",
             preexec_fn=_with_umask(mask))
     assert r.returncode == 0, r.stderr
     written = [out / "predictions.npz", out / "skipped.json", *sorted((out / "meshes").glob("*.obj"))]

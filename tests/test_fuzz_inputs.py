@@ -399,7 +399,7 @@ def _keypoint_case(name, content):
         bad = d / name
         bad.write_text(content if isinstance(content, str) else json.dumps(content))
         out = d / "pred"
-        return ["predict", g["ckpt"], "--keypoints", bad, "--out", out, "--no-progress"], bad, out
+        return ["predict", g["ckpt"], "--keypoints", bad, "--out", out, "--quiet"], bad, out
     return build
 
 

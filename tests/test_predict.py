@@ -194,7 +194,7 @@ def test_default_checkpoint(trained, tmp_path, monkeypatch, capsys):
     assert main(["eval", str(tmp_path / "h36m.npz"), "--protocol", "h36m-p1"]) == 2
     assert "no default checkpoint" in capsys.readouterr().err
     monkeypatch.setattr(w, "DEFAULT_CHECKPOINT", trained["weights"])
-    assert main(["predict", "default", "--keypoints", str(ann), "--out", str(tmp_path / "d"), "--no-progress"]) == 0
+    assert main(["predict", "default", "--keypoints", str(ann), "--out", str(tmp_path / "d"), "--quiet"]) == 0
     assert "predicted 6 persons" in capsys.readouterr().out
 
 

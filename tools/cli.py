@@ -1,7 +1,17 @@
-"""`xformer` command line: one subcommand per job; each lives in its own module."""
+"""`xformer` command line: one subcommand per job; each lives in its own module.
+
+Every command takes ``--quiet`` (no progress bars, only warnings and errors logged)
+and shows its defaults in ``--help``; ``xformer --version`` prints the version.
+"""
 import argparse
 import importlib
+import logging
 import sys
+
+from smpl_layer import __version__
+
+#: the packages whose loggers the command line shows (library code logs, never prints)
+LOGGED_PACKAGES = ("smpl_layer", "synth", "train", "tools", "typed_config")
 
 #: top-level module -> the install extra that brings it (setup.cfg)
 EXTRA_OF_MODULE = {
@@ -36,16 +46,40 @@ def missing_extra(e: ModuleNotFoundError, command_module=None):
     return getattr(command_module, "EXTRA_OF_MODULE", {}).get(top) or EXTRA_OF_MODULE.get(top)
 
 
-def _missing_message(command: str, module: str, extra: str) -> str:
+def missing_extra_message(command: str, module: str, extra: str) -> str:
+    """The one line every command prints (then exits with 2) when a module of an extra is missing."""
     return (f"xformer {command}: needs the '{extra}' extra ({module} is not installed): "
             f"pip install 'xformer-mocap[{extra}]'")
 
 
+class DefaultsHelpFormatter(argparse.HelpFormatter):
+    """Appends "(default: X)" to an option's help unless the help already says its default or
+    there is none to say (None, False: a flag that is off, an empty list)."""
+
+    def _get_help_string(self, action):
+        text = (action.help or "").strip()
+        d = action.default
+        if "default" in text or d is None or d is False or d == [] or d is argparse.SUPPRESS \
+                or not action.option_strings or isinstance(action, argparse._VersionAction):
+            return text
+        return f"{text} (default: %(default)s)" if text else "default: %(default)s"
+
+
+def _add_quiet(p):
+    """``--quiet`` on every command, the same meaning everywhere (a command may define its own with this
+    meaning: ``generate`` does)."""
+    if "--quiet" not in p._option_string_actions:
+        p.add_argument("--quiet", "-q", action="store_true",
+                       help="no progress bars; log only warnings and errors")
+
+
 def build_parser():
-    parser = argparse.ArgumentParser(prog="xformer", description=__doc__)
+    parser = argparse.ArgumentParser(prog="xformer", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action="version", version=f"xformer {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module, help_text) in SUBCOMMANDS.items():
-        p = sub.add_parser(name, help=help_text, description=help_text)
+        p = sub.add_parser(name, help=help_text, description=help_text, formatter_class=DefaultsHelpFormatter)
         p.set_defaults(_module=module, _missing=None)
         try:
             importlib.import_module(module).add_arguments(p)
@@ -55,7 +89,38 @@ def build_parser():
                 raise
             p.set_defaults(_missing=(e.name, extra))
             p.add_argument("arguments", nargs=argparse.REMAINDER)
+        _add_quiet(p)
+        for a in p._actions:  # argparse formats no help at all for an option without one
+            if a.help is None and a.option_strings and a.default not in (None, False, [], argparse.SUPPRESS):
+                a.help = "default: %(default)s"
     return parser
+
+
+class _StderrHandler(logging.StreamHandler):
+    """Writes to the sys.stderr of the moment (the CLI also runs in-process, where it gets swapped)."""
+
+    def __init__(self):
+        super().__init__(sys.stderr)
+
+    @property
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value):
+        pass
+
+
+def setup_logging(quiet: bool) -> None:
+    """Show the library's log records on stderr as plain lines: INFO and up, WARNING and up with --quiet."""
+    for name in LOGGED_PACKAGES:
+        log = logging.getLogger(name)
+        if not any(isinstance(h, _StderrHandler) for h in log.handlers):
+            h = _StderrHandler()
+            h.setFormatter(logging.Formatter("%(message)s"))
+            log.addHandler(h)
+        log.setLevel(logging.WARNING if quiet else logging.INFO)
+        log.propagate = False
 
 
 def main(argv=None):
@@ -65,8 +130,9 @@ def main(argv=None):
         parser.print_help()
         return 2
     if args._missing:
-        print(_missing_message(args.command, *args._missing), file=sys.stderr)
+        print(missing_extra_message(args.command, *args._missing), file=sys.stderr)
         return 2
+    setup_logging(bool(getattr(args, "quiet", False)))
     module = importlib.import_module(args._module)
     try:
         return int(module.run(args) or 0)
@@ -74,7 +140,7 @@ def main(argv=None):
         extra = missing_extra(e, module)
         if extra is None:
             raise
-        print(_missing_message(args.command, e.name, extra), file=sys.stderr)
+        print(missing_extra_message(args.command, e.name, extra), file=sys.stderr)
         return 2
 
 

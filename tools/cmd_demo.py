@@ -61,10 +61,12 @@ def _step(title):
     return time.time()
 
 
-def run_cli(argv, who: str = "xformer demo"):
-    """``xformer ARGV`` in this process; a failure ends the caller (``who``) with its exit code named."""
+def run_cli(argv, who: str = "xformer demo", quiet: bool = False):
+    """``xformer ARGV`` in this process (``quiet``: with ``--quiet``); a failure ends the caller (``who``) with
+    its exit code named."""
     from tools.cli import main
 
+    argv = list(argv) + (["--quiet"] if quiet and "--quiet" not in argv else [])
     rc = main(argv)
     if rc:
         raise SystemExit(f"{who}: `xformer {' '.join(argv)}` failed with exit code {rc}")
@@ -129,7 +131,7 @@ def run(args):
         t = _step("inspect sheet of the training data")
         sheet = out / "inspect_train.png"
         try:
-            run_cli(["inspect", str(data / "train"), "--out", str(sheet), "--random", "6"])
+            run_cli(["inspect", str(data / "train"), "--out", str(sheet), "--random", "6"], quiet=args.quiet)
             written["inspect sheet"] = sheet
         except SystemExit as e:  # no offscreen GL here: the demo goes on
             print(f"   skipped ({e})")
@@ -142,11 +144,11 @@ def run(args):
         run_cli(["train", "--config", config, "--data", f"mocap={data / 'train'}", "--val", f"heldout={data / 'val'}",
               f"train.out_dir={run_dir}", f"train.max_minutes={args.minutes}", "train.max_steps=100000000",
               "schedule.horizon=time", "train.clock=cpu", "train.threads=1", f"model.body_model={args.model}",
-              "train.val_every=0", "train.ckpt_every=0"])
+              "train.val_every=0", "train.ckpt_every=0"], quiet=args.quiet)
         print(f"   {time.time() - t:.0f} s")
         ev = run_dir / "eval_heldout.json"
         run_cli(["eval", str(run_dir / "checkpoints" / "last.pt"), f"heldout={data / 'val'}", "--json", str(ev),
-              "--clean-input"])
+              "--clean-input"], quiet=args.quiet)
         results[label] = dict(trained_run(run_dir), eval=json.loads(ev.read_text()))
         written[f"{label} run"] = run_dir
 

@@ -2,8 +2,8 @@
 
 Prints the keypoint branch, the image branch (samples with images) and the
 fused output, overall and per source (and per sequence with
-``--per-sequence``), and writes everything as JSON (``--json``, default
-``<checkpoint>.eval.json``).  DATA is a path (kind detected) or NAME=PATH.
+``--per-sequence``); with ``--json PATH`` also writes everything as JSON there
+(nothing is written otherwise).  DATA is a path (kind detected) or NAME=PATH.
 The field's ``.npz`` files are evaluated under ``--protocol`` (tools/eval_protocols.py).
 """
 import json
@@ -18,7 +18,7 @@ def add_arguments(p):
                    "'default' (the shipped one, also used when only DATA is given)")
     p.add_argument("data", nargs="*", help="data to evaluate on: PATH or NAME=PATH (mocap/images/coco shards, "
                    "or the field's .npz files with --protocol)")
-    p.add_argument("--json", default=None, help="where to write the results (default: next to the checkpoint)")
+    p.add_argument("--json", default=None, metavar="PATH", help="also write the results as JSON here")
     p.add_argument("--batch-size", type=int, default=128)
     p.add_argument("--workers", type=int, default=0)
     p.add_argument("--max-samples", type=int, default=0, help="first N samples of each source (0 = all)")
@@ -30,7 +30,7 @@ def add_arguments(p):
                    help="samples with an image: feed the keypoints decoded from the predicted heatmaps to the "
                         "keypoint branch (inference from the image alone) instead of the data's 2D keypoints")
     p.add_argument("--per-sequence", action="store_true", help="also report every source sequence")
-    p.add_argument("--device", default="cpu")
+    p.add_argument("--device", default="cpu", help="cpu, cuda, cuda:N or mps (where this torch has them)")
     add_protocol_arguments(p)
     p.add_argument("--skip-bad", action="store_true",
                    help="drop data files that fail the start-up check (listed, with the samples removed)")
@@ -70,7 +70,7 @@ def _format(result):
 
 
 def _default_checkpoint(args):
-    """`xformer eval DATA`: the shipped checkpoint; its results go to the working folder, not the package."""
+    """`xformer eval DATA`: the shipped checkpoint."""
     from train.checkpoint import CheckpointError
     from train.weights import resolve_checkpoint
 
@@ -83,7 +83,6 @@ def _default_checkpoint(args):
     except CheckpointError as e:
         print(f"xformer eval: {e}", file=sys.stderr)
         return 2
-    args.json = args.json or "default.eval.json"
     return None
 
 
@@ -102,12 +101,14 @@ def run(args):
     from train.data.config import DataConfig, SourceConfig
     from train.data.integrity import DataChecks, DataReadError, read_error_message
     from train.data.mixing import MixedDataset
+    from train.devices import DeviceError, resolve_device
     from train.evaluate import evaluate
     from train.model import H36M14_FROM_SMPL24
     from train.trainer import make_eval_loader
 
     ck_path = _resolve_checkpoint(args.checkpoint)
     try:
+        device = resolve_device(args.device)
         ck = load_checkpoint(ck_path, trust=args.trust_checkpoint)
         task = build_task(model_spec(ck, ck_path, args.trust_checkpoint))
         load_model_state(ck_path, task.model, ck["model"])
@@ -124,11 +125,10 @@ def run(args):
             names.append(name)
             sources.append(build_source(name, src, data, task, "val", checks))
         checks.finish()  # every bad file in one message (or dropped with --skip-bad)
-    except (ConfigError, CheckpointError) as e:
+    except (ConfigError, CheckpointError, DeviceError) as e:
         print(f"xformer eval: {e}", file=sys.stderr)
         return 2
     task.eval_decoded_input = bool(args.decoded_keypoints)
-    device = torch.device(args.device)
     task.to(device)
     dataset = MixedDataset(sources, names)
     loader = make_eval_loader(dataset, args.batch_size, args.workers)
@@ -136,7 +136,7 @@ def run(args):
     try:
         with torch.no_grad():  # scoped: the CLI also runs in-process (demo, tests)
             result = evaluate(task, task.model, loader, device, names, per_sequence=args.per_sequence,
-                              joint_subset=subset)
+                              joint_subset=subset, progress=not args.quiet)
     except DataReadError as e:  # a file that broke after the start-up check
         import gc
 
@@ -151,8 +151,9 @@ def run(args):
     result["joints"] = args.joints
     print(f"{ck_path} (step {result['step']}), {len(dataset)} samples, mm")
     print(_format(result))
-    out = Path(args.json) if args.json else Path(str(ck_path) + ".eval.json")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2))
-    print(f"written {out}")
+    if args.json:
+        from train.atomic_io import write_atomic
+
+        write_atomic(args.json, json.dumps(result, indent=2) + "\n")
+        print(f"written {args.json}")
     return 0

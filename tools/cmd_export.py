@@ -97,10 +97,11 @@ def _export(module, inputs, path, input_names, output_names, opset):
 
 
 def run(args):
+    from tools.cli import missing_extra_message
+
     if _missing("onnx"):
-        print("xformer export: the 'onnx' package is not installed; `pip install onnx onnxruntime` "
-              "(onnxruntime is needed for the check against PyTorch)", file=sys.stderr)
-        return 3
+        print(missing_extra_message("export", "onnx", "export"), file=sys.stderr)
+        return 2
     import numpy as np
     import torch
 
@@ -145,9 +146,9 @@ def run(args):
     if args.no_check:
         return 0
     if _missing("onnxruntime"):
-        print("xformer export: onnxruntime is not installed: the file was NOT checked against PyTorch "
-              "(`pip install onnxruntime`)", file=sys.stderr)
-        return 3
+        print(f"{missing_extra_message('export', 'onnxruntime', 'export')}; {out} was written but NOT checked "
+              "against PyTorch (--no-check skips the check)", file=sys.stderr)
+        return 2
     import onnxruntime as ort
 
     sess = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])

@@ -129,8 +129,10 @@ def run(args):
     crop = ds.crop_size
     panel = args.panel or min(crop, 256)
     names, kset = ds.keypoint_names, ds.attrs.get("keypoint_set")
+    from synth.progress import progress_bar
+
     samples = []
-    for i in idx:
+    for i in progress_bar(idx, desc="read", unit="sample", enabled=not args.quiet):
         try:
             samples.append(_sample(ds, i))
         except (OSError, KeyError, ValueError) as e:  # broke after the check
@@ -147,7 +149,8 @@ def run(args):
         Image.fromarray(img).save(args.out, format="PNG")
         print(f"wrote {args.out} ({img.shape[1]}x{img.shape[0]}, {len(samples)} samples: {idx})")
     else:
-        frames = [contact_sheet.frame_strip(s, cols, names, kset, crop, panel, faces) for s in samples]
+        frames = [contact_sheet.frame_strip(s, cols, names, kset, crop, panel, faces)
+                  for s in progress_bar(samples, desc="frames", unit="frame", enabled=not args.quiet)]
         ims = [Image.fromarray(f) for f in frames]
         ims[0].save(args.out, format="GIF", save_all=True, append_images=ims[1:],
                     duration=int(round(1000 / args.fps)), loop=0)

@@ -12,7 +12,7 @@ def add_arguments(p):
 
 def run(args):
     try:
-        path = merge(args.dirs, args.out)
+        path = merge(args.dirs, args.out, progress=not args.quiet)
     except (MergeError, OSError, ValueError, KeyError) as e:
         print(f"xformer merge: error: {e}", file=sys.stderr)
         return 1

@@ -33,8 +33,9 @@ def add_arguments(p):
                    help="crop around the file's box (default; the keypoints' box where it has none) "
                         "or always around the keypoints' box")
     p.add_argument("--batch-size", type=int, default=64)
-    p.add_argument("--no-progress", action="store_true")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch's default)")
+    p.add_argument("--device", default="cpu", help="where the network runs: cpu, cuda, cuda:N or mps (where this "
+                                                   "torch has them)")
 
 
 def _fail(msg):
@@ -49,6 +50,7 @@ def run(args):
     from train.config import ConfigError
     from train.data.image_folder import ImageFolder
     from train.data.keypoint_files import KeypointFileError, read_keypoint_file, select_persons
+    from train.devices import DeviceError, resolve_device
     from train.predict import PredictConfig, check_predictable, predict_persons
     from train.weights import load_task
 
@@ -60,13 +62,15 @@ def run(args):
         torch.set_num_threads(args.threads)
     cfg = PredictConfig(batch_size=args.batch_size, min_keypoints=args.min_keypoints,
                         keypoint_threshold=args.keypoint_threshold, min_score=args.min_score,
-                        box_from=args.box_from, progress=not args.no_progress)
+                        box_from=args.box_from, progress=not args.quiet)
     try:
+        device = resolve_device(args.device)
         persons = read_keypoint_file(args.keypoints)
         images = ImageFolder(args.images) if args.images else None
         loaded = load_task(args.checkpoint)
         check_predictable(loaded.task)
-    except (KeypointFileError, CheckpointError, ConfigError, OSError, ValueError) as e:
+        loaded.task.to(device)
+    except (KeypointFileError, CheckpointError, ConfigError, DeviceError, OSError, ValueError) as e:
         return _fail(e)
 
     sel = select_persons(persons, cfg.min_keypoints, cfg.keypoint_threshold, cfg.min_score, cfg.box_from)

@@ -28,7 +28,7 @@ def _fail(msg):
     return 2
 
 
-def load(path, max_samples=None):
+def load(path, max_samples=None, progress=False):
     """Concatenated small per-sample arrays of all shards (source ids made global), the
     global source table, and the first shard's attributes."""
     import h5py
@@ -45,7 +45,9 @@ def load(path, max_samples=None):
         keep = [max(1, int(round(c * frac))) for c in counts]
     parts = {k: [] for k in FIELDS}
     sources, index = [], {}
-    for si, p in enumerate(shards):
+    from synth.progress import progress_bar
+
+    for si, p in enumerate(progress_bar(shards, desc="stats", unit="shard", enabled=progress)):
         with h5py.File(p, "r") as f:
             missing = [k for k in FIELDS if k not in f]
             if missing:
@@ -73,7 +75,7 @@ def run(args):
     from synth.shard_check import checked_shards
     try:
         shards = checked_shards(args.path, FIELDS, args.skip_bad, args.sha256, log=lambda m: print(m, file=sys.stderr))
-        arrays, sources, attrs, nshards = load(shards, args.max_samples)
+        arrays, sources, attrs, nshards = load(shards, args.max_samples, progress=not args.quiet)
     except (OSError, ValueError, KeyError) as e:
         return _fail(f"{args.path}: {e}")
     crop = int(attrs["crop_size"])

@@ -77,6 +77,8 @@ def run(args):
     if args.resume and args.resume != "auto" and "=" in args.resume and not Path(args.resume).exists():
         overrides.append(args.resume)  # `--resume key=value`: argparse took an override for the path
         args.resume = "auto"
+    if getattr(args, "quiet", False):
+        overrides.append("train.progress=false")  # --quiet: the config's switch, set from the command line
     try:
         cfg = load_config(resolve_config_path(args.config), overrides, data, val)
     except ConfigError as e:

@@ -17,7 +17,8 @@ def run(args):
     if not os.path.exists(args.path):
         print(f"xformer verify: error: {args.path}: no such file or folder", file=sys.stderr)
         return 2
-    rep = verify_dir(args.path, model=False if args.no_model else args.model, model_samples=args.samples)
+    rep = verify_dir(args.path, model=False if args.no_model else args.model, model_samples=args.samples,
+                     progress=not args.quiet)
     for n in rep.notes:
         print(f"note: {n}")
     for p in rep.problems:

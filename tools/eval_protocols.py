@@ -2,7 +2,7 @@
 
 The part of ``xformer eval`` for the preprocessed dataset files of SPIN / PARE /
 CLIFF (train/data/spin_npz.py) under a standard protocol (train/protocols.py):
-prints a table (overall and per action / sequence) and writes the JSON.
+prints a table (overall and per action / sequence) and, with ``--json PATH``, writes the JSON.
 """
 import json
 import sys
@@ -76,11 +76,11 @@ def _format(results):
 
 def run_protocols(args) -> int:
     import numpy as np
-    import torch
 
     from train.checkpoint import CheckpointError
     from train.config import ConfigError
     from train.data.spin_npz import SpinFileError, SpinNpzSource
+    from train.devices import DeviceError, resolve_device
     from train.protocol_eval import ProtocolError, ProtocolOptions, evaluate_protocol
     from train.weights import load_task
 
@@ -90,6 +90,7 @@ def run_protocols(args) -> int:
         if bad:
             raise ConfigError(f"--protocol evaluates the field's .npz files; {bad} are not (evaluate shards "
                               "in a separate run)")
+        device = resolve_device(args.device)
         loaded = load_task(args.checkpoint, trust=getattr(args, "trust_checkpoint", False))
         task = loaded.task
         task.eval_decoded_input = bool(args.decoded_keypoints)
@@ -100,7 +101,8 @@ def run_protocols(args) -> int:
             except (OSError, ValueError) as e:
                 raise ConfigError(f"{args.j_regressor}: cannot read the regressor ({e})") from None
         opts = ProtocolOptions(protocol, args.frontal_camera, args.batch_size, jreg,
-                               _smpl_loader(args.smpl_model) if args.smpl_model else None, args.device)
+                               _smpl_loader(args.smpl_model) if args.smpl_model else None, args.device,
+                               progress=not getattr(args, "quiet", False))
         assets = getattr(task, "assets", None)
         sources = []
         for spec in args.data:
@@ -110,18 +112,18 @@ def run_protocols(args) -> int:
             sources.append((name, SpinNpzSource(
                 path, name, keypoint_names=getattr(assets, "keypoint_names", None), image_root=args.image_root or "",
                 image_size=loaded.image_size, max_samples=args.max_samples, joint_order=args.joint_order)))
-        task.to(torch.device(args.device))
+        task.to(device)
         results = [evaluate_protocol(task, src, opts, name) for name, src in sources]
-    except (ConfigError, CheckpointError, SpinFileError, ProtocolError, OSError) as e:
+    except (ConfigError, CheckpointError, SpinFileError, ProtocolError, DeviceError, OSError) as e:
         print(f"xformer eval: {e}", file=sys.stderr)
         return 2
     out = {"checkpoint": str(loaded.path), "step": loaded.step, "protocol": protocol,
            "image_root": args.image_root, "decoded_keypoints": bool(args.decoded_keypoints), "results": results}
     print(f"{loaded.path} (step {loaded.step}), protocol {protocol}, mm (PCK / AUC in %)")
     print(_format(results))
-    dst = Path(args.json) if args.json else Path(str(loaded.path) + f".{protocol}.eval.json")
-    from train.atomic_io import write_atomic
+    if args.json:
+        from train.atomic_io import write_atomic
 
-    write_atomic(dst, json.dumps(out, indent=2) + "\n")
-    print(f"written {dst}")
+        write_atomic(args.json, json.dumps(out, indent=2) + "\n")
+        print(f"written {args.json}")
     return 0

@@ -71,8 +71,10 @@ def per_sample_metrics(pred: Dict, batch: Dict, root: int = 0,
 @torch.no_grad()
 def evaluate(task, model, loader, device, source_names: Optional[Sequence[str]] = None,
              per_sequence: bool = False, joint_subset: Optional[Sequence[int]] = None,
-             max_batches: int = 0) -> Dict:
-    """Run ``model`` over ``loader``; returns {"summary": flat dict, "branches": ..., "sources": ...}."""
+             max_batches: int = 0, progress: bool = False) -> Dict:
+    """Run ``model`` over ``loader``; returns {"summary": flat dict, "branches": ..., "sources": ...}.
+
+    ``progress``: a bar over the batches (the command line's; the trainer's validation has its own)."""
     was_training = model.training
     model.eval()
     names = list(source_names) if source_names is not None else list(getattr(loader.dataset, "names", []))
@@ -82,8 +84,10 @@ def evaluate(task, model, loader, device, source_names: Optional[Sequence[str]] 
                                                                     for m in METRICS})
     seq: Dict = defaultdict(lambda: defaultdict(lambda: np.zeros(2)))
     root = getattr(task, "root_index", 0)
+    from synth.progress import progress_bar
+
     try:
-        for bi, batch in enumerate(loader):
+        for bi, batch in enumerate(progress_bar(loader, desc="eval", unit="batch", enabled=progress)):
             if max_batches and bi >= max_batches:
                 break
             batch = move_to(batch, device)

@@ -143,9 +143,12 @@ def _forward(task, kp_in: np.ndarray, images: Optional[np.ndarray]):
              "has_image": torch.full((len(kp_in),), float(images is not None))}
     if images is not None:
         batch["image"] = torch.from_numpy(np.stack(images))
+    device = next(task.model.parameters()).device  # where the caller put the network (--device)
+    batch = {k: v.to(device) for k, v in batch.items()}
     with torch.no_grad():
         out = task.forward(task.model, batch, branch_meshes=False)
-    return out.joints.float().numpy(), out.vertices.float().numpy(), out.camera.float().numpy()
+    return (out.joints.float().cpu().numpy(), out.vertices.float().cpu().numpy(),
+            out.camera.float().cpu().numpy())
 
 
 def predict_persons(task, persons: Persons, sel: Selection, cfg: PredictConfig = PredictConfig(),

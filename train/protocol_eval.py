@@ -49,6 +49,7 @@ class ProtocolOptions:
     smpl: Optional[Callable[[str], object]] = None    # gender 'm' | 'f' | 'n' -> smpl_layer.BodyModel
     device: str = "cpu"
     notes: List[str] = field(default_factory=list)
+    progress: bool = False                             # a bar over the batches
 
 
 def _prediction_joints(task, opts: ProtocolOptions, want17: bool):
@@ -162,7 +163,10 @@ def evaluate_protocol(task, src: SpinNpzSource, opts: ProtocolOptions, name: str
     pck = opts.protocol == "3dhp"
     acc: Dict[str, List[np.ndarray]] = {}
     pve_note = None
-    for start in range(0, len(rows), opts.batch_size):
+    from synth.progress import progress_bar
+
+    for start in progress_bar(range(0, len(rows), opts.batch_size), desc=f"eval {name or src.name}", unit="batch",
+                              enabled=opts.progress):
         r = rows[start:start + opts.batch_size]
         batch = move_to(collate([src.get(int(i)) for i in r]), device)
         out = task.forward(task.model, batch)

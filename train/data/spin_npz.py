@@ -51,6 +51,8 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
+from smpl_layer import H36M17
+
 from .augment import augment_sample
 from .crop import SquareCrop, crop_from_center_scale
 from .sample import make_sample
@@ -73,9 +75,8 @@ LSP14_FROM_SPIN24 = list(range(13)) + [18]
 J17_FROM_SPIN24 = LSP14_FROM_SPIN24 + [14, 16, 17]
 PELVIS, R_HIP, L_HIP = 14, 2, 3
 
-#: Human3.6M's 17 joints (MMPose's body3d files, the usual regressor order)
-H36M17_NAMES = ["pelvis", "R_hip", "R_knee", "R_ankle", "L_hip", "L_knee", "L_ankle", "spine", "thorax",
-                "neck_base", "head", "L_shoulder", "L_elbow", "L_wrist", "R_shoulder", "R_elbow", "R_wrist"]
+#: Human3.6M's 17 joints (MMPose's body3d files, the usual regressor order; 9 is the neck base / nose)
+H36M17_NAMES = list(H36M17)
 #: MPI-INF-3DHP's 17 test joints (``univ_annot3`` of the test set)
 MPI3DHP17_NAMES = ["head_top", "neck", "R_shoulder", "R_elbow", "R_wrist", "L_shoulder", "L_elbow", "L_wrist",
                    "R_hip", "R_knee", "R_ankle", "L_hip", "L_knee", "L_ankle", "pelvis", "spine", "head"]
