@@ -7,6 +7,7 @@ after a GL context or BLAS thread pool exists.
 """
 import importlib.util
 import json
+import logging
 import multiprocessing
 import os
 import re
@@ -41,6 +42,7 @@ from .shards import (
 )
 
 CHUNK = 256  # samples per body forward: large enough for BLAS, small enough for the cache
+_LOG = logging.getLogger(__name__)
 _TMP_RE = re.compile(r"^(shard-\d{5}\.h5)\.tmp-(.+)-(\d+)$")
 JOB_LOCK = ".generate-job-{:05d}-of-{:05d}.lock"
 
@@ -369,8 +371,12 @@ def existing_shards(out_dir: str, cfg: GenerateConfig, plan: Plan) -> Dict[int, 
 def run(cfg: GenerateConfig, out: str, workers: int = 1, job_index: int = 0, job_count: int = 1,
         strict: bool = False, progress: bool = True, overwrite: bool = False,
         log: Optional[Callable[[str], None]] = None) -> RunResult:
-    """Generate (or finish) this job's shards of the dataset and write its manifest."""
-    log = log or (lambda msg: print(msg, file=sys.stderr))
+    """Generate (or finish) this job's shards of the dataset and write its manifest.
+
+    ``log``: where the run's notes go (default: this module's logger; input files skipped are
+    logged as warnings)."""
+    warn = log or _LOG.warning
+    log = log or _LOG.info
     t0 = time.perf_counter()
     if not (0 <= job_index < job_count):
         raise GenerateError(f"--job-index must be in [0, {job_count}), got {job_index}")
@@ -380,10 +386,11 @@ def run(cfg: GenerateConfig, out: str, workers: int = 1, job_index: int = 0, job
     os.makedirs(out, exist_ok=True)
     # a second run of the same job on this folder waits, then finds the shards complete
     with FolderLock(out, JOB_LOCK.format(job_index, job_count), "xformer generate of this job").held(True, log):
-        return _run_locked(cfg, out, bodies, workers, job_index, job_count, strict, progress, overwrite, log, t0)
+        return _run_locked(cfg, out, bodies, workers, job_index, job_count, strict, progress, overwrite, log, t0,
+                           warn)
 
 
-def _run_locked(cfg, out, bodies, workers, job_index, job_count, strict, progress, overwrite, log, t0):
+def _run_locked(cfg, out, bodies, workers, job_index, job_count, strict, progress, overwrite, log, t0, warn):
     if overwrite:
         for n in os.listdir(out):
             if n.startswith("shard-") or n.startswith("manifest"):
@@ -393,7 +400,7 @@ def _run_locked(cfg, out, bodies, workers, job_index, job_count, strict, progres
     skipped = [{"path": s.path, "reason": s.reason} for s in source.skipped()]
     root = getattr(source, "root", "")
     for s in skipped:
-        log(f"skipped {os.path.join(root, s['path'])}: {s['reason']}")
+        warn(f"skipped {os.path.join(root, s['path'])}: {s['reason']}")
     if skipped and strict:
         raise InputFilesError(f"{len(skipped)} input file(s) unusable and --strict is set (first: "
                             f"{skipped[0]['path']}: {skipped[0]['reason']})")

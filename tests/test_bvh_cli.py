@@ -108,7 +108,8 @@ def test_identical_bytes_for_any_workers_and_jobs_and_resume(tmp_path, reference
     _ok(cli("merge", jobs))
     _same_dataset(ref, jobs)
     os.remove(w2 / "shard-00001.h5")  # a lost shard: the rerun makes exactly that one again
-    r = _ok(cli("generate", "--source", "bvh", "--bvh-root", bvh_root, "--out", w2, *GEN))
+    loud = [a for a in GEN if a != "--quiet"]  # "resuming" is a note (INFO): --quiet leaves it out
+    r = _ok(cli("generate", "--source", "bvh", "--bvh-root", bvh_root, "--out", w2, *loud))
     assert "resuming" in r.stderr and "1 shard(s) written" in r.stdout
     _same_dataset(ref, w2)
 

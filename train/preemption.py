@@ -19,8 +19,8 @@ second signal gets the default action at once (no checkpoint).
 """
 from __future__ import annotations
 
+import logging
 import signal
-import sys
 import threading
 from typing import Iterable, List, Optional, Sequence
 
@@ -51,7 +51,7 @@ class StopSignals:
         self.names = [n for n in names if hasattr(signal, n)]
         self.received: Optional[str] = None
         self._old = {}
-        self._log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
+        self._log = log or logging.getLogger(__name__).warning
 
     def _handler(self, signum, frame):
         name = signal.Signals(signum).name

@@ -6,6 +6,7 @@ step, as a :class:`train.config.ConfigError`.
 """
 from __future__ import annotations
 
+import logging
 import random
 from typing import Dict, Optional
 
@@ -60,12 +61,10 @@ def resolve_resume(cfg: RunConfig, resume: Optional[str], trust: bool = False) -
     """``"auto"``: the newest complete checkpoint of ``train.out_dir`` (None: start a new run)."""
     if resume != "auto":
         return resume
-    import sys
-
-    found = newest_checkpoint(cfg.train.out_dir, trust, warn=lambda m: print(f"--resume auto: {m}", file=sys.stderr))
+    log = logging.getLogger(__name__)
+    found = newest_checkpoint(cfg.train.out_dir, trust, warn=lambda m: log.warning(f"--resume auto: {m}"))
     if found is None:
-        print(f"--resume auto: no checkpoint in {cfg.train.out_dir}/checkpoints yet: starting a new run",
-              file=sys.stderr)
+        log.info(f"--resume auto: no checkpoint in {cfg.train.out_dir}/checkpoints yet: starting a new run")
         return None
     return str(found)
 

@@ -13,7 +13,7 @@
 """
 from __future__ import annotations
 
-import sys
+import logging
 from dataclasses import dataclass, field
 from typing import List, Tuple
 
@@ -71,5 +71,5 @@ class DataChecks:
         if self.empty:
             raise ConfigError(f"no usable data left in {', '.join(self.empty)} after dropping "
                               f"{len(self.bad)} bad file(s): {files}")
-        log = self.log or (lambda msg: print(msg, file=sys.stderr))
+        log = self.log or logging.getLogger(__name__).warning
         log(f"--skip-bad: dropped {len(self.bad)} bad data file(s){held}: {files}")
