@@ -7,6 +7,10 @@ second writer prints.  Release unlinks the file while still holding the lock; a 
 that opened the old file meanwhile sees that the path now names another inode and
 retries, so two processes can never both believe they hold it.  On NFS, Linux emulates
 ``flock`` with POSIX byte-range locks (since 2.6.12), which the server coordinates.
+
+Where there is no ``fcntl`` (Windows), the lock is the ``filelock`` package's (``msvcrt``
+locking there; a lock file created exclusively elsewhere) on the same path, and the holder's
+pid, host and start time go to a ``.holder`` file beside it for the message.
 """
 import json
 import os
@@ -27,7 +31,8 @@ class FolderLock:
     def __init__(self, folder: Union[str, os.PathLike], name: str, what: str) -> None:
         self.path = os.path.join(str(folder), name)
         self.what = what
-        self._fd = None
+        self._fd = None          # the flock'ed descriptor; -1: held through the portable lock
+        self._portable = None
 
     def _holder(self, fd):
         try:
@@ -43,7 +48,10 @@ class FolderLock:
     def acquire(self, wait: bool = False, log: Optional[Callable[[str], None]] = None,
                 poll_s: float = 0.5) -> "FolderLock":
         """Take the lock; ``wait`` False raises :class:`FolderBusy` at once when it is held."""
-        import fcntl
+        try:
+            import fcntl
+        except ImportError:  # no flock on this system: the portable lock
+            return self._acquire_portable(wait, log, poll_s)
         told = False
         while True:
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
@@ -67,16 +75,61 @@ class FolderLock:
                 os.close(fd)
                 continue
             os.ftruncate(fd, 0)
-            os.write(fd, json.dumps({"pid": os.getpid(), "host": socket.gethostname(),
-                                     "since": round(time.time(), 3), "what": self.what}).encode())
+            os.write(fd, self._holder_record())
             self._fd = fd
             if log and told:
                 log(f"lock {self.path} taken: the other run has finished")
             return self
 
+    def _holder_record(self) -> bytes:
+        return json.dumps({"pid": os.getpid(), "host": socket.gethostname(), "since": round(time.time(), 3),
+                           "what": self.what}).encode()
+
+    def _acquire_portable(self, wait, log, poll_s) -> "FolderLock":
+        """The same lock through ``filelock`` (declared in setup.cfg), for systems without fcntl."""
+        import filelock
+
+        lock = filelock.FileLock(self.path, timeout=0)
+        holder_path = self.path + ".holder"
+        told = False
+        while True:
+            try:
+                lock.acquire()
+                break
+            except filelock.Timeout:
+                try:
+                    fd = os.open(holder_path, os.O_RDONLY)
+                    try:
+                        holder = self._holder(fd)
+                    finally:
+                        os.close(fd)
+                except OSError:
+                    holder = "another process"
+                if not wait:
+                    raise FolderBusy(f"{self.path}: {self.what} is already running here ({holder})") from None
+                if log and not told:
+                    log(f"waiting: {self.what} is already running here ({holder}, lock {self.path})")
+                    told = True
+                time.sleep(poll_s)
+        with open(holder_path, "wb") as f:
+            f.write(self._holder_record())
+        self._portable = lock
+        self._fd = -1
+        if log and told:
+            log(f"lock {self.path} taken: the other run has finished")
+        return self
+
     def release(self) -> None:
         """Drop the lock and remove its file; a no-op when not held."""
         if self._fd is None:
+            return
+        if self._fd == -1:  # the portable lock: it removes its own file
+            try:
+                os.unlink(self.path + ".holder")
+            except FileNotFoundError:
+                pass
+            self._portable.release()
+            self._fd = self._portable = None
             return
         try:
             os.unlink(self.path)

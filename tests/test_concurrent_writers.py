@@ -33,6 +33,34 @@ def test_lock_excludes_and_names_the_holder(tmp_path):
     FolderLock(tmp_path, ".x.lock", "a writer").held().release()
 
 
+def test_portable_lock_where_fcntl_is_missing(tmp_path):
+    """Without fcntl (as on Windows) the filelock package's lock: it excludes a second process, names the
+    holder, and leaves no file behind."""
+    head = "import sys; sys.modules['fcntl'] = None; import warnings; warnings.simplefilter('ignore'); " \
+           "from synth.folder_lock import FolderBusy, FolderLock; "
+    code = head + (f"lock = FolderLock({str(tmp_path)!r}, '.x.lock', 'w').held(); print('held', flush=True); "
+                   "sys.stdin.readline(); lock.release(); print('released', flush=True)")
+    p = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, env=ENV, stdin=subprocess.PIPE,
+                         stdout=subprocess.PIPE, text=True)
+    try:
+        assert p.stdout.readline().strip() == "held"
+        probe = head + (f"\ntry:\n    FolderLock({str(tmp_path)!r}, '.x.lock', 'w').held()\n"
+                        "except FolderBusy as e:\n    print(e)")
+        r = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, env=ENV, capture_output=True, text=True,
+                           timeout=60)
+        assert f"w is already running here (pid {p.pid} on " in r.stdout, r.stdout + r.stderr
+        p.stdin.write("\n")
+        p.stdin.flush()
+        assert p.stdout.readline().strip() == "released"
+    finally:
+        p.kill()
+        p.wait()
+    assert sorted(os.listdir(tmp_path)) == []
+    r = subprocess.run([sys.executable, "-c", head + f"FolderLock({str(tmp_path)!r}, '.x.lock', 'w').held()"
+                        ".release(); print('ok')"], cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=60)
+    assert r.stdout.strip() == "ok", r.stderr
+
+
 def test_lock_of_a_killed_holder_is_free(tmp_path):
     code = ("import sys, time; from synth.folder_lock import FolderLock; "
             f"lock = FolderLock({str(tmp_path)!r}, '.x.lock', 'w').held(); print('held', flush=True); time.sleep(60)")

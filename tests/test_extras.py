@@ -47,3 +47,48 @@ def test_render_option_without_its_extra_fails_before_any_work(tmp_path):
     assert "xformer generate: needs the 'render' extra (cv2 is not installed)" in r.stderr, r.stderr
     assert "pip install 'xformer-mocap[render]'" in r.stderr and "Traceback" not in r.stderr
     assert not out.exists() or not list(out.glob("shard-*")), sorted(p.name for p in out.iterdir())
+
+
+#: import name -> distribution name, where they differ
+DISTRIBUTION = {"OpenGL": "PyOpenGL", "PIL": "Pillow", "cv2": "opencv-python-headless", "yaml": "pyyaml"}
+
+
+def _third_party_imports():
+    """{top-level module: packages importing it} over the project's packages (static, every import)."""
+    import ast
+
+    own = {"smpl_layer", "synth", "train", "tools", "typed_config"}
+    found = {}
+    for pkg in own:
+        for f in (ROOT / pkg).rglob("*.py"):
+            for n in ast.walk(ast.parse(f.read_text())):
+                if isinstance(n, ast.Import):
+                    names = [a.name for a in n.names]
+                elif isinstance(n, ast.ImportFrom) and n.level == 0 and n.module:
+                    names = [n.module]
+                else:
+                    continue
+                for m in names:
+                    top = m.split(".")[0]
+                    if top not in sys.stdlib_module_names and top not in own:
+                        found.setdefault(top, set()).add(pkg)
+    return found
+
+
+def test_every_imported_module_is_declared():
+    import configparser
+    import re
+
+    cfg = configparser.ConfigParser()
+    cfg.read(ROOT / "setup.cfg")
+    req = lambda text: {re.split(r"[<>=!~ ]", ln.strip())[0].lower() for ln in text.strip().splitlines()}  # noqa
+    core = req(cfg["options"]["install_requires"])
+    extras = {k: req(v) for k, v in cfg["options.extras_require"].items()}
+    from tools.cli import EXTRA_OF_MODULE
+
+    for module in _third_party_imports():
+        dist = DISTRIBUTION.get(module, module).lower()
+        where = ["core"] * (dist in core) + [k for k, v in extras.items() if dist in v]
+        assert where, f"{module} ({dist}) is imported but declared nowhere in setup.cfg"
+        if dist not in core:  # a command that misses it names the extra that brings it
+            assert EXTRA_OF_MODULE.get(module) in where, (module, where)

@@ -16,7 +16,8 @@ LOGGED_PACKAGES = ("smpl_layer", "synth", "train", "tools", "typed_config")
 #: top-level module -> the install extra that brings it (setup.cfg)
 EXTRA_OF_MODULE = {
     "torch": "train", "cv2": "train", "matplotlib": "train",
-    "pyrender": "render", "trimesh": "render", "OpenGL": "render",
+    "pyrender": "render", "trimesh": "render", "OpenGL": "render", "PIL": "render",
+    "timm": "backbones", "torchvision": "backbones",
     "onnx": "export", "onnxruntime": "export",
     "tensorboard": "tensorboard", "anny": "build-model", "smplx": "test",
 }
