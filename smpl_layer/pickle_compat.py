@@ -7,6 +7,7 @@ that no longer exist (``scipy.sparse.csc``). chumpy itself does not import on
 numpy >= 1.24 / Python 3.11, so we substitute stub classes at unpickling time
 and turn them into plain numpy arrays afterwards.
 """
+import importlib.util
 import pickle
 
 import numpy as np
@@ -71,6 +72,8 @@ _SAFE_GLOBALS = {
     ("builtins", "complex"), ("builtins", "slice"), ("builtins", "bytearray"),
 }
 _PY2_MODULES = {"copy_reg": "copyreg", "__builtin__": "builtins"}
+#: where this numpy keeps its core (numpy._core from 2.0, numpy.core before)
+_NUMPY_CORE = "numpy._core" if importlib.util.find_spec("numpy._core") is not None else "numpy.core"
 
 
 def _latin1_encode(text, encoding="latin1"):
@@ -101,6 +104,8 @@ class _CompatUnpickler(pickle.Unpickler):
         if (module, name) not in _SAFE_GLOBALS and not module.startswith("numpy.dtypes"):
             raise pickle.UnpicklingError(f"refused: the pickle asks for {module}.{name}, which a model file "
                                          f"has no reason to hold (loading it could run code)")
+        if module.startswith("numpy._core") and _NUMPY_CORE != "numpy._core":
+            module = _NUMPY_CORE + module[len("numpy._core"):]  # numpy 1.x: the same functions, old home
         return super().find_class(module, name)
 
 

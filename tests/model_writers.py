@@ -114,7 +114,7 @@ class _csc_matrix:  # scipy.sparse.csc.csc_matrix as pickled by old scipy
 def _py2_ndarray_reduce(a):
     """Reduce an array as numpy under Python 2 did: raw bytes as a (latin-1) str."""
     a = np.ascontiguousarray(a)
-    from numpy._core.multiarray import _reconstruct
+    _reconstruct = np.zeros(1).__reduce__()[0]  # numpy's own (numpy._core from 2.0, numpy.core before)
     state = (1, a.shape, a.dtype, False, a.tobytes().decode("latin1"))
     return _reconstruct, (np.ndarray, (0,), b"b".decode("latin1")), state
 
@@ -165,7 +165,7 @@ def write_chumpy_pkl(path, model):
             else:
                 sys.modules[k] = v
     # Old pickles name numpy.core (numpy 2 moved it to numpy._core).
-    data = buf.getvalue().replace(b"cnumpy._core.multiarray\n", b"cnumpy.core.multiarray\n")
+    data = buf.getvalue().replace(b"cnumpy._core.multiarray\n", b"cnumpy.core.multiarray\n")  # (numpy 2)
     with open(path, "wb") as f:
         f.write(data)
     return path

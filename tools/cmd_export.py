@@ -67,6 +67,7 @@ def _missing(name):
 
 def _export(module, inputs, path, input_names, output_names, opset):
     """Try the TorchScript exporter, then the dynamo exporter; return the error text of both on failure."""
+    import inspect
     import warnings
 
     import torch
@@ -77,8 +78,10 @@ def _export(module, inputs, path, input_names, output_names, opset):
     dyn = {n: {0: "batch"} for n in input_names}
     errors = []
     try:
+        # torch < 2.5 has no `dynamo` switch: its export is the TorchScript one
+        legacy = {"dynamo": False} if "dynamo" in inspect.signature(torch.onnx.export).parameters else {}
         torch.onnx.export(module, inputs, str(path), input_names=input_names, output_names=output_names,
-                          dynamic_axes=dyn, opset_version=opset, dynamo=False)
+                          dynamic_axes=dyn, opset_version=opset, **legacy)
         return None
     except Exception as e:  # noqa: BLE001 - report and try the other exporter
         errors.append(f"torchscript exporter: {type(e).__name__}: {str(e).splitlines()[0][:300]}")

@@ -19,6 +19,7 @@ name) is likewise only followed from a trusted file (:func:`model_spec`).
 """
 from __future__ import annotations
 
+import inspect
 import random
 import re
 from pathlib import Path
@@ -91,6 +92,9 @@ def _first_line(e: Exception) -> str:
     return line.strip()[:160]
 
 
+_LOAD_HAS_MMAP = "mmap" in inspect.signature(torch.load).parameters
+
+
 def load_checkpoint(path, map_location="cpu", trust: bool = False, mmap: bool = False) -> Dict[str, Any]:
     """Read a checkpoint (a file, or a run folder: its ``checkpoints/last.pt``).
 
@@ -104,7 +108,9 @@ def load_checkpoint(path, map_location="cpu", trust: bool = False, mmap: bool = 
     if not path.exists():
         raise CheckpointError(f"checkpoint {str(path)!r} does not exist")
     try:
-        ckpt = torch.load(path, map_location=map_location, weights_only=not trust, mmap=mmap)
+        # torch < 2.1 has no mmap: those read the file into memory
+        extra = {"mmap": mmap} if mmap and _LOAD_HAS_MMAP else {}
+        ckpt = torch.load(path, map_location=map_location, weights_only=not trust, **extra)
     except Exception as e:  # refused, truncated or not a checkpoint
         why = _refusal(e)
         if why is not None:

@@ -76,6 +76,14 @@ def make_eval_loader(dataset: MixedDataset, batch_size: int, num_workers: int = 
                       worker_init_fn=ignore_stop_signals)
 
 
+
+def _grad_scaler(enabled: bool):
+    """CUDA's loss scaler: ``torch.amp.GradScaler("cuda")`` from torch 2.3, ``torch.cuda.amp``'s before."""
+    amp = getattr(torch, "amp", None)
+    if hasattr(amp, "GradScaler"):
+        return amp.GradScaler("cuda", enabled=enabled)
+    return torch.cuda.amp.GradScaler(enabled=enabled)
+
 class Trainer:
     def __init__(
         self,
@@ -127,7 +135,7 @@ class Trainer:
         self.scheduler = build_scheduler(self.optimizer, cfg.schedule, tc.max_steps, progress)
         self.use_amp = bool(tc.amp) and self.device.type == "cuda"
         self.amp_dtype = torch.bfloat16 if self.use_amp and torch.cuda.is_bf16_supported() else torch.float16
-        self.scaler = torch.amp.GradScaler("cuda", enabled=self.use_amp and self.amp_dtype == torch.float16)
+        self.scaler = _grad_scaler(self.use_amp and self.amp_dtype == torch.float16)
 
         self.step = 0
         self._fit_start = 0

@@ -45,12 +45,29 @@ def _resolve_onnx_check() -> Callable[[], bool]:
     return check
 
 
+def _never() -> bool:
+    return False
+
+
+def _compiler_checks() -> Tuple[Callable[[], bool], Callable[[], bool]]:
+    """(is compiling, is exporting) of this torch: ``torch.compiler``'s from 2.3 / 2.5 on, dynamo's
+    flag before (torch 2.0 - 2.2 have no ``torch.compiler.is_compiling``, < 2.5 no ``is_exporting``)."""
+    compiler = getattr(torch, "compiler", None)
+    compiling = getattr(compiler, "is_compiling", None)
+    if compiling is None:
+        dynamo = getattr(torch, "_dynamo", None)
+        compiling = getattr(dynamo, "is_compiling", None) or _never
+    return compiling, getattr(compiler, "is_exporting", None) or _never
+
+
+_IS_COMPILING, _IS_EXPORTING = _compiler_checks()
+
+
 def capturing_graph() -> bool:
     """True while the call is being scripted, traced, exported (ONNX, ``torch.export``) or compiled."""
     if torch.jit.is_scripting() or torch.jit.is_tracing():
         return True
-    compiler = torch.compiler
-    if compiler.is_compiling() or compiler.is_exporting():
+    if _IS_COMPILING() or _IS_EXPORTING():
         return True
     return (_onnx_exporting or _resolve_onnx_check())()
 
