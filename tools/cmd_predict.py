@@ -5,7 +5,8 @@ OpenPose per-image JSON (a file or a folder), predicts every person with enough
 keypoints and writes ``DIR/predictions.npz`` (``image_id``, ``person``, ``bbox``,
 ``joints_3d``, ``vertices``, ``camera``, ``keypoints_2d``; see train/predict.py),
 ``DIR/skipped.json`` (every person not predicted, and why), with ``--meshes`` one
-mesh file per person and with ``--overlays`` one PNG per image (needs ``--images``).
+mesh file per person and with ``--overlays`` one PNG per image (the images of ``--images``,
+else those beside the keypoint file).
 With ``--images`` and a checkpoint that has the image branch, the image crops go
 through it too (fused output).
 """
@@ -48,14 +49,18 @@ def run(args):
 
     from train.checkpoint import CheckpointError
     from train.config import ConfigError
-    from train.data.image_folder import ImageFolder
+    from train.data.image_folder import IMAGE_SUFFIXES, ImageFolder
     from train.data.keypoint_files import KeypointFileError, read_keypoint_file, select_persons
     from train.devices import DeviceError, resolve_device
     from train.predict import PredictConfig, check_predictable, predict_persons
     from train.weights import load_task
 
     if args.overlays and not args.images:
-        return _fail("--overlays needs --images DIR")
+        # the images may sit beside the keypoint file (the shipped example's does)
+        beside = Path(args.keypoints) if Path(args.keypoints).is_dir() else Path(args.keypoints).parent
+        if not any(p.suffix.lower() in IMAGE_SUFFIXES for p in beside.glob("*")):
+            return _fail(f"--overlays needs --images DIR (no images beside {args.keypoints})")
+        args.images = str(beside)
     if args.min_keypoints < 1 or args.batch_size < 1:
         return _fail("--min-keypoints and --batch-size must be >= 1")
     if args.threads:
