@@ -57,10 +57,13 @@ def test_coco_annotations_missing_keypoints_and_crowd(tmp_path):
     assert persons.format == "coco-annotations" and len(persons) == 4
     assert persons.image_id == [7, 7, 9, 7] and persons.person.tolist() == [0, 1, 0, 2]
     assert persons.image_file[0] == "000000000007.jpg"
-    sel = select_persons(persons, min_keypoints=6)
+    sel = select_persons(persons, min_keypoints=6, box_from="file")
     assert sel.index.tolist() == [0, 1, 2] and sel.skipped == {"crowd annotation": 1}
     assert sel.labelled[0].sum() == 15 and not sel.labelled[0, 3:5].any() and sel.labelled[1, 6]
     np.testing.assert_allclose(sel.bbox, p["bbox"])  # the file's box
+    kp = select_persons(persons, min_keypoints=6)    # by default the labelled keypoints' own box
+    lab = p["keypoints"][2, :, :2]
+    np.testing.assert_allclose(kp.bbox[2], np.concatenate([lab.min(0), lab.max(0) - lab.min(0)]))
 
 
 def test_results_without_box_low_scores_and_empty_persons(tmp_path):

@@ -30,9 +30,9 @@ def add_arguments(p):
     p.add_argument("--keypoint-threshold", type=float, default=0.3,
                    help="detector keypoint scores below this count as missing")
     p.add_argument("--min-score", type=float, default=0.0, help="skip persons with a lower person score")
-    p.add_argument("--box-from", choices=["file", "keypoints"], default="file",
-                   help="crop around the file's box (default; the keypoints' box where it has none) "
-                        "or always around the keypoints' box")
+    p.add_argument("--box-from", choices=["file", "keypoints"], default="keypoints",
+                   help="crop around the keypoints' box (the framing of the training data; measured in "
+                        "docs/training.md) or the file's box (the keypoints' where it has none)")
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch's default)")
     p.add_argument("--device", default="cpu", help="where the network runs: cpu, cuda, cuda:N or mps (where this "

@@ -42,7 +42,7 @@ class PredictConfig:
     min_keypoints: int = 6            # persons with fewer labelled keypoints are skipped
     keypoint_threshold: float = 0.3   # detector scores below this count as missing (COCO v > 0 always counts)
     min_score: float = 0.0            # persons with a lower score are skipped
-    box_from: str = "file"            # file (the file's box, else the keypoints') | keypoints
+    box_from: str = "keypoints"       # keypoints (the training framing) | file (the file's box, else the keypoints')
     box_scale: float = BOX_SCALE      # crop side / longer box side
     progress: bool = True             # tqdm bar when there is more than one batch
 

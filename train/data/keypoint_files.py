@@ -386,7 +386,7 @@ class Selection:
 
     index: np.ndarray                 # (M,) rows of the Persons kept
     labelled: np.ndarray              # (M, 17) bool: keypoints used
-    bbox: np.ndarray                  # (M, 4) xywh: the file's box, else the keypoints' box
+    bbox: np.ndarray                  # (M, 4) xywh: the keypoints' box (or with box_from "file" the file's)
     skipped: Dict[str, int] = field(default_factory=dict)   # reason -> count
     skipped_rows: List[Tuple[int, str]] = field(default_factory=list)  # (row, reason)
 
@@ -396,11 +396,11 @@ class Selection:
 
 
 def select_persons(persons: Persons, min_keypoints: int = 6, keypoint_threshold: float = 0.3,
-                   min_score: float = 0.0, box_from: str = "file") -> Selection:
+                   min_score: float = 0.0, box_from: str = "keypoints") -> Selection:
     """Persons to predict: >= ``min_keypoints`` keypoints with confidence > 0 and >= the threshold.
 
-    ``box_from`` "file": the file's box where it has one, else the labelled keypoints'
-    tight box; "keypoints": always the keypoints' box.
+    ``box_from`` "keypoints" (the default, chosen by benchmarks/bench_box_from.py): the labelled
+    keypoints' tight box; "file": the file's box where it has one, else the keypoints'.
     """
     if box_from not in ("file", "keypoints"):
         raise ValueError(f"box_from must be 'file' or 'keypoints', got {box_from!r}")
