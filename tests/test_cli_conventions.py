@@ -104,3 +104,17 @@ def test_a_missing_extra_is_told_the_same_way(tmp_path, blocked, argv, extra):
     assert line.startswith(f"xformer {argv[0]}: needs the '{extra}' extra ({blocked} is not installed): "
                            f"pip install 'xformer-mocap[{extra}]'"), r.stderr
     assert "Traceback" not in r.stderr
+
+
+def test_verify_stats_and_merge_show_a_bar_that_quiet_hides(tmp_path):
+    jobs = tmp_path / "jobs"
+    for i in range(2):
+        r = cli("generate", "--out", jobs, "--num-samples", 40, "--samples-per-shard", 10, "--vertices", "none",
+                "--job-index", i, "--job-count", 2, "--quiet")
+        assert r.returncode == 0 and r.stderr == "", r.stderr
+    for argv, bar in ((["merge", jobs], "merge:"), (["verify", jobs, "--no-model"], "verify:"),
+                      (["stats", jobs, "--out", tmp_path / "s.png"], "stats:")):
+        loud, quiet = cli(*argv), cli(*argv, "--quiet")
+        assert loud.returncode == 0 and quiet.returncode == 0, loud.stderr + quiet.stderr
+        assert bar in loud.stderr and "shard" in loud.stderr, (argv, loud.stderr)
+        assert bar not in quiet.stderr, (argv, quiet.stderr)

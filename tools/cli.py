@@ -33,7 +33,7 @@ SUBCOMMANDS = {
     "stats": ("tools.cmd_stats", "histograms and numbers of a dataset (rotation, crop, camera, betas, ...)"),
     "train": ("tools.cmd_train", "train XFormer or its keypoint branch from a config"),
     "eval": ("tools.cmd_eval", "MPJPE / PA-MPJPE / PVE of a checkpoint on a data set"),
-    "predict": ("tools.cmd_predict", "3D bodies from your 2D keypoints (COCO, MMPose results, OpenPose) or images"),
+    "predict": ("tools.cmd_predict", "3D bodies from your 2D keypoints (COCO, MMPose, AlphaPose, OpenPose) or images"),
     "export": ("tools.cmd_export", "export a checkpoint to ONNX, checked against PyTorch"),
 }
 

@@ -1,7 +1,8 @@
 """`xformer predict [CHECKPOINT|default] --keypoints FILE.json --out DIR`: 3D bodies from a user's 2D keypoints.
 
-Reads COCO keypoint annotations, COCO results lists (MMPose / RTMPose / ViTPose) or
-OpenPose per-image JSON (a file or a folder), predicts every person with enough
+Reads COCO / COCO-WholeBody keypoint annotations or results lists, AlphaPose results,
+MMPose 1.x inferencer JSON (image or video) or OpenPose per-image JSON (a file or a
+folder; train/data/keypoint_files.py tells them apart), predicts every person with enough
 keypoints and writes ``DIR/predictions.npz`` (``image_id``, ``person``, ``bbox``,
 ``joints_3d``, ``vertices``, ``camera``, ``keypoints_2d``; see train/predict.py),
 ``DIR/skipped.json`` (every person not predicted, and why), with ``--meshes`` one
