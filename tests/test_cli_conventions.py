@@ -34,7 +34,7 @@ def test_every_command_has_quiet_and_shows_its_defaults():
     subs = _subparsers()
     assert set(subs) == set(SUBCOMMANDS)
     for name, p in subs.items():
-        assert "--quiet" in p._option_string_actions, name
+        assert p._option_string_actions["--quiet"].help == "no progress bars; log only warnings and errors", name
         assert "--no-progress" not in p._option_string_actions, name
         text = p.format_help()
         for a in p._actions:

@@ -66,12 +66,16 @@ class DefaultsHelpFormatter(argparse.HelpFormatter):
         return f"{text} (default: %(default)s)" if text else "default: %(default)s"
 
 
+QUIET_HELP = "no progress bars; log only warnings and errors"
+
+
 def _add_quiet(p):
-    """``--quiet`` on every command, the same meaning everywhere (a command may define its own with this
-    meaning: ``generate`` does)."""
-    if "--quiet" not in p._option_string_actions:
-        p.add_argument("--quiet", "-q", action="store_true",
-                       help="no progress bars; log only warnings and errors")
+    """``--quiet`` on every command, the same meaning everywhere (a command may define its own flag, as
+    ``generate`` does: it means the same, and says so)."""
+    if "--quiet" in p._option_string_actions:
+        p._option_string_actions["--quiet"].help = QUIET_HELP
+    else:
+        p.add_argument("--quiet", "-q", action="store_true", help=QUIET_HELP)
 
 
 def build_parser():
