@@ -76,7 +76,7 @@ _PY2_MODULES = {"copy_reg": "copyreg", "__builtin__": "builtins"}
 _NUMPY_CORE = "numpy._core" if importlib.util.find_spec("numpy._core") is not None else "numpy.core"
 
 
-def _latin1_encode(text, encoding="latin1"):
+def _latin1_encode(text, encoding="utf-8", errors="strict"):  # the defaults of _codecs.encode itself
     """``_codecs.encode`` as Python 3 pickles at protocol 2 use it: array bytes stored as latin-1 text.
 
     Only that text-to-bytes step is allowed (the codec registry also holds compressors, which a
@@ -86,7 +86,7 @@ def _latin1_encode(text, encoding="latin1"):
                                      "a model file uses only 'latin1'")
     if not isinstance(text, str):
         raise pickle.UnpicklingError(f"refused: _codecs.encode of a {type(text).__name__}, expected text")
-    return text.encode("latin1")
+    return text.encode("latin1", errors)
 
 
 class _CompatUnpickler(pickle.Unpickler):
