@@ -118,3 +118,11 @@ def test_verify_stats_and_merge_show_a_bar_that_quiet_hides(tmp_path):
         assert loud.returncode == 0 and quiet.returncode == 0, loud.stderr + quiet.stderr
         assert bar in loud.stderr and "shard" in loud.stderr, (argv, loud.stderr)
         assert bar not in quiet.stderr, (argv, quiet.stderr)
+
+
+def test_train_quiet_is_the_config_switch():
+    loud, quiet = cli("train", "--config", "keypoint_mocap", "--print-config"), \
+        cli("train", "--config", "keypoint_mocap", "--print-config", "--quiet")
+    assert loud.returncode == 0 and quiet.returncode == 0, loud.stderr + quiet.stderr
+    assert "progress: true" in loud.stdout and "progress: false" in quiet.stdout
+    assert loud.stdout.replace("progress: true", "progress: false") == quiet.stdout
