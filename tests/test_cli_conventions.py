@@ -126,3 +126,13 @@ def test_train_quiet_is_the_config_switch():
     assert loud.returncode == 0 and quiet.returncode == 0, loud.stderr + quiet.stderr
     assert "progress: true" in loud.stdout and "progress: false" in quiet.stdout
     assert loud.stdout.replace("progress: true", "progress: false") == quiet.stdout
+
+
+def test_a_file_of_no_known_layout_is_one_line_listing_them(tmp_path):
+    bad = tmp_path / "detections.json"
+    bad.write_text(json.dumps({"frames": [{"people": []}]}))
+    r = cli("predict", "--keypoints", bad, "--out", tmp_path / "o")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr, r.stderr
+    for layout in ("COCO annotations", "COCO-WholeBody", "AlphaPose", "Halpe-26", "MMPose 1.x", "OpenPose"):
+        assert layout in r.stderr, (layout, r.stderr)
+    assert str(bad) in r.stderr and not (tmp_path / "o").exists()
