@@ -7,6 +7,7 @@ that no longer exist (``scipy.sparse.csc``). chumpy itself does not import on
 numpy >= 1.24 / Python 3.11, so we substitute stub classes at unpickling time
 and turn them into plain numpy arrays afterwards.
 """
+import importlib.util
 import pickle
 
 import numpy as np
@@ -71,6 +72,21 @@ _SAFE_GLOBALS = {
     ("builtins", "complex"), ("builtins", "slice"), ("builtins", "bytearray"),
 }
 _PY2_MODULES = {"copy_reg": "copyreg", "__builtin__": "builtins"}
+#: where this numpy keeps its core (numpy._core from 2.0, numpy.core before)
+_NUMPY_CORE = "numpy._core" if importlib.util.find_spec("numpy._core") is not None else "numpy.core"
+
+
+def _latin1_encode(text, encoding="utf-8", errors="strict"):  # the defaults of _codecs.encode itself
+    """``_codecs.encode`` as Python 3 pickles at protocol 2 use it: array bytes stored as latin-1 text.
+
+    Only that text-to-bytes step is allowed (the codec registry also holds compressors, which a
+    model file has no use for)."""
+    if encoding.replace("-", "").replace("_", "").lower() not in ("latin1", "iso88591", "l1"):
+        raise pickle.UnpicklingError(f"refused: the pickle asks for _codecs.encode with codec {encoding!r}; "
+                                     "a model file uses only 'latin1'")
+    if not isinstance(text, str):
+        raise pickle.UnpicklingError(f"refused: _codecs.encode of a {type(text).__name__}, expected text")
+    return text.encode("latin1", errors)
 
 
 class _CompatUnpickler(pickle.Unpickler):
@@ -83,9 +99,13 @@ class _CompatUnpickler(pickle.Unpickler):
             # numpy 2 moved numpy.core to numpy._core; old pickles name the former.
             module = "numpy._core" + module[len("numpy.core"):]
         module = _PY2_MODULES.get(module, module)
+        if (module, name) == ("_codecs", "encode"):
+            return _latin1_encode
         if (module, name) not in _SAFE_GLOBALS and not module.startswith("numpy.dtypes"):
             raise pickle.UnpicklingError(f"refused: the pickle asks for {module}.{name}, which a model file "
                                          f"has no reason to hold (loading it could run code)")
+        if module.startswith("numpy._core") and _NUMPY_CORE != "numpy._core":
+            module = _NUMPY_CORE + module[len("numpy._core"):]  # numpy 1.x: the same functions, old home
         return super().find_class(module, name)
 
 

@@ -11,9 +11,11 @@ from real_data_helpers import (
     TINY_NET,
     posed_persons,
     tiny_body_file,
+    write_alphapose,
     write_coco_annotations,
     write_coco_results,
     write_images,
+    write_mmpose_video,
     write_openpose_folder,
     write_spin_npz,
 )
@@ -121,7 +123,15 @@ def test_every_layout_gives_the_same_bodies(trained, tmp_path, capsys):
     assert o["image_id"].tolist() == [f"{i:012d}" for i in p["image_id"]]
     _, o_res = _predict(trained["weights"], write_coco_results(tmp_path / "res8.json", p, score=0.8),
                         tmp_path / "r8", capsys=capsys)
-    for other, base in ((z, ref), (o, o_res)):  # the same keypoints and scores: the same bodies
+    # the detectors' own files: MMPose 1.x per video (xyxy boxes), AlphaPose Halpe-26 (xywh `box`)
+    _, m = _predict(trained["weights"], write_mmpose_video(tmp_path / "video.json", p, K=133), tmp_path / "m",
+                    capsys=capsys)
+    assert m["image_id"].tolist() == p["image_id"].tolist()
+    _, a = _predict(trained["weights"], write_alphapose(tmp_path / "alphapose-results.json", p, K=26),
+                    tmp_path / "h", capsys=capsys)
+    assert a["image_id"].tolist() == [f"{i:012d}.jpg" for i in p["image_id"]]
+    # the same keypoints and scores: the same bodies
+    for other, base in ((z, ref), (o, o_res), (m, o_res), (a, o_res)):
         for k in ("joints_3d", "vertices", "camera", "keypoints_2d"):
             np.testing.assert_allclose(other[k], base[k], atol=2e-5, err_msg=k)
 
@@ -188,7 +198,7 @@ def test_default_checkpoint(trained, tmp_path, monkeypatch, capsys):
     assert main(["eval", str(tmp_path / "h36m.npz"), "--protocol", "h36m-p1"]) == 2
     assert "no default checkpoint" in capsys.readouterr().err
     monkeypatch.setattr(w, "DEFAULT_CHECKPOINT", trained["weights"])
-    assert main(["predict", "default", "--keypoints", str(ann), "--out", str(tmp_path / "d"), "--no-progress"]) == 0
+    assert main(["predict", "default", "--keypoints", str(ann), "--out", str(tmp_path / "d"), "--quiet"]) == 0
     assert "predicted 6 persons" in capsys.readouterr().out
 
 

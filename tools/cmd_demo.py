@@ -53,10 +53,12 @@ def _step(title):
     return time.time()
 
 
-def run_cli(argv, who: str = "xformer demo"):
-    """``xformer ARGV`` in this process; a failure ends the caller (``who``) with its exit code named."""
+def run_cli(argv, who: str = "xformer demo", quiet: bool = False):
+    """``xformer ARGV`` in this process (``quiet``: with ``--quiet``); a failure ends the caller (``who``) with
+    its exit code named."""
     from tools.cli import main
 
+    argv = list(argv) + (["--quiet"] if quiet and "--quiet" not in argv else [])
     rc = main(argv)
     if rc:
         raise SystemExit(f"{who}: `xformer {' '.join(argv)}` failed with exit code {rc}")
@@ -132,7 +134,7 @@ def run(args):
         t = _step("inspect sheet of the training data")
         sheet = out / "inspect_train.png"
         try:
-            run_cli(["inspect", str(data / "train"), "--out", str(sheet), "--random", "6"])
+            run_cli(["inspect", str(data / "train"), "--out", str(sheet), "--random", "6"], quiet=args.quiet)
             written["inspect sheet"] = sheet
         except SystemExit as e:  # no offscreen GL here: the demo goes on
             print(f"   skipped ({e})")
@@ -145,11 +147,11 @@ def run(args):
         run_cli(["train", "--config", config, "--data", f"mocap={data / 'train'}", f"train.out_dir={run_dir}",
                  f"train.max_minutes={args.minutes}", "train.max_steps=100000000", "schedule.horizon=time",
                  "train.clock=cpu", "train.threads=1", f"model.body_model={args.model}", "train.val_every=0",
-                 "train.ckpt_every=0", "data.val={}"])
+                 "train.ckpt_every=0", "data.val={}"], quiet=args.quiet)
         print(f"   {time.time() - t:.0f} s")
         ev = run_dir / "eval_heldout.json"
         run_cli(["eval", str(run_dir / "checkpoints" / "last.pt"),
-                 *[f"{n}={data / 'heldout' / n}" for n in heldout], "--json", str(ev)])
+                 *[f"{n}={data / 'heldout' / n}" for n in heldout], "--json", str(ev)], quiet=args.quiet)
         evaluation = json.loads(ev.read_text())
         results[label] = dict(trained_run(run_dir), eval=evaluation,
                               sets={n: evaluation["sources"][n]["kp"] for n in heldout})

@@ -67,6 +67,7 @@ def _missing(name):
 
 def _export(module, inputs, path, input_names, output_names, opset):
     """Try the TorchScript exporter, then the dynamo exporter; return the error text of both on failure."""
+    import inspect
     import warnings
 
     import torch
@@ -77,8 +78,10 @@ def _export(module, inputs, path, input_names, output_names, opset):
     dyn = {n: {0: "batch"} for n in input_names}
     errors = []
     try:
+        # torch < 2.5 has no `dynamo` switch: its export is the TorchScript one
+        legacy = {"dynamo": False} if "dynamo" in inspect.signature(torch.onnx.export).parameters else {}
         torch.onnx.export(module, inputs, str(path), input_names=input_names, output_names=output_names,
-                          dynamic_axes=dyn, opset_version=opset, dynamo=False)
+                          dynamic_axes=dyn, opset_version=opset, **legacy)
         return None
     except Exception as e:  # noqa: BLE001 - report and try the other exporter
         errors.append(f"torchscript exporter: {type(e).__name__}: {str(e).splitlines()[0][:300]}")
@@ -97,10 +100,11 @@ def _export(module, inputs, path, input_names, output_names, opset):
 
 
 def run(args):
+    from tools.cli import missing_extra_message
+
     if _missing("onnx"):
-        print("xformer export: the 'onnx' package is not installed; `pip install onnx onnxruntime` "
-              "(onnxruntime is needed for the check against PyTorch)", file=sys.stderr)
-        return 3
+        print(missing_extra_message("export", "onnx", "export"), file=sys.stderr)
+        return 2
     import numpy as np
     import torch
 
@@ -145,9 +149,9 @@ def run(args):
     if args.no_check:
         return 0
     if _missing("onnxruntime"):
-        print("xformer export: onnxruntime is not installed: the file was NOT checked against PyTorch "
-              "(`pip install onnxruntime`)", file=sys.stderr)
-        return 3
+        print(f"{missing_extra_message('export', 'onnxruntime', 'export')}; {out} was written but NOT checked "
+              "against PyTorch (--no-check skips the check)", file=sys.stderr)
+        return 2
     import onnxruntime as ort
 
     sess = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])

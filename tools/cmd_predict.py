@@ -1,11 +1,13 @@
 """`xformer predict [CHECKPOINT|default] --keypoints FILE.json --out DIR`: 3D bodies from a user's 2D keypoints.
 
-Reads COCO keypoint annotations, COCO results lists (MMPose / RTMPose / ViTPose) or
-OpenPose per-image JSON (a file or a folder), predicts every person with enough
+Reads COCO / COCO-WholeBody keypoint annotations or results lists, AlphaPose results,
+MMPose 1.x inferencer JSON (image or video) or OpenPose per-image JSON (a file or a
+folder; train/data/keypoint_files.py tells them apart), predicts every person with enough
 keypoints and writes ``DIR/predictions.npz`` (``image_id``, ``person``, ``bbox``,
 ``joints_3d``, ``vertices``, ``camera``, ``keypoints_2d``; see train/predict.py),
 ``DIR/skipped.json`` (every person not predicted, and why), with ``--meshes`` one
-mesh file per person and with ``--overlays`` one PNG per image (needs ``--images``).
+mesh file per person and with ``--overlays`` one PNG per image (the images of ``--images``,
+else those beside the keypoint file).
 With ``--images`` and a checkpoint that has the image branch, the image crops go
 through it too (fused output).
 """
@@ -19,7 +21,8 @@ def add_arguments(p):
     p.add_argument("checkpoint", nargs="?", default="default",
                    help="checkpoint file, run folder, or 'default' (the checkpoint shipped with the package)")
     p.add_argument("--keypoints", required=True, metavar="FILE.json",
-                   help="COCO annotations, COCO results list, OpenPose JSON file or folder")
+                   help="COCO / COCO-WholeBody annotations or results, AlphaPose results, MMPose 1.x "
+                        "inferencer JSON, OpenPose JSON (a file, or a folder of per-image files)")
     p.add_argument("--images", metavar="DIR", help="folder of the images (image branch, overlays)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.add_argument("--meshes", choices=["obj", "glb"], help="write one mesh file per person")
@@ -28,12 +31,13 @@ def add_arguments(p):
     p.add_argument("--keypoint-threshold", type=float, default=0.3,
                    help="detector keypoint scores below this count as missing")
     p.add_argument("--min-score", type=float, default=0.0, help="skip persons with a lower person score")
-    p.add_argument("--box-from", choices=["file", "keypoints"], default="file",
-                   help="crop around the file's box (default; the keypoints' box where it has none) "
-                        "or always around the keypoints' box")
+    p.add_argument("--box-from", choices=["file", "keypoints"], default="keypoints",
+                   help="crop around the keypoints' box (the framing of the training data; measured in "
+                        "docs/training.md) or the file's box (the keypoints' where it has none)")
     p.add_argument("--batch-size", type=int, default=64)
-    p.add_argument("--no-progress", action="store_true")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch's default)")
+    p.add_argument("--device", default="cpu", help="where the network runs: cpu, cuda, cuda:N or mps (where this "
+                                                   "torch has them)")
 
 
 def _fail(msg):
@@ -46,26 +50,33 @@ def run(args):
 
     from train.checkpoint import CheckpointError
     from train.config import ConfigError
-    from train.data.image_folder import ImageFolder
+    from train.data.image_folder import IMAGE_SUFFIXES, ImageFolder
     from train.data.keypoint_files import KeypointFileError, read_keypoint_file, select_persons
+    from train.devices import DeviceError, resolve_device
     from train.predict import PredictConfig, check_predictable, predict_persons
     from train.weights import load_task
 
     if args.overlays and not args.images:
-        return _fail("--overlays needs --images DIR")
+        # the images may sit beside the keypoint file (the shipped example's does)
+        beside = Path(args.keypoints) if Path(args.keypoints).is_dir() else Path(args.keypoints).parent
+        if not any(p.suffix.lower() in IMAGE_SUFFIXES for p in beside.glob("*")):
+            return _fail(f"--overlays needs --images DIR (no images beside {args.keypoints})")
+        args.images = str(beside)
     if args.min_keypoints < 1 or args.batch_size < 1:
         return _fail("--min-keypoints and --batch-size must be >= 1")
     if args.threads:
         torch.set_num_threads(args.threads)
     cfg = PredictConfig(batch_size=args.batch_size, min_keypoints=args.min_keypoints,
                         keypoint_threshold=args.keypoint_threshold, min_score=args.min_score,
-                        box_from=args.box_from, progress=not args.no_progress)
+                        box_from=args.box_from, progress=not args.quiet)
     try:
+        device = resolve_device(args.device)
         persons = read_keypoint_file(args.keypoints)
         images = ImageFolder(args.images) if args.images else None
         loaded = load_task(args.checkpoint)
         check_predictable(loaded.task)
-    except (KeypointFileError, CheckpointError, ConfigError, OSError, ValueError) as e:
+        loaded.task.to(device)
+    except (KeypointFileError, CheckpointError, ConfigError, DeviceError, OSError, ValueError) as e:
         return _fail(e)
 
     sel = select_persons(persons, cfg.min_keypoints, cfg.keypoint_threshold, cfg.min_score, cfg.box_from)

@@ -19,15 +19,16 @@ name) is likewise only followed from a trusted file (:func:`model_spec`).
 """
 from __future__ import annotations
 
-import os
+import inspect
 import random
 import re
-import tempfile
 from pathlib import Path
 from typing import Any, Dict, Optional
 
 import numpy as np
 import torch
+
+from .atomic_io import atomic_open
 
 __all__ = ["save_checkpoint", "load_checkpoint", "rng_state", "set_rng_state", "CheckpointError",
            "model_spec", "newest_checkpoint", "load_model_state", "load_resume_state",
@@ -73,22 +74,8 @@ def save_checkpoint(path, state: Dict[str, Any]) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     state = dict(state, format_version=FORMAT_VERSION)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(state, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-        dfd = os.open(path.parent, os.O_RDONLY)
-        try:
-            os.fsync(dfd)
-        finally:
-            os.close(dfd)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_open(path, "wb") as f:
+        torch.save(state, f)
     return path
 
 
@@ -105,6 +92,9 @@ def _first_line(e: Exception) -> str:
     return line.strip()[:160]
 
 
+_LOAD_HAS_MMAP = "mmap" in inspect.signature(torch.load).parameters
+
+
 def load_checkpoint(path, map_location="cpu", trust: bool = False, mmap: bool = False) -> Dict[str, Any]:
     """Read a checkpoint (a file, or a run folder: its ``checkpoints/last.pt``).
 
@@ -118,7 +108,9 @@ def load_checkpoint(path, map_location="cpu", trust: bool = False, mmap: bool = 
     if not path.exists():
         raise CheckpointError(f"checkpoint {str(path)!r} does not exist")
     try:
-        ckpt = torch.load(path, map_location=map_location, weights_only=not trust, mmap=mmap)
+        # torch < 2.1 has no mmap: those read the file into memory
+        extra = {"mmap": mmap} if mmap and _LOAD_HAS_MMAP else {}
+        ckpt = torch.load(path, map_location=map_location, weights_only=not trust, **extra)
     except Exception as e:  # refused, truncated or not a checkpoint
         why = _refusal(e)
         if why is not None:

@@ -42,7 +42,7 @@ class PredictConfig:
     min_keypoints: int = 6            # persons with fewer labelled keypoints are skipped
     keypoint_threshold: float = 0.3   # detector scores below this count as missing (COCO v > 0 always counts)
     min_score: float = 0.0            # persons with a lower score are skipped
-    box_from: str = "file"            # file (the file's box, else the keypoints') | keypoints
+    box_from: str = "keypoints"       # keypoints (the training framing) | file (the file's box, else the keypoints')
     box_scale: float = BOX_SCALE      # crop side / longer box side
     progress: bool = True             # tqdm bar when there is more than one batch
 
@@ -147,9 +147,12 @@ def _forward(task, kp_in: np.ndarray, images: Optional[np.ndarray]):
              "has_image": torch.full((len(kp_in),), float(images is not None))}
     if images is not None:
         batch["image"] = torch.from_numpy(np.stack(images))
+    device = next(task.model.parameters()).device  # where the caller put the network (--device)
+    batch = {k: v.to(device) for k, v in batch.items()}
     with torch.no_grad():
         out = task.forward(task.model, batch, branch_meshes=False)
-    return out.joints.float().numpy(), out.vertices.float().numpy(), out.camera.float().numpy()
+    return (out.joints.float().cpu().numpy(), out.vertices.float().cpu().numpy(),
+            out.camera.float().cpu().numpy())
 
 
 def predict_persons(task, persons: Persons, sel: Selection, cfg: PredictConfig = PredictConfig(),
