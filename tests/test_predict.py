@@ -82,12 +82,20 @@ def test_annotations_reprojection_matches_the_input(trained, tmp_path):
     p = trained["persons"]
     ann = write_coco_annotations(tmp_path / "ann.json", p)
     r, z = _predict(trained["weights"], ann, tmp_path / "out")
-    assert set(z) == {"image_id", "person", "bbox", "joints_3d", "vertices", "camera", "keypoints_2d"}
+    assert set(z) == {"image_id", "person", "bbox", "joints_3d", "vertices", "camera", "keypoints_2d", "pose", "betas"}
     assert z["image_id"].tolist() == p["image_id"].tolist() and z["person"].tolist() == [0, 1] * (N // 2)
     np.testing.assert_allclose(z["bbox"], p["bbox"], rtol=1e-6)
     reg, faces = _regressor_and_faces(trained["body"])
     assert z["joints_3d"].shape == (N, 24, 3) and z["vertices"].shape == (N, reg.shape[1], 3)
     assert np.abs(z["joints_3d"][:, 0]).max() < 1e-6  # root-relative
+    # the mesh and joints are the body model's for the written pose and betas (the layer re-run here)
+    from smpl_layer import BodyModel
+
+    assert z["pose"].shape == (N, 72) and z["betas"].shape == (N, 10)
+    layer = BodyModel.load(trained["body"])(z["pose"], z["betas"])
+    root = layer.joints[:, :1]
+    np.testing.assert_allclose(z["vertices"], layer.vertices - root, atol=1e-6)
+    np.testing.assert_allclose(z["joints_3d"], layer.joints - root, atol=1e-6)
     # keypoints_2d is the model's keypoint regressor on the mesh, through the camera and the crop
     b = z["bbox"].astype(np.float64)
     cx, cy, side = b[:, 0] + b[:, 2] / 2, b[:, 1] + b[:, 3] / 2, 1.25 * b[:, 2:].max(1)
@@ -96,10 +104,31 @@ def test_annotations_reprojection_matches_the_input(trained, tmp_path):
     xn = cam[:, None, :1] * (k3[..., :2] + cam[:, None, 1:])
     px = np.stack([cx[:, None] + xn[..., 0] * side[:, None] / 2, cy[:, None] + xn[..., 1] * side[:, None] / 2], -1)
     np.testing.assert_allclose(z["keypoints_2d"], px, atol=1e-3)
-    # ... and after training to convergence it lands on the input keypoints
-    err = np.linalg.norm(z["keypoints_2d"] - p["keypoints"][..., :2], axis=-1)
+    # ... and after training to convergence the network's own mesh lands on the input keypoints; the
+    # body model fitted to it stays near (this network saw 2D only: its 3D need not be a body's)
+    net = _network_keypoints(trained["weights"], p, reg, (cx, cy, side))
+    err = np.linalg.norm(net - p["keypoints"][..., :2], axis=-1)
     assert np.median(err) < 1.5 and np.quantile(err, 0.9) < 10, np.round(err, 1)
+    err = np.linalg.norm(z["keypoints_2d"] - p["keypoints"][..., :2], axis=-1)
+    assert np.median(err) < 30, np.round(err, 1)
     assert re.search(r"predicted 6 persons, skipped 0; keypoint branch, \d+ persons/s", r.stdout), r.stdout
+
+
+def _network_keypoints(weights, p, reg, crop):
+    """The network's own mesh (up-sampled, not the body model) re-projected, in this process."""
+    from train.weights import load_task
+
+    task = load_task(str(weights)).task.model.eval()
+    cx, cy, side = crop
+    b = p["bbox"]
+    kin = np.concatenate([(p["keypoints"][..., :2] - (b[:, None, :2] + b[:, None, 2:] / 2)) / (side[:, None, None] / 2),
+                          np.ones((N, 17, 1))], -1).astype(np.float32)
+    with torch.no_grad():
+        out = task(keypoints=torch.from_numpy(kin[..., :2]), keypoint_confidence=torch.from_numpy(kin[..., 2]))
+    k3 = np.einsum("kv,nvc->nkc", reg, out.vertices.double().numpy())
+    cam = out.camera.double().numpy()
+    xn = cam[:, None, :1] * (k3[..., :2] + cam[:, None, 1:])
+    return np.stack([cx[:, None] + xn[..., 0] * side[:, None] / 2, cy[:, None] + xn[..., 1] * side[:, None] / 2], -1)
 
 
 def test_every_layout_gives_the_same_bodies(trained, tmp_path, capsys):
@@ -119,8 +148,10 @@ def test_every_layout_gives_the_same_bodies(trained, tmp_path, capsys):
     _, o = _predict(trained["weights"], op, tmp_path / "o", capsys=capsys)
     assert o["image_id"].tolist() == [f"{i:012d}" for i in p["image_id"]]
     for other in (z, o):
-        for k in ("joints_3d", "vertices", "camera", "keypoints_2d"):
+        for k in ("joints_3d", "vertices", "camera", "pose", "betas"):
             np.testing.assert_allclose(other[k], ref[k], atol=2e-5, err_msg=k)
+        # pixels of a few hundred: float32 steps of 3e-5 (the batches differ between layouts)
+        np.testing.assert_allclose(other["keypoints_2d"], ref["keypoints_2d"], atol=1e-4)
 
 
 def test_meshes_load_back_and_overlays_line_up(trained, tmp_path, capsys):
@@ -224,9 +255,17 @@ def test_image_branch_runs_fused(trained, tmp_path, capsys):
         out = task.model(torch.from_numpy(crops), keypoints=torch.from_numpy(kin[..., :2]),
                          keypoint_confidence=torch.from_numpy(kin[..., 2]), has_image=torch.ones(N, dtype=torch.bool))
         alone = task.model(keypoints=torch.from_numpy(kin[..., :2]), keypoint_confidence=torch.from_numpy(kin[..., 2]))
-    pelvis = task.assets.joint_regressor[task.root_index]  # the mesh is centred on its own pelvis
-    want = (out.vertices - torch.einsum("v,bvc->bc", pelvis, out.vertices)[:, None]).numpy()
-    kp_want = (alone.vertices - torch.einsum("v,bvc->bc", pelvis, alone.vertices)[:, None]).numpy()  # switch MLP
-    np.testing.assert_allclose(fused["vertices"], want, atol=1e-4)
-    np.testing.assert_allclose(kp_only["vertices"], kp_want, atol=1e-4)
+    # the body model is fitted to the joints and the 1st coarse level of the fused mesh; the network's
+    # full mesh, read at that level's vertices (up-sampling keeps them), is an independent route to it
+    from train.body_params import coarse_root_weights
+    from train.predict import body_fitter, recenter
+
+    fitter = body_fitter(task)
+    idx = task.hierarchy.select_full[fitter.level]
+    root_w = coarse_root_weights(task.hierarchy, task.assets.joint_regressor[task.root_index].numpy(), fitter.level)
+    for o, got in ((out, fused), (alone, kp_only)):
+        j, v, _ = recenter(o.joints.numpy(), o.vertices[:, idx].numpy(), o.camera.numpy(), task.root_index, root_w)
+        want = fitter.pose_body(fitter.fit(j, v))
+        np.testing.assert_allclose(got["pose"], want.pose, atol=1e-4)
+        np.testing.assert_allclose(got["vertices"], want.vertices, atol=1e-4)
     assert np.abs(fused["vertices"] - kp_only["vertices"]).max() > 1e-3

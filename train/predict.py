@@ -7,8 +7,11 @@ normalised keypoints (missing ones as (0, 0, 0)) to the keypoint branch and, whe
 images are given and the network has an image branch, the image crops to the
 image branch (fused output).  Results per person (:class:`Predictions`):
 
-* ``joints_3d`` (N, J, 3) and ``vertices`` (N, V, 3): metres, camera frame, pelvis at
-  the origin (the joints' root joint; the mesh's own regressed pelvis);
+* ``pose`` (N, 3J) axis-angle (SMPL joint order, the root orientation in the camera frame) and
+  ``betas`` (N, S): the body model's parameters, fitted to the network's joints and coarse mesh
+  (:mod:`train.body_params`);
+* ``joints_3d`` (N, J, 3) and ``vertices`` (N, V, 3): the body model's joints and mesh for that
+  pose and those betas, metres, camera frame, pelvis (joint 0) at the origin;
 * ``camera`` (N, 3): the weak perspective ``x_n = s (X + tx)``, ``y_n = s (Y + ty)``
   in normalised coordinates of the person's crop (the crop is
   ``crop_from_box(bbox, box_scale)``; ``SquareCrop.camera_to_pixels`` gives it in
@@ -26,14 +29,15 @@ import numpy as np
 import torch
 
 from .atomic_io import atomic_open
+from .body_params import BodyFitter, coarse_root_weights
 from .data.crop import BOX_SCALE, SquareCrop, crop_from_box
 from .data.keypoint_files import NUM_COCO, Persons, Selection, image_id_array
 from .model import COCO17_NAMES
 
 __all__ = ["PredictConfig", "Predictions", "network_input", "recenter", "project_keypoints",
-           "predict_persons", "PREDICTION_KEYS", "check_predictable"]
+           "predict_persons", "PREDICTION_KEYS", "check_predictable", "body_fitter", "fused_level"]
 
-PREDICTION_KEYS = ("image_id", "person", "bbox", "joints_3d", "vertices", "camera", "keypoints_2d")
+PREDICTION_KEYS = ("image_id", "person", "bbox", "joints_3d", "vertices", "camera", "keypoints_2d", "pose", "betas")
 
 
 @dataclass
@@ -56,6 +60,8 @@ class Predictions:
     vertices: np.ndarray      # (N, V, 3) float32
     camera: np.ndarray        # (N, 3) float32
     keypoints_2d: np.ndarray  # (N, K, 2) float32 image pixels
+    pose: np.ndarray          # (N, 3J) float32 axis-angle, root orientation in the camera frame
+    betas: np.ndarray         # (N, S) float32
 
     def __len__(self):
         return len(self.person)
@@ -138,14 +144,25 @@ class _CropReader:
         return to_network(img)
 
 
-def _forward(task, kp_in: np.ndarray, images: Optional[np.ndarray]):
+def _forward(task, kp_in: np.ndarray, images: Optional[np.ndarray], level: int):
     batch = {"keypoints_2d": torch.from_numpy(kp_in),
              "has_image": torch.full((len(kp_in),), float(images is not None))}
     if images is not None:
         batch["image"] = torch.from_numpy(np.stack(images))
     with torch.no_grad():
-        out = task.forward(task.model, batch, branch_meshes=False)
-    return out.joints.float().numpy(), out.vertices.float().numpy(), out.camera.float().numpy()
+        out = task.forward(task.model, batch, branch_meshes=False, full_mesh=False)
+    coarse = fused_level(out, level, float(task.xcfg.fusion_lambda))
+    return out.joints.float().numpy(), coarse.float().numpy(), out.camera.float().numpy()
+
+
+def fused_level(out, level: int, fusion_lambda: float) -> torch.Tensor:
+    """(B, n_level, 3): one coarse level of the fused mesh (the branches blended as the network blends
+    its joints and its full mesh, which is linear in the coarse levels); no full mesh is built."""
+    kp = out.kp.vertices[level]
+    if out.img is None:
+        return kp
+    w = torch.where(out.has_image, fusion_lambda, 1.0).to(kp.dtype)[:, None, None]
+    return torch.lerp(out.img.vertices[level], kp, w)
 
 
 def predict_persons(task, persons: Persons, sel: Selection, cfg: PredictConfig = PredictConfig(),
@@ -160,7 +177,8 @@ def predict_persons(task, persons: Persons, sel: Selection, cfg: PredictConfig =
     task.model.eval()
     kreg = task.assets.keypoint_regressor.numpy().astype(np.float64)
     root = int(getattr(task, "root_index", 0))
-    root_w = task.assets.joint_regressor[root].numpy().astype(np.float64)
+    fitter = body_fitter(task)
+    root_w = coarse_root_weights(task.hierarchy, task.assets.joint_regressor[root].numpy(), fitter.level)
     rows = sel.index
     crops = crop_from_box(sel.bbox, cfg.box_scale)
     kp_in = network_input(persons.keypoints[rows], sel.labelled, crops)
@@ -168,10 +186,12 @@ def predict_persons(task, persons: Persons, sel: Selection, cfg: PredictConfig =
     failed: List[Tuple[int, str]] = []
     n, bs = len(rows), max(1, int(cfg.batch_size))
     v_count, j_count = task.assets.num_vertices, task.assets.num_joints
+    n_pose, n_betas = 3 * fitter.body.num_joints, fitter.plan.num_betas
     # filled batch by batch (no list of batches concatenated at the end: one copy of the meshes less)
     out = {"keep": np.zeros(n, np.int64), "joints": np.zeros((n, j_count, 3), np.float32),
            "vertices": np.zeros((n, v_count, 3), np.float32), "camera": np.zeros((n, 3), np.float32),
-           "kp2d": np.zeros((n, NUM_COCO, 2), np.float32)}
+           "kp2d": np.zeros((n, NUM_COCO, 2), np.float32), "pose": np.zeros((n, n_pose), np.float32),
+           "betas": np.zeros((n, n_betas), np.float32)}
     done = 0
     bar = None
     if cfg.progress and n > bs:
@@ -185,11 +205,15 @@ def predict_persons(task, persons: Persons, sel: Selection, cfg: PredictConfig =
             idx, imgs = _batch_images(reader, images, persons, rows, crops, idx, failed)
             if len(idx) == 0:
                 continue
-        j, v, c = _forward(task, kp_in[idx], imgs)
+        j, v, c = _forward(task, kp_in[idx], imgs, fitter.level)
         j, v, c = recenter(j, v, c, root, root_w)
         got = slice(done, done + len(idx))
-        out["keep"][got], out["joints"][got], out["vertices"][got], out["camera"][got] = idx, j, v, c
-        out["kp2d"][got] = project_keypoints(v, c, kreg, crops[idx])
+        fit = fitter.pose_body(fitter.fit(j, v))
+        c[:, 1:] += fit.pelvis[:, :2]  # the body's pelvis moves to the origin; its projection stays
+        out["keep"][got], out["camera"][got] = idx, c
+        out["joints"][got], out["vertices"][got] = fit.joints, fit.vertices
+        out["pose"][got], out["betas"][got] = fit.pose, fit.betas
+        out["kp2d"][got] = project_keypoints(fit.vertices, c, kreg, crops[idx])
         done += len(idx)
         if bar is not None:
             bar.update(len(idx))
@@ -204,8 +228,19 @@ def predict_persons(task, persons: Persons, sel: Selection, cfg: PredictConfig =
         vertices=out["vertices"][:done],
         camera=out["camera"][:done],
         keypoints_2d=out["kp2d"][:done],
+        pose=out["pose"][:done],
+        betas=out["betas"][:done],
     )
     return preds, failed
+
+
+def body_fitter(task) -> BodyFitter:
+    """The task's :class:`train.body_params.BodyFitter`, built once (fits on the finer coarse level)."""
+    fitter = getattr(task, "_body_fitter", None)
+    if fitter is None:
+        fitter = BodyFitter(task.body, task.hierarchy, level=1 if task.hierarchy.num_levels > 1 else 0)
+        task._body_fitter = fitter
+    return fitter
 
 
 def _batch_images(reader, folder, persons, rows, crops, idx, failed):

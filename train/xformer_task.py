@@ -6,7 +6,7 @@ Built from a model spec (:mod:`train.build`): ``spec["xformer"]`` is the full
 """
 from __future__ import annotations
 
-from typing import Dict
+from typing import Dict, Optional
 
 import numpy as np
 import torch
@@ -41,6 +41,7 @@ class XFormerTask(Task):
         self.ddp_find_unused = bool(xcfg.use_image)
         self.decoded_input_prob = float(spec.get("decoded_input_prob", 0.0))
         self.eval_decoded_input = False
+        self.body = body  # the body model the network was trained on: predict poses it (train.body_params)
         self.body_name = getattr(body, "name", "")
         self.body_sha256 = getattr(body, "sha256", "")
         self.num_vertices = assets.num_vertices
@@ -53,8 +54,10 @@ class XFormerTask(Task):
         self.loss_fn.to(device)
         return self
 
-    def forward(self, model, batch, branch_meshes: bool = True):
-        """The network on a batch; ``branch_meshes=False``: only the fused full mesh (inference)."""
+    def forward(self, model, batch, branch_meshes: bool = True, full_mesh: Optional[bool] = None):
+        """The network on a batch; ``branch_meshes=False``: only the fused full mesh (inference);
+        ``full_mesh=False``: no full mesh at all (only the coarse levels; default: unless training
+        with a loss that reads only those)."""
         kp = batch["keypoints_2d"]
         has_image = batch["has_image"] > 0
         images = batch.get("image") if self.xcfg.use_image and bool(has_image.any()) else None
@@ -68,7 +71,8 @@ class XFormerTask(Task):
             use_dec = has_image  # inference from the image alone: decoded keypoints feed the keypoint branch
         return model(images=images, keypoints=kp[..., :2], keypoint_confidence=kp[..., 2],
                      has_image=has_image, use_decoded_keypoints=use_dec,
-                     full_mesh=not model.training or self.loss_fn.needs_full_mesh, branch_meshes=branch_meshes)
+                     full_mesh=(not model.training or self.loss_fn.needs_full_mesh) if full_mesh is None else full_mesh,
+                     branch_meshes=branch_meshes)
 
     def targets(self, batch):
         t = Targets()

@@ -1,0 +1,228 @@
+"""Pose and shape of a body model from its joints and a few of its vertices (per-part rigid fits).
+
+Given posed target joints (B, J, 3) and target positions of a fixed subset of the model's
+vertices (B, n, 3) - e.g. the coarse mesh a network predicts - :func:`fit_body` returns axis-angle
+pose (B, 3J) and betas (B, S) of the model whose joints and vertices come closest:
+
+1. **Per-part rotations** (:func:`part_rotations`): the points rigid with joint j's transform
+   (joint j, its children, and the subset vertices whose largest skinning weight is j's) are
+   matched to the same points of the shaped rest body by a weighted Kabsch fit, joint by joint
+   in tree order; the parent's global rotation is a weak prior, so a part with too few points
+   (a hand on a 54-vertex mesh) takes its parent's rotation instead of a degenerate one.
+2. **Local rotations** (:func:`local_rotations`): ``R_local = R_parent^T R_global``.
+3. **Betas** (:func:`solve_betas`): for fixed rotations the posed joints and the posed vertices
+   (pose correctives held at the current pose) are affine in betas (:func:`posed_points_affine`),
+   so betas and a translation follow from one ridge-regularised linear least squares.
+
+Steps 1 and 3 alternate ``FitConfig.iterations`` times.  Everything is batched numpy, float64;
+:class:`FitPlan` holds what does not change per call (part point weights, rest arrays).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import List, Tuple
+
+import numpy as np
+
+from .rotations import matrix_to_axis_angle
+
+__all__ = ["FitConfig", "FitPlan", "fit_body", "kabsch", "part_rotations", "local_rotations",
+           "posed_points_affine", "solve_betas"]
+
+
+@dataclass(frozen=True)
+class FitConfig:
+    iterations: int = 3           # alternations of rotations and betas
+    num_betas: int = 10           # betas solved for (at most the model's)
+    beta_prior: float = 1e-4      # ridge on betas, in m^2 per unit beta^2 (summed over points)
+    joint_weight: float = 1.0     # weight of a joint against a vertex in the fits
+    parent_prior: float = 1e-4    # pull of a part's rotation towards its parent's, in m^2
+
+
+class FitPlan:
+    """The constants of fits against one body model and one vertex subset.
+
+    ``vertex_ids`` (n,): which model vertices the target vertices are.  Points are ordered
+    joints first, then the subset vertices: P = J + n.
+    """
+
+    def __init__(self, body, vertex_ids, config: FitConfig = FitConfig()):
+        self.config = config
+        vid = np.asarray(vertex_ids, np.int64)
+        J = body.num_joints
+        S = min(int(config.num_betas), body.num_betas)
+        self.num_joints, self.num_betas, self.vertex_ids = J, S, vid
+        self.parents = np.asarray(body.parents, np.int64)
+        W = np.asarray(body.weights, np.float64)[vid]                      # (n, J)
+        self.skin_weights = W
+        jr = np.asarray(body.J_regressor, np.float64)
+        self.joint_template = jr @ np.asarray(body.v_template, np.float64)  # (J, 3)
+        sd = np.asarray(body.shapedirs, np.float64)[:, :, :S]
+        self.joint_shapedirs = np.einsum("jv,vcs->jcs", jr, sd)             # (J, 3, S)
+        self.vertex_template = np.asarray(body.v_template, np.float64)[vid]  # (n, 3)
+        self.vertex_shapedirs = sd[vid]                                      # (n, 3, S)
+        pd = body.posedirs
+        self.posedirs = None if pd is None else np.asarray(pd, np.float64)[vid]  # (n, 3, 9(J-1))
+        # part point weights (J, P): the joint itself and its children, and the vertices it dominates
+        P = J + vid.size
+        pw = np.zeros((J, P))
+        pw[np.arange(J), np.arange(J)] = config.joint_weight
+        for j in range(1, J):
+            pw[self.parents[j], j] = config.joint_weight
+        owner = W.argmax(1)
+        pw[owner, J + np.arange(vid.size)] = W[np.arange(vid.size), owner]
+        self.part_weights = pw
+        self.point_weights = np.concatenate([np.full(J, config.joint_weight), np.ones(vid.size)])  # (P,)
+        depth = np.zeros(J, np.int64)
+        for j in range(1, J):
+            depth[j] = depth[self.parents[j]] + 1
+        self.depth_groups: List[np.ndarray] = [np.flatnonzero(depth == d) for d in range(depth.max() + 1)]
+
+    def rest_points(self, betas: np.ndarray) -> np.ndarray:
+        """betas (B, S) -> shaped rest joints and subset vertices (B, P, 3) float64 (no pose correctives)."""
+        j = self.joint_template + np.einsum("jcs,bs->bjc", self.joint_shapedirs, betas)
+        v = self.vertex_template + np.einsum("vcs,bs->bvc", self.vertex_shapedirs, betas)
+        return np.concatenate([j, v], 1)
+
+
+def kabsch(target: np.ndarray, rest: np.ndarray, weights: np.ndarray, prior: np.ndarray,
+           prior_weight: float) -> np.ndarray:
+    """Weighted rotations R (B, m, 3, 3) minimising sum_p w_p |R (x_p - x̄) - (y_p - ȳ)|^2
+    + prior_weight |R - prior|^2 (proper rotations, det +1).
+
+    target, rest (B, P, 3); weights (m, P) >= 0 per part; prior (B, m, 3, 3).
+    """
+    s = weights.sum(1)                                                   # (m,)
+    yc = np.einsum("mp,bpc->bmc", weights, target) / s[None, :, None]
+    xc = np.einsum("mp,bpc->bmc", weights, rest) / s[None, :, None]
+    B, P = target.shape[:2]
+    outer = (target[:, :, :, None] * rest[:, :, None, :]).reshape(B, P, 9)
+    H = np.matmul(weights, outer).reshape(B, -1, 3, 3)                 # sum w y x^T
+    H -= s[None, :, None, None] * yc[..., :, None] * xc[..., None, :]
+    H += prior_weight * prior
+    U, _, Vt = np.linalg.svd(H)
+    d = np.sign(np.linalg.det(U @ Vt))
+    U[..., :, 2] *= d[..., None]
+    return U @ Vt
+
+
+def part_rotations(plan: FitPlan, target: np.ndarray, rest: np.ndarray) -> np.ndarray:
+    """Global rotations (B, J, 3, 3) of every part, tree depth by depth (the parent's as prior).
+
+    target (B, P, 3) posed points, rest (B, P, 3) the shaped rest points (``FitPlan.rest_points``).
+    """
+    B, J = target.shape[0], plan.num_joints
+    G = np.empty((B, J, 3, 3))
+    eye = np.broadcast_to(np.eye(3), (B, 1, 3, 3))
+    w_scale = plan.config.parent_prior
+    for group in plan.depth_groups:
+        prior = eye if group[0] == 0 else G[:, plan.parents[group]]
+        G[:, group] = kabsch(target, rest, plan.part_weights[group], prior, w_scale)
+    return G
+
+
+def local_rotations(global_rot: np.ndarray, parents: np.ndarray) -> np.ndarray:
+    """(B, J, 3, 3) global -> local rotations R_parent^T R_j (the root's stays global)."""
+    loc = global_rot.copy()
+    loc[:, 1:] = np.swapaxes(global_rot[:, parents[1:]], -1, -2) @ global_rot[:, 1:]
+    return loc
+
+
+def global_rotations(local_rot: np.ndarray, parents: np.ndarray) -> np.ndarray:
+    """(B, J, 3, 3) local -> global rotations (parents precede children)."""
+    G = local_rot.copy()
+    for j in range(1, local_rot.shape[1]):
+        G[:, j] = G[:, parents[j]] @ local_rot[:, j]
+    return G
+
+
+def posed_points_affine(plan: FitPlan, local_rot: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """Posed joints and subset vertices as c + L beta for fixed rotations, pelvis at the rest pelvis.
+
+    local_rot (B, J, 3, 3). Returns c (B, P, 3) and L (B, P, 3, S), float64. Linear blend skinning
+    with the pose correctives (if the model has them) at this pose, which do not depend on betas.
+    """
+    par = plan.parents
+    G = global_rotations(local_rot, par)
+    B, J = G.shape[:2]
+    jt, jsd = plan.joint_template, plan.joint_shapedirs
+    a = np.empty((B, J, 3))          # posed joints at betas 0
+    D = np.empty((B, J, 3, plan.num_betas))
+    a[:, 0], D[:, 0] = jt[0], jsd[0]
+    for j in range(1, J):
+        p = par[j]
+        a[:, j] = a[:, p] + np.einsum("bcd,d->bc", G[:, p], jt[j] - jt[p])
+        D[:, j] = D[:, p] + G[:, p] @ (jsd[j] - jsd[p])
+    W = plan.skin_weights
+    vt = plan.vertex_template
+    if plan.posedirs is not None:
+        feat = (local_rot[:, 1:] - np.eye(3)).reshape(B, -1)
+        vt = vt + np.einsum("vcp,bp->bvc", plan.posedirs, feat)
+    else:
+        vt = np.broadcast_to(vt, (B,) + vt.shape)
+    # sum_j w_ij [G_j (x_i - J_j) + Jposed_j]; the blended rotation sum_j w_ij G_j acts on x_i
+    Rb = np.einsum("vj,bjcd->bvcd", W, G)
+    cv = np.einsum("bvcd,bvd->bvc", Rb, vt) + np.einsum("vj,bjc->bvc", W, a - np.einsum("bjcd,jd->bjc", G, jt))
+    Lv = Rb @ plan.vertex_shapedirs[None] + np.einsum("vj,bjcs->bvcs", W, D - G @ jsd[None])
+    return np.concatenate([a, cv], 1), np.concatenate([D, Lv], 1)
+
+
+def solve_betas(plan: FitPlan, target: np.ndarray, c: np.ndarray, L: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """Betas (B, S) and translation (B, 3) minimising sum_p w_p |c_p + L_p beta + t - y_p|^2 + prior |beta|^2.
+
+    target (B, P, 3); c (B, P, 3), L (B, P, 3, S) from :func:`posed_points_affine`.
+    """
+    B, P, _, S = L.shape
+    w = plan.point_weights
+    # unknowns [beta (S), t (3)]: the translation's columns are the identity per point
+    A = np.empty((B, P, 3, S + 3))
+    A[..., :S] = L
+    A[..., S:] = np.eye(3)
+    A = A.reshape(B, 3 * P, S + 3)
+    r = (target - c).reshape(B, 3 * P)
+    w3 = np.repeat(w, 3)
+    Aw = A * w3[None, :, None]
+    N = np.swapaxes(Aw, 1, 2) @ A
+    N[:, np.arange(S), np.arange(S)] += plan.config.beta_prior
+    rhs = np.einsum("bki,bk->bi", Aw, r)
+    x = np.linalg.solve(N, rhs[..., None])[..., 0]
+    return x[:, :S], x[:, S:]
+
+
+def blend_correction(plan: FitPlan, local_rot: np.ndarray, betas: np.ndarray, c: np.ndarray,
+                     L: np.ndarray) -> np.ndarray:
+    """How far skinning moves each point from where its part's rigid transform alone puts it (B, P, 3).
+
+    Subtracted from the targets before the next rigid fits, it makes them the points a rigid
+    part would have produced, so the alternation converges to the skinned body's own pose.
+    local_rot (B, J, 3, 3), betas (B, S); c, L of :func:`posed_points_affine` at that pose.
+    """
+    posed = c + np.einsum("bpcs,bs->bpc", L, betas)
+    J = plan.num_joints
+    G = global_rotations(local_rot, plan.parents)
+    rest = plan.rest_points(betas)
+    owner = plan.skin_weights.argmax(1)
+    rigid = posed[:, owner] + np.einsum("bvcd,bvd->bvc", G[:, owner], rest[:, J:] - rest[:, owner])
+    corr = np.zeros_like(posed)
+    corr[:, J:] = posed[:, J:] - rigid
+    return corr
+
+
+def fit_body(plan: FitPlan, joints: np.ndarray, vertices: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pose (B, 3J) axis-angle (local rotations, the root's in the targets' frame), betas (B, S)
+    and the fitted body's pelvis (B, 3) in the targets' frame, float64.
+
+    joints (B, J, 3) and vertices (B, n, 3) (the plan's vertex subset) in one frame, any translation.
+    """
+    target = np.concatenate([joints, vertices], 1).astype(np.float64)
+    B = target.shape[0]
+    betas = np.zeros((B, plan.num_betas))
+    corr = 0.0
+    for _ in range(max(1, plan.config.iterations)):
+        G = part_rotations(plan, target - corr, plan.rest_points(betas))
+        loc = local_rotations(G, plan.parents)
+        c, L = posed_points_affine(plan, loc)
+        betas, trans = solve_betas(plan, target, c, L)
+        corr = blend_correction(plan, loc, betas, c, L)
+    pelvis = c[:, 0] + np.einsum("bcs,bs->bc", L[:, 0], betas) + trans
+    return matrix_to_axis_angle(loc).reshape(B, -1), betas, pelvis
