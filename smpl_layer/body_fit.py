@@ -20,11 +20,11 @@ Steps 1 and 3 alternate ``FitConfig.iterations`` times.  Everything is batched n
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import List, Tuple
+from typing import List, Optional, Tuple
 
 import numpy as np
 
-from .rotations import matrix_to_axis_angle
+from .rotations import axis_angle_to_matrix, matrix_to_axis_angle
 
 __all__ = ["FitConfig", "FitPlan", "fit_body", "kabsch", "part_rotations", "local_rotations",
            "posed_points_affine", "solve_betas"]
@@ -32,11 +32,15 @@ __all__ = ["FitConfig", "FitPlan", "fit_body", "kabsch", "part_rotations", "loca
 
 @dataclass(frozen=True)
 class FitConfig:
-    iterations: int = 3           # alternations of rotations and betas
+    iterations: int = 2           # alternations of rotations and betas
     num_betas: int = 10           # betas solved for (at most the model's)
-    beta_prior: float = 1e-4      # ridge on betas, in m^2 per unit beta^2 (summed over points)
-    joint_weight: float = 1.0     # weight of a joint against a vertex in the fits
-    parent_prior: float = 1e-4    # pull of a part's rotation towards its parent's, in m^2
+    beta_prior: float = 1e-2      # ridge on betas, in m^2 per unit beta^2 (summed over points)
+    joint_weight: float = 30.0    # weight of a joint against a vertex in the fits
+    parent_prior: float = 1e-2    # pull of a part's rotation towards its parent's, in m^2
+    #: (J, 2) degrees or None: each joint's twist about its bone (local rotation) clamped to
+    #: [low, high] (a part's few vertices determine its twist poorly: without limits forearms
+    #: and shins turn inside out); e.g. the range of a motion set (train.body_params)
+    twist_limits: Optional[Tuple[Tuple[float, float], ...]] = None
 
 
 class FitPlan:
@@ -77,12 +81,48 @@ class FitPlan:
         for j in range(1, J):
             depth[j] = depth[self.parents[j]] + 1
         self.depth_groups: List[np.ndarray] = [np.flatnonzero(depth == d) for d in range(depth.max() + 1)]
+        self.twist_axes = bone_axes(self.joint_template, self.parents)
+        lim = config.twist_limits
+        self.twist_limits = None if lim is None else np.radians(np.asarray(lim, np.float64).reshape(J, 2))
 
     def rest_points(self, betas: np.ndarray) -> np.ndarray:
         """betas (B, S) -> shaped rest joints and subset vertices (B, P, 3) float64 (no pose correctives)."""
         j = self.joint_template + np.einsum("jcs,bs->bjc", self.joint_shapedirs, betas)
         v = self.vertex_template + np.einsum("vcs,bs->bvc", self.vertex_shapedirs, betas)
         return np.concatenate([j, v], 1)
+
+
+def bone_axes(joints: np.ndarray, parents: np.ndarray) -> np.ndarray:
+    """(J, 3) unit twist axis of each joint's local rotation at rest: towards its only child, for a
+    leaf the direction of its own bone; zero for the root and joints with several children (no twist)."""
+    J = len(parents)
+    axes = np.zeros((J, 3))
+    for j in range(1, J):
+        children = np.flatnonzero(parents == j)
+        if len(children) > 1:
+            continue
+        d = joints[children[0]] - joints[j] if len(children) else joints[j] - joints[parents[j]]
+        n = np.linalg.norm(d)
+        axes[j] = d / n if n > 0 else 0.0
+    return axes
+
+
+def twist_angle(local_rot: np.ndarray, axes: np.ndarray) -> np.ndarray:
+    """(B, m, 3, 3) local rotations, (m, 3) unit axes -> (B, m) twist angles (radians, (-pi, pi])
+    of the swing-twist decomposition R = S T(axis, angle)."""
+    aa = matrix_to_axis_angle(local_rot)
+    th = np.linalg.norm(aa, axis=-1)
+    w = np.cos(th / 2)
+    vs = np.sinc(th / (2 * np.pi)) / 2 * np.einsum("bmc,mc->bm", aa, axes)  # sin(th/2) (axis . a)
+    return 2 * np.arctan2(vs, w)
+
+
+def clamp_twist(local_rot: np.ndarray, axes: np.ndarray, limits: np.ndarray) -> np.ndarray:
+    """(B, m, 3, 3) local rotations with their twist clamped to limits (m, 2) radians:
+    R' = R T(axis, clamped - twist) (twists about one axis commute)."""
+    tw = twist_angle(local_rot, axes)
+    delta = np.clip(tw, limits[:, 0], limits[:, 1]) - tw
+    return local_rot @ axis_angle_to_matrix(delta[..., None] * axes)
 
 
 def kabsch(target: np.ndarray, rest: np.ndarray, weights: np.ndarray, prior: np.ndarray,
@@ -117,7 +157,11 @@ def part_rotations(plan: FitPlan, target: np.ndarray, rest: np.ndarray) -> np.nd
     w_scale = plan.config.parent_prior
     for group in plan.depth_groups:
         prior = eye if group[0] == 0 else G[:, plan.parents[group]]
-        G[:, group] = kabsch(target, rest, plan.part_weights[group], prior, w_scale)
+        Rg = kabsch(target, rest, plan.part_weights[group], prior, w_scale)
+        if plan.twist_limits is not None and group[0] != 0:
+            loc = clamp_twist(np.swapaxes(prior, -1, -2) @ Rg, plan.twist_axes[group], plan.twist_limits[group])
+            Rg = prior @ loc
+        G[:, group] = Rg
     return G
 
 

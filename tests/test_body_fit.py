@@ -3,7 +3,15 @@ import numpy as np
 import pytest
 
 from smpl_layer import BodyModel
-from smpl_layer.body_fit import FitPlan, fit_body, global_rotations, kabsch, local_rotations, posed_points_affine
+from smpl_layer.body_fit import (
+    FitConfig,
+    FitPlan,
+    fit_body,
+    global_rotations,
+    kabsch,
+    local_rotations,
+    posed_points_affine,
+)
 from smpl_layer.rotations import axis_angle_to_matrix, random_rotation
 from synth.motion_file import SHIPPED, read_motion_set
 
@@ -50,11 +58,14 @@ def test_posed_points_are_affine_in_betas_as_the_layer_poses_them(body, bodies):
     np.testing.assert_allclose(got[:, 24:], out.vertices[:, vid], atol=2e-5)
 
 
+EXACT = FitConfig(iterations=4, beta_prior=1e-4, joint_weight=1.0, parent_prior=1e-4)  # data terms alone
+
+
 def test_fit_recovers_the_layers_own_body(body, bodies):
     """Exact joints and coarse vertices of the layer (any translation) -> the same mesh within millimetres."""
     pose, betas, out, vid = bodies
     shift = np.array([0.3, -0.2, 2.5], np.float32)
-    p, b, pelvis = fit_body(FitPlan(body, vid), out.joints + shift, out.vertices[:, vid] + shift)
+    p, b, pelvis = fit_body(FitPlan(body, vid, EXACT), out.joints + shift, out.vertices[:, vid] + shift)
     assert p.shape == (30, 72) and b.shape == (30, 10)
     again = body(p.astype(np.float32), b.astype(np.float32))
     err = np.linalg.norm((again.vertices - again.joints[:, :1]) - (out.vertices - out.joints[:, :1]), axis=-1)
@@ -64,3 +75,12 @@ def test_fit_recovers_the_layers_own_body(body, bodies):
     R0 = axis_angle_to_matrix(p[:, :3])
     assert np.degrees(np.arccos(np.clip((np.einsum("bij,bij->b", R0, axis_angle_to_matrix(pose[:, :3])) - 1) / 2,
                                         -1, 1))).max() < 3
+
+
+def test_default_fit_stays_near_exact_bodies(body, bodies):
+    """The priors of the default fit (for a network's noisy outputs) cost a few millimetres on exact input."""
+    pose, betas, out, vid = bodies
+    p, b, _ = fit_body(FitPlan(body, vid), out.joints, out.vertices[:, vid])
+    again = body(p.astype(np.float32), b.astype(np.float32))
+    err = np.linalg.norm((again.vertices - again.joints[:, :1]) - (out.vertices - out.joints[:, :1]), axis=-1)
+    assert err.mean() < 0.015, err.mean()

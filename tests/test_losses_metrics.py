@@ -274,3 +274,23 @@ def test_pve_is_aligned_on_each_mesh_own_pelvis():
     assert float(m["pve"].abs().max()) < 1e-3 and float(m["mpjpe"].abs().max()) < 1e-3
     shifted = per_sample_metrics(pred, batch)["pve"]  # aligned on the joints' root instead
     torch.testing.assert_close(shifted, torch.full((3,), float(off.norm()) * 1000), rtol=1e-4, atol=1e-3)
+
+
+def test_surface_metrics_on_a_known_mesh():
+    """A unit square of two triangles: one vertex moved across the diagonal flips one face of two
+    and shortens two of five edges by log(1 / 0.8246) = 0.193; a mesh twice as large turns no face."""
+    from train.metrics import edge_log_ratio, edges_stretched, faces_turned, mesh_edges
+
+    gt = torch.tensor([[[0.0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]]], dtype=torch.float64)
+    faces = torch.tensor([[0, 1, 2], [0, 2, 3]])
+    edges = mesh_edges(faces)
+    assert edges.tolist() == [[0, 1], [0, 2], [0, 3], [1, 2], [2, 3]]
+    pred = gt.clone()
+    pred[0, 3] = torch.tensor([0.8, 0.2, 0.0], dtype=torch.float64)
+    assert faces_turned(pred, gt, faces).item() == pytest.approx(50.0)
+    assert faces_turned(gt, gt, faces).item() == 0.0
+    r = edge_log_ratio(pred, gt, edges)[0]
+    np.testing.assert_allclose(r.numpy(), [0, 0, -np.log(np.sqrt(0.68)), 0, -np.log(np.sqrt(0.68))], atol=1e-12)
+    assert edges_stretched(pred, gt, edges, 0.1).item() == pytest.approx(40.0)
+    assert edges_stretched(pred, gt, edges).item() == 0.0
+    assert edges_stretched(2 * gt, gt, edges).item() == 100.0 and faces_turned(2 * gt, gt, faces).item() == 0.0

@@ -52,20 +52,24 @@ def _resolve_checkpoint(path):
 
 
 def _format(result):
+    """The branches' table; ``body``: the body model fitted to the network's outputs (what predict
+    writes), ``kp`` / ``img`` / ``fused``: the network's own joints and up-sampled mesh."""
     lines = []
-    head = f"{'':28s}{'MPJPE':>9s}{'PA-MPJPE':>10s}{'PVE':>9s}{'n':>8s}"
+    head = f"{'':28s}{'MPJPE':>9s}{'PA-MPJPE':>10s}{'PVE':>9s}{'turned%':>9s}{'edges%':>8s}{'n':>8s}"
     lines.append(head)
 
     def row(label, d, n=""):
-        f = lambda k: f"{d[k]:9.1f}" if k in d else f"{'-':>9s}"  # noqa: E731
-        pa = f"{d['pa_mpjpe']:10.1f}" if "pa_mpjpe" in d else f"{'-':>10s}"
-        lines.append(f"{label:28s}{f('mpjpe')}{pa}{f('pve')}{str(n):>8s}")
+        f = lambda k, w=9: f"{d[k]:{w}.1f}" if k in d else f"{'-':>{w}s}"  # noqa: E731
+        lines.append(f"{label:28s}{f('mpjpe')}{f('pa_mpjpe', 10)}{f('pve')}{f('faces_turned')}"
+                     f"{f('edges_stretched', 8)}{str(n):>8s}")
 
     for b, d in result["branches"].items():
         row(f"{b} (all)", d, d.get("count", ""))
     for s, per in result["sources"].items():
         for b, d in per.items():
             row(f"{b} [{s}]"[:28], d)
+    lines.append("turned%: faces turned > 90 deg from the true surface; edges%: edges off by more than "
+                 "x1.42 in length; body: the body model fitted to the network's joints and coarse mesh")
     return "\n".join(lines)
 
 

@@ -1,4 +1,5 @@
-"""Evaluation: MPJPE, PA-MPJPE, PVE (mm) per branch, overall, per source and per sequence.
+"""Evaluation: MPJPE, PA-MPJPE, PVE (mm) and the surface metrics (% faces turned, % edges
+stretched) per branch, overall, per source and per sequence.
 
 Per-sample values come from :mod:`train.metrics` (root-aligned MPJPE, Procrustes
 PA-MPJPE, root-relative PVE) for every branch the task predicts (``kp``,
@@ -20,13 +21,13 @@ from .distributed import all_reduce_sum
 
 __all__ = ["evaluate", "per_sample_metrics"]
 
-METRICS = ("mpjpe", "pa_mpjpe", "pve")
+METRICS = ("mpjpe", "pa_mpjpe", "pve", "faces_turned", "edges_stretched")
 
 
 def per_sample_metrics(pred: Dict, batch: Dict, root: int = 0,
                        joint_subset: Optional[Sequence[int]] = None) -> Dict[str, torch.Tensor]:
     """{metric: (B,) values (NaN where the sample lacks the label)} for one branch."""
-    from train.metrics import mpjpe, pa_mpjpe, pve
+    from train.metrics import edges_stretched, faces_turned, mpjpe, pa_mpjpe, pve
 
     gt_j = batch["joints_3d"].float()
     labelled = torch.isfinite(gt_j).all(-1)  # NaN rows: joints without a label (the field's npz files)
@@ -63,6 +64,11 @@ def per_sample_metrics(pred: Dict, batch: Dict, root: int = 0,
             pr, gr = torch.einsum("v,bvc->bc", w, pv.float()), torch.einsum("v,bvc->bc", w, gv)
         e = pve(pv.float(), gv, pred_root=pr, gt_root=gr, reduction="none")
         out["pve"] = torch.where(vmask, e, nan)
+        if pred.get("faces") is not None:  # surface quality against the true mesh
+            turned = faces_turned(pv.float() - pr[:, None], gv - gr[:, None], pred["faces"], reduction="none")
+            out["faces_turned"] = torch.where(vmask, turned, nan)
+            out["edges_stretched"] = torch.where(vmask, edges_stretched(pv.float(), gv, pred["edges"],
+                                                                        reduction="none"), nan)
     else:
         out["pve"] = nan
     return out

@@ -9,6 +9,10 @@ Conventions
   ground truth (translation, rotation, isotropic scale; the rotation is kept
   proper, i.e. reflections are not allowed: the "reflection fix"), then MPJPE
   without further alignment.
+* **Surface** (a mesh against the true one, same faces): ``faces_turned``, the percentage of
+  faces whose normal is turned by more than 90 degrees from the true face's (spikes and folds;
+  the meshes as given, no alignment), and ``edges_stretched``, the percentage of edges whose
+  length is off by more than a factor exp(0.35) = 1.42 either way (|log length ratio| > 0.35).
 * **PVE**: mean per-vertex Euclidean error after subtracting the given
   per-sample root of each mesh (METRO practice: the pelvis regressed from
   that mesh, e.g. ``out.joints[:, 0]`` / the ground-truth pelvis); without
@@ -24,7 +28,8 @@ from typing import Optional, Sequence, Union
 
 import torch
 
-__all__ = ["root_center", "procrustes_align", "mpjpe", "pa_mpjpe", "pve", "MM"]
+__all__ = ["root_center", "procrustes_align", "mpjpe", "pa_mpjpe", "pve", "MM", "mesh_edges", "face_normals",
+           "faces_turned", "edge_log_ratio", "edges_stretched"]
 
 MM = 1000.0  # metres -> millimetres
 Root = Union[int, Sequence[int], None]
@@ -113,3 +118,49 @@ def pve(
     if gt_root is not None:
         g = g - gt_root[:, None, :]
     return _reduce(_per_sample_error(p, g, None) * unit, reduction)
+
+
+def mesh_edges(faces: torch.Tensor) -> torch.Tensor:
+    """(F, 3) triangles -> (E, 2) int64 unique undirected edges (smaller index first)."""
+    f = torch.as_tensor(faces, dtype=torch.long)
+    e = torch.cat([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]], 0)
+    e = torch.sort(e, dim=1).values
+    return torch.unique(e[e[:, 0] != e[:, 1]], dim=0)
+
+
+def face_normals(vertices: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
+    """(B, V, 3), (F, 3) -> (B, F, 3) unnormalised normals (cross product of two edges)."""
+    f = torch.as_tensor(faces, dtype=torch.long, device=vertices.device)
+    a, b, c = (vertices[:, f[:, k]] for k in range(3))
+    return torch.linalg.cross(b - a, c - a)
+
+
+def faces_turned(pred: torch.Tensor, gt: torch.Tensor, faces: torch.Tensor, max_angle_deg: float = 90.0,
+                 reduction: str = "mean") -> torch.Tensor:
+    """Percentage of faces whose normal is turned by more than ``max_angle_deg`` from the true face's.
+
+    pred, gt (B, V, 3) in one frame; faces (F, 3).  Faces degenerate in the truth are left out.
+    """
+    n_p, n_g = face_normals(pred.double(), faces), face_normals(gt.double(), faces)
+    norm = torch.linalg.norm(n_p, dim=-1) * torch.linalg.norm(n_g, dim=-1)
+    ok = torch.linalg.norm(n_g, dim=-1) > 1e-12
+    cos = (n_p * n_g).sum(-1) / norm.clamp_min(1e-30)
+    turned = (cos < torch.cos(torch.deg2rad(torch.tensor(max_angle_deg, dtype=torch.float64)))) & ok
+    pct = 100.0 * turned.sum(1).double() / ok.sum(1).clamp_min(1).double()
+    return _reduce(pct.to(pred.dtype), reduction)
+
+
+def edge_log_ratio(pred: torch.Tensor, gt: torch.Tensor, edges: torch.Tensor) -> torch.Tensor:
+    """(B, E) |log(predicted edge length / true edge length)|; edges (E, 2) from :func:`mesh_edges`."""
+    e = torch.as_tensor(edges, dtype=torch.long, device=pred.device)
+    lp = torch.linalg.norm(pred[:, e[:, 0]].double() - pred[:, e[:, 1]].double(), dim=-1)
+    lg = torch.linalg.norm(gt[:, e[:, 0]].double() - gt[:, e[:, 1]].double(), dim=-1)
+    return torch.abs(torch.log(lp.clamp_min(1e-12) / lg.clamp_min(1e-12)))
+
+
+def edges_stretched(pred: torch.Tensor, gt: torch.Tensor, edges: torch.Tensor, max_log_ratio: float = 0.35,
+                    reduction: str = "mean") -> torch.Tensor:
+    """Percentage of edges with |log length ratio| above ``max_log_ratio`` (below 1 % = its 99th
+    percentile under the threshold). pred, gt (B, V, 3); edges (E, 2)."""
+    pct = 100.0 * (edge_log_ratio(pred, gt, edges) > max_log_ratio).double().mean(1)
+    return _reduce(pct.to(pred.dtype), reduction)

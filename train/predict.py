@@ -235,10 +235,12 @@ def predict_persons(task, persons: Persons, sel: Selection, cfg: PredictConfig =
 
 
 def body_fitter(task) -> BodyFitter:
-    """The task's :class:`train.body_params.BodyFitter`, built once (fits on the finer coarse level)."""
+    """The task's :class:`train.body_params.BodyFitter`, built once: it fits the coarsest level, the
+    network's own vertex tokens (the finer coarse levels are fixed up-samplings of it; measured in
+    docs/performance.md, the coarsest gave the better and the faster fit)."""
     fitter = getattr(task, "_body_fitter", None)
     if fitter is None:
-        fitter = BodyFitter(task.body, task.hierarchy, level=1 if task.hierarchy.num_levels > 1 else 0)
+        fitter = BodyFitter(task.body, task.hierarchy, level=task.hierarchy.num_levels - 1)
         task._body_fitter = fitter
     return fitter
 

@@ -103,9 +103,40 @@ class XFormerTask(Task):
         # PVE is pelvis-aligned on each mesh's own regressed pelvis (the field's convention), so it
         # measures the mesh, not where the joint head put the root
         w = self.assets.joint_regressor[self.root_index].to(out.joints.device)
-        preds = {"kp": {"joints": out.kp.joints, "vertices": out.kp.full_vertices, "root_weights": w}}
+        surface = self._surface(out.joints.device)
+        preds = {"kp": {"joints": out.kp.joints, "vertices": out.kp.full_vertices, "root_weights": w, **surface}}
         if out.img is not None:
             preds["img"] = {"joints": out.img.joints, "vertices": out.img.full_vertices,
-                            "rows": out.has_image, "root_weights": w}
-        preds["fused"] = {"joints": out.joints, "vertices": out.vertices, "root_weights": w}
+                            "rows": out.has_image, "root_weights": w, **surface}
+        preds["fused"] = {"joints": out.joints, "vertices": out.vertices, "root_weights": w, **surface}
+        body = self.body_predictions(out)
+        if body is not None:
+            preds["body"] = {**body, "root_weights": w, **surface}
         return preds
+
+    def _surface(self, device):
+        """The mesh's faces and edges, for the surface metrics of :mod:`train.evaluate`."""
+        if getattr(self, "_edges", None) is None:
+            from .metrics import mesh_edges
+
+            self._edges = mesh_edges(self.assets.faces)
+        return {"faces": self.assets.faces.to(device), "edges": self._edges.to(device)}
+
+    def body_predictions(self, out):
+        """{"joints", "vertices"} of the body model fitted to the fused joints and coarse mesh
+        (:mod:`train.body_params`; what ``xformer predict`` writes), pelvis at the origin; None
+        without a body model or without that coarse level in ``out``."""
+        from .body_params import coarse_root_weights
+        from .predict import body_fitter, fused_level, recenter
+
+        fitter = body_fitter(self) if self.body is not None else None
+        if fitter is None or out.kp.vertices[fitter.level] is None:
+            return None
+        root_w = coarse_root_weights(self.hierarchy, self.assets.joint_regressor[self.root_index].numpy(),
+                                     fitter.level)
+        coarse = fused_level(out, fitter.level, float(self.xcfg.fusion_lambda)).float().cpu().numpy()
+        j, v, _ = recenter(out.joints.float().cpu().numpy(), coarse, out.camera.float().cpu().numpy(),
+                           self.root_index, root_w)
+        fit = fitter.pose_body(fitter.fit(j, v))
+        dev = out.joints.device
+        return {"joints": torch.from_numpy(fit.joints).to(dev), "vertices": torch.from_numpy(fit.vertices).to(dev)}
