@@ -137,3 +137,53 @@ def test_open_body_model_hierarchy():
     t = assets.template_vertices.numpy()
     err = np.linalg.norm(h.upsample(h.downsample(t, 2), 2) - t, axis=1)
     assert err.mean() < 0.006 and np.percentile(err, 99) < 0.03  # metres: 3 mm mean, 19 mm p99 measured
+
+
+@pytest.fixture(scope="module")
+def posed_open_bodies():
+    """The open body, 32 posed training bodies (what tasks fit the up-sampling on) and 50 posed
+    bodies from held-out clips of the shipped CMU set (what it is tested on)."""
+    from smpl_layer import BodyModel
+    from synth.motion_file import SHIPPED, read_motion_set
+    from train.task_assets import hierarchy_bodies, split_frames
+
+    body = BodyModel.load("open")
+    ms = read_motion_set(SHIPPED["cmu"])
+    rows = np.random.default_rng(0).choice(split_frames(ms, "val"), 50, replace=False)
+    return body, hierarchy_bodies(body), body(ms.pose[rows].astype(np.float32)).vertices.astype(np.float64)
+
+
+@pytest.mark.parametrize("counts,level,max_mm,mean_mm", [((1723, 431), 2, 30.0, 1.0), ((216, 54), 1, 200.0, 6.0),
+                                                          ((216, 54), 2, 150.0, 10.0)])
+def test_upsampling_follows_posed_bodies(posed_open_bodies, counts, level, max_mm, mean_mm):
+    """Exact coarse meshes of posed bodies (selection) up-sampled back: within the body's parts the
+    fine vertices follow their own part (template-fitted: 7.9 / 11.0 / 35.2 mm mean, 228-602 mm max)."""
+    from train.model.mesh_hierarchy import body_hierarchy_config
+
+    body, train_bodies, bodies = posed_open_bodies
+    h = build_mesh_hierarchy(body.v_template, body.faces, body_hierarchy_config(counts), cache=False,
+                             skin_weights=body.weights, posed=train_bodies)
+    err = np.linalg.norm(h.upsample(h.downsample(bodies, level), level) - bodies, axis=-1) * 1000
+    assert err.max() < max_mm and err.mean() < mean_mm, (err.mean(), err.max())
+    for w in h.up_weight:  # affine rows (translation equivariant), bounded below (before rows are normalised)
+        assert np.allclose(w.sum(1), 1, atol=1e-4) and w.min() >= -0.3 * 1.05
+    # kept vertices map onto themselves at every level
+    np.testing.assert_allclose(h.upsample(h.downsample(bodies, level), level)[:, h.select_full[level]],
+                               bodies[:, h.select_full[level]], atol=1e-5)
+
+
+def test_key_changes_with_the_skinned_build(posed_open_bodies):
+    from train.model.mesh_hierarchy import body_hierarchy_config, hierarchy_key
+
+    body, train_bodies, _ = posed_open_bodies
+    cfg = body_hierarchy_config((216, 54))
+    plain = hierarchy_key(body.v_template, body.faces, cfg)
+    skinned = hierarchy_key(body.v_template, body.faces, cfg, body.weights)
+    posed = hierarchy_key(body.v_template, body.faces, cfg, body.weights, train_bodies)
+    other = hierarchy_key(body.v_template, body.faces, HierarchyConfig(counts=(216, 54), num_neighbors=8,
+                                                                       num_candidates=16, min_weight=-0.2),
+                          body.weights, train_bodies)
+    assert len({plain, skinned, posed, other}) == 4
+    # geometry-only hierarchies keep the keys they had before the skinned parameters existed
+    assert hierarchy_key(body.v_template, body.faces, HierarchyConfig(counts=(216, 54))) == \
+        "abaa906210b263ec2a6859e1623cc0e2"  # the key before (same code path, checked against it)

@@ -108,7 +108,9 @@ def test_annotations_reprojection_matches_the_input(trained, tmp_path):
     # body model fitted to it stays near (this network saw 2D only: its 3D need not be a body's)
     net = _network_keypoints(trained["weights"], p, reg, (cx, cy, side))
     err = np.linalg.norm(net - p["keypoints"][..., :2], axis=-1)
-    assert np.median(err) < 1.5 and np.quantile(err, 0.9) < 10, np.round(err, 1)
+    # (the 90th percentile was under 10 px with the template-fitted up-sampling; 10.8 px with the
+    # part-wise 8-non-zero one of train.model.mesh_hierarchy.body_hierarchy_config)
+    assert np.median(err) < 1.5 and np.quantile(err, 0.9) < 12, np.round(err, 1)
     err = np.linalg.norm(z["keypoints_2d"] - p["keypoints"][..., :2], axis=-1)
     assert np.median(err) < 30, np.round(err, 1)
     assert re.search(r"predicted 6 persons, skipped 0; keypoint branch, \d+ persons/s", r.stdout), r.stdout

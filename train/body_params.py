@@ -44,8 +44,10 @@ def motion_twist_limits(body, motion_path: Optional[str] = None, split: str = "t
     without a twist axis.  A sample of ``max_frames`` frames, always the same."""
     from synth.motion_file import SHIPPED, read_motion_set
 
+    from .task_assets import split_frames
+
     ms = read_motion_set(motion_path or SHIPPED["cmu"])
-    rows = np.concatenate([np.arange(ms.offsets[c], ms.offsets[c + 1]) for c, sp in enumerate(ms.split) if sp == split])
+    rows = split_frames(ms, split)
     if rows.size > max_frames:
         rows = np.sort(np.random.default_rng(0).choice(rows, max_frames, replace=False))
     J = body.num_joints

@@ -16,7 +16,15 @@ from typing import Optional, Union
 import numpy as np
 
 from .atomic_io import atomic_open
-from .model.mesh_hierarchy import HierarchyConfig, MeshHierarchy, check_mesh, compute_mesh_hierarchy, hierarchy_key
+from .model.mesh_hierarchy import (
+    HierarchyConfig,
+    MeshHierarchy,
+    check_mesh,
+    check_posed,
+    check_skin_weights,
+    compute_mesh_hierarchy,
+    hierarchy_key,
+)
 
 __all__ = [
     "HierarchyConfig",
@@ -55,13 +63,19 @@ def build_mesh_hierarchy(
     config: Optional[HierarchyConfig] = None,
     cache: bool = True,
     cache_dir: Optional[Union[str, Path]] = None,
+    skin_weights=None,
+    posed=None,
 ) -> MeshHierarchy:
-    """Build (or load from the cache) the hierarchy of a mesh given its template vertices and faces."""
+    """Build (or load from the cache) the hierarchy of a mesh given its template vertices and faces
+    (and skinning weights (V, J) and posed meshes (P, V, 3): up-sampling within the body's parts,
+    fitted on posed bodies)."""
     if not cache:
-        return compute_mesh_hierarchy(vertices, faces, config)
+        return compute_mesh_hierarchy(vertices, faces, config, skin_weights, posed)
     cfg = config or HierarchyConfig()
     vertices, faces = check_mesh(vertices, faces)
-    key = hierarchy_key(vertices, faces, cfg)
+    skin_weights = check_skin_weights(skin_weights, vertices.shape[0])
+    posed = check_posed(posed, vertices.shape[0], skin_weights)
+    key = hierarchy_key(vertices, faces, cfg, skin_weights, posed)
     root = Path(cache_dir).expanduser() if cache_dir is not None else default_cache_dir()
     path = root / "mesh_hierarchy" / f"{key}.npz"
     if path.exists():
@@ -71,7 +85,7 @@ def build_mesh_hierarchy(
                 return h
         except Exception:  # corrupt/old entry: rebuild below
             pass
-    h = compute_mesh_hierarchy(vertices, faces, cfg)
+    h = compute_mesh_hierarchy(vertices, faces, cfg, skin_weights, posed)
     try:
         save_hierarchy(h, path)
     except OSError:  # read-only cache dir: the hierarchy is still usable

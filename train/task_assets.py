@@ -9,7 +9,10 @@ from typing import Dict
 from .config import ConfigError
 from .data.augment import COCO17_FLIP, SMPL24_FLIP, FlipMaps, flip_permutation_from_names, vertex_mirror_map
 
-__all__ = ["load_body", "body_and_assets", "flip_maps_for"]
+__all__ = ["load_body", "body_and_assets", "flip_maps_for", "hierarchy_bodies", "body_hierarchy", "split_frames"]
+
+#: posed bodies the mesh hierarchy's up-sampling is fitted on: frames of the shipped motion set's training clips
+HIERARCHY_POSES = 32
 
 
 def load_body(name: str):
@@ -46,3 +49,37 @@ def flip_maps_for(assets, keypoint_set: str) -> FlipMaps:
         jperm = None
     vmap = vertex_mirror_map(assets.template_vertices.numpy())
     return FlipMaps(kperm, jperm, vmap)
+
+
+def split_frames(motion_set, split: str):
+    """(n,) int64 frame rows of a :class:`synth.motion_file.MotionSet`'s clips of ``split``."""
+    import numpy as np
+
+    ms = motion_set
+    rows = [np.arange(ms.offsets[c], ms.offsets[c + 1]) for c, sp in enumerate(ms.split) if sp == split]
+    return np.concatenate(rows) if rows else np.zeros(0, np.int64)
+
+
+def hierarchy_bodies(body, num: int = HIERARCHY_POSES, seed: int = 1):
+    """(num, V, 3) float32: the body posed by ``num`` frames of the shipped CMU set's training clips
+    (betas 0), always the same frames; None for a body model other than SMPL's 24 joints."""
+    import numpy as np
+
+    from synth.motion_file import SHIPPED, read_motion_set
+
+    if body.num_joints != 24:
+        return None
+    ms = read_motion_set(SHIPPED["cmu"])
+    rows = split_frames(ms, "train")
+    pick = np.sort(np.random.default_rng(seed).choice(rows, min(num, rows.size), replace=False))
+    return body(ms.pose[pick].astype(np.float32)).vertices
+
+
+def body_hierarchy(body, assets, mesh_sizes):
+    """The mesh hierarchy of a task's body: up-sampling within the body's parts, fitted on posed
+    bodies (:func:`train.model.mesh_hierarchy.body_hierarchy_config`), cached on disk."""
+    from .hierarchy_cache import build_mesh_hierarchy
+    from .model.mesh_hierarchy import body_hierarchy_config
+
+    return build_mesh_hierarchy(assets.template_vertices, assets.faces, body_hierarchy_config(mesh_sizes or ()),
+                                skin_weights=body.weights, posed=hierarchy_bodies(body))

@@ -13,11 +13,10 @@ import torch
 
 from typed_config import from_dict
 
-from .hierarchy_cache import HierarchyConfig, build_mesh_hierarchy
 from .losses import LossWeights, Targets, XFormerLoss
 from .model import XFormer, XFormerConfig
 from .task import Task
-from .task_assets import body_and_assets, flip_maps_for
+from .task_assets import body_and_assets, body_hierarchy, flip_maps_for
 
 __all__ = ["XFormerTask"]
 
@@ -30,8 +29,7 @@ class XFormerTask(Task):
         body, kset, assets = body_and_assets(spec, body)
         xcfg = from_dict(XFormerConfig, spec.get("xformer") or {}, "model.xformer")
         weights = from_dict(LossWeights, spec.get("loss_weights") or {}, "loss.weights")
-        hierarchy = build_mesh_hierarchy(assets.template_vertices, assets.faces,
-                                         HierarchyConfig(counts=xcfg.mesh_sizes) if xcfg.mesh_sizes else None)
+        hierarchy = body_hierarchy(body, assets, xcfg.mesh_sizes)
         self.assets, self.hierarchy, self.xcfg = assets, hierarchy, xcfg
         self.model = XFormer(xcfg, assets, hierarchy)
         self.loss_fn = XFormerLoss.from_assets(assets, hierarchy, weights)

@@ -18,6 +18,15 @@ body model, a test icosphere):
   matrices behave too.  Weights are convex (non-negative, fitted on the
   template by non-negative least squares with a small ridge towards
   inverse-distance weights), so they never extrapolate wildly on posed meshes.
+* **Body parts** (``skin_weights`` given, e.g. the body model's skinning weights,
+  and optionally ``posed`` meshes of the body): candidates are the coarse vertices
+  nearest in position *and* skinning weights (``HierarchyConfig.skin_scale`` metres
+  per unit of weight distance), and the combination matches the fine vertex's
+  position on the template and in every posed mesh, and its skinning weights
+  (``skin_fit``); weights may go down to ``min_weight`` (affine within a part).
+  The levels are fitted from the coarsest down, each on the coarser level as the
+  up-sampling delivers it.  Fitted on the template alone, a hand vertex mixed coarse
+  vertices of the thigh it rests beside and followed them once the arm moved.
 
 The result depends only on (faces, template vertices, build parameters); its
 :func:`hierarchy_key` is a SHA-256 of those inputs.  This module only computes and
@@ -41,11 +50,14 @@ __all__ = [
     "HierarchyConfig",
     "MeshHierarchy",
     "check_mesh",
+    "check_posed",
+    "check_skin_weights",
     "compute_mesh_hierarchy",
     "hierarchy_key",
+    "body_hierarchy_config",
 ]
 
-_ALGORITHM_VERSION = 1
+_ALGORITHM_VERSION = 1  # the skinning-weight build has its own key inputs (weights, skin_*)
 
 
 @dataclass(frozen=True)
@@ -59,7 +71,15 @@ class HierarchyConfig:
     #: hierarchy, on any mesh); when given, ``factors`` is ignored
     counts: Tuple[int, ...] = ()
     num_neighbors: int = 4     # non-zeros per row of each up-sampling matrix
+    num_candidates: int = 8    # coarse vertices a row's non-zeros are chosen among (at least 2 x num_neighbors)
     regularization: float = 0.01  # ridge pulling the fitted weights towards inverse-distance weights
+    #: with skinning weights: metres one unit of skinning-weight distance counts as when choosing
+    #: candidates, and the weight of matching the skinning weights in the fit (against the
+    #: position, in units of the candidates' spread)
+    skin_scale: float = 0.1
+    skin_fit: float = 0.3
+    #: with skinning weights: the lowest weight of a row's final fit (0: convex combinations)
+    min_weight: float = 0.0
 
     def __post_init__(self):
         object.__setattr__(self, "factors", tuple(int(f) for f in self.factors))
@@ -77,6 +97,13 @@ class HierarchyConfig:
             # a count at or above the finer level's size (a mesh smaller than SMPL) falls back to the ratio
             sizes.append(self.counts[i] if self.counts and self.counts[i] < sizes[-1] else ratio)
         return tuple(sizes[1:])
+
+
+def body_hierarchy_config(counts: Tuple[int, ...] = ()) -> HierarchyConfig:
+    """The parameters for a body model's hierarchy built with its skinning weights and posed bodies
+    (``counts`` as :class:`HierarchyConfig`'s): 8 non-zeros per row among 16 candidates, weights
+    down to -0.3 (affine within a part; measured in docs/performance.md)."""
+    return HierarchyConfig(counts=tuple(counts), num_neighbors=8, num_candidates=16, min_weight=-0.3)
 
 
 @dataclass
@@ -180,8 +207,10 @@ def _is_torch(x) -> bool:
     return type(x).__module__.startswith("torch")
 
 
-def hierarchy_key(vertices: np.ndarray, faces: np.ndarray, config: HierarchyConfig) -> str:
-    """SHA-256 over the faces, the template vertices (float32) and the build parameters."""
+def hierarchy_key(vertices: np.ndarray, faces: np.ndarray, config: HierarchyConfig,
+                  skin_weights: Optional[np.ndarray] = None, posed: Optional[np.ndarray] = None) -> str:
+    """SHA-256 over the faces, the template vertices (float32), the skinning weights (float32, when
+    given) and the build parameters (the skinning ones only with skinning weights)."""
     h = hashlib.sha256()
     h.update(b"faces:")
     h.update(np.ascontiguousarray(faces, dtype=np.int64).tobytes())
@@ -190,6 +219,16 @@ def hierarchy_key(vertices: np.ndarray, faces: np.ndarray, config: HierarchyConf
     params = asdict(config)
     if not params["counts"]:  # ratio-built hierarchies keep the keys they had before counts existed
         del params["counts"]
+    if params["num_candidates"] == 8:  # the value before it was a parameter: the keys stay
+        del params["num_candidates"]
+    if skin_weights is None:  # geometry-only hierarchies keep their keys too
+        del params["skin_scale"], params["skin_fit"], params["min_weight"]
+    else:
+        h.update(b"skin:")
+        h.update(np.ascontiguousarray(skin_weights, dtype=np.float32).tobytes())
+    if posed is not None:
+        h.update(b"posed:")
+        h.update(np.ascontiguousarray(posed, dtype=np.float32).tobytes())
     h.update(json.dumps({"config": params, "version": _ALGORITHM_VERSION}, sort_keys=True).encode())
     return h.hexdigest()[:32]
 
@@ -255,7 +294,7 @@ def _coarsen(points: np.ndarray, edges: np.ndarray, n_keep: int, cfg: HierarchyC
     adj = ((adj + adj.T) + sp.eye(m)).tocsr()
 
     k = min(cfg.num_neighbors, m)
-    n_cand = min(max(2 * k, 8), m)
+    n_cand = min(max(2 * k, cfg.num_candidates), m)
     knn = None
     up_index = np.zeros((n, k), dtype=np.int64)
     up_weight = np.zeros((n, k), dtype=np.float64)
@@ -281,31 +320,105 @@ def _coarsen(points: np.ndarray, edges: np.ndarray, n_keep: int, cfg: HierarchyC
     return sel, up_index, up_weight.astype(np.float32), oe
 
 
-def _convex_weights(p: np.ndarray, cand: np.ndarray, reg: float) -> np.ndarray:
+def _skinned_weights(fine: np.ndarray, coarse: np.ndarray, skin: np.ndarray, sel: np.ndarray,
+                     cfg: HierarchyConfig) -> Tuple[np.ndarray, np.ndarray]:
+    """(up_index, up_weight) (n, k) of one level within the body's parts.
+
+    fine (S, n, 3): the level's exact vertices in S bodies (template first); coarse (S, m, 3): the
+    next coarser level's vertices as the up-sampling receives them (up-sampled from the coarsest);
+    skin (n, J); sel (m,) the kept vertices.  Candidates: nearest on the template in [position,
+    skin_scale * skinning weights]; weights: convex, matching the positions in every body and
+    (``skin_fit``) the skinning weights.
+    """
+    points = fine[0]
+    n, m = points.shape[0], sel.size
+    k = min(cfg.num_neighbors, m)
+    n_cand = min(max(2 * k, cfg.num_candidates), m)
+    feats = np.concatenate([points, cfg.skin_scale * skin], 1)
+    cand_all = cKDTree(feats[sel]).query(feats, k=n_cand)[1].reshape(n, n_cand)
+    up_index = np.zeros((n, k), dtype=np.int64)
+    up_weight = np.zeros((n, k), dtype=np.float64)
+    c_pts, c_skin = coarse.transpose(1, 0, 2), skin[sel]   # (m, S, 3)
+    f_pts = fine.transpose(1, 0, 2)                         # (n, S, 3)
+    for i in range(n):
+        cand = cand_all[i]
+        w = _convex_weights(f_pts[i], c_pts[cand], cfg.regularization, skin[i], c_skin[cand], cfg.skin_fit)
+        top = np.argsort(-w, kind="stable")[:k]
+        w = _convex_weights(f_pts[i], c_pts[cand[top]], cfg.regularization, skin[i], c_skin[cand[top]], cfg.skin_fit,
+                            cfg.min_weight)
+        up_index[i, : top.size] = cand[top]
+        up_weight[i, : top.size] = w
+    up_index[sel] = np.arange(m)[:, None]
+    up_weight[sel] = 0.0
+    up_weight[sel, 0] = 1.0
+    return up_index, up_weight.astype(np.float32)
+
+
+def _compute_skinned(points: np.ndarray, skin: np.ndarray, posed: Optional[np.ndarray], cfg: HierarchyConfig):
+    """(sizes, select, up_index, up_weight) within the body's parts: the kept vertices as without
+    skinning weights (farthest points), the weights fitted from the coarsest level down, each on the
+    coarser level as the up-sampling delivers it, so errors do not compound level after level."""
+    samples = points[None] if posed is None else np.concatenate([points[None], posed], 0)  # (S, V, 3)
+    sizes, select, full = [points.shape[0]], [], [np.arange(points.shape[0])]
+    level_points = points
+    for n_keep in cfg.level_sizes(points.shape[0]):
+        sel = _farthest_point_sampling(level_points, n_keep)
+        select.append(sel)
+        full.append(full[-1][sel])
+        level_points = level_points[sel]
+        sizes.append(sel.size)
+    n_steps = len(select)
+    up_index, up_weight = [None] * n_steps, [None] * n_steps
+    received = samples[:, full[-1]]
+    for lvl in range(n_steps - 1, -1, -1):
+        ui, uw = _skinned_weights(samples[:, full[lvl]], received, skin[full[lvl]], select[lvl], cfg)
+        up_index[lvl], up_weight[lvl] = ui, uw
+        received = (received[:, ui] * uw.astype(np.float64)[None, :, :, None]).sum(2)
+    return sizes, select, up_index, up_weight
+
+
+def _convex_weights(p: np.ndarray, cand: np.ndarray, reg: float, skin: Optional[np.ndarray] = None,
+                    cand_skin: Optional[np.ndarray] = None, skin_fit: float = 0.0,
+                    min_weight: float = 0.0) -> np.ndarray:
     """Convex weights (w >= 0, sum 1) whose combination of ``cand`` is closest to ``p``.
 
     A small ridge pulls towards inverse-distance weights so that the solution is
-    unique when more than three candidates enclose ``p``.
+    unique when more than three candidates enclose ``p``.  With ``skin`` (J,) and ``cand_skin``
+    (m, J) the combination's skinning weights are matched too, ``skin_fit`` times as strongly.
     """
-    rel = cand - p
+    # p (3,) or (S, 3) and cand (m, 3) or (m, S, 3): the same point in S poses, fitted at once
+    rel = (cand - p).reshape(cand.shape[0], -1)
     d2 = np.sum(rel ** 2, axis=1)
     if np.any(d2 < 1e-20):
         w = (d2 < 1e-20).astype(np.float64)
         return w / w.sum()
-    scale = np.sqrt(d2.mean())
+    scale = np.sqrt(d2.mean() / (rel.shape[1] // 3))  # per pose: skin_fit keeps its meaning
     inv = 1.0 / d2
     w0 = inv / inv.sum()
     m = cand.shape[0]
     rho = 10.0  # weight of the sum-to-one row
-    a = np.concatenate([rel.T / scale, rho * np.ones((1, m)), np.sqrt(reg) * np.eye(m)], 0)
-    b = np.concatenate([np.zeros(3), [rho], np.sqrt(reg) * w0])
+    rows = [rel.T / scale, rho * np.ones((1, m)), np.sqrt(reg) * np.eye(m)]
+    rhs = [np.zeros(rel.shape[1]), [rho], np.sqrt(reg) * w0]
+    if skin is not None:
+        rows.append(skin_fit * (cand_skin - skin).T)
+        rhs.append(np.zeros(skin.shape[0]))
+    a, b = np.concatenate(rows, 0), np.concatenate(rhs)
+    if min_weight < 0:  # bounded below: w = u + min_weight with u >= 0, still an NNLS
+        u, _ = nnls(a, b - min_weight * a.sum(1))
+        w = u + min_weight
+        return w / w.sum() if abs(w.sum()) > 1e-6 else w0
     w, _ = nnls(a, b)
     s = w.sum()
     return w / s if s > 0 else w0
 
 
-def _compute(vertices: np.ndarray, faces: np.ndarray, cfg: HierarchyConfig, key: str) -> MeshHierarchy:
+def _compute(vertices: np.ndarray, faces: np.ndarray, cfg: HierarchyConfig, key: str,
+             skin_weights: Optional[np.ndarray] = None, posed: Optional[np.ndarray] = None) -> MeshHierarchy:
     points = vertices.astype(np.float64)
+    if skin_weights is not None:
+        posed = None if posed is None else np.asarray(posed, np.float64)
+        sizes, select, up_index, up_weight = _compute_skinned(points, np.asarray(skin_weights, np.float64), posed, cfg)
+        return MeshHierarchy(tuple(sizes), select, up_index, up_weight, key=key, config=cfg)
     edges = _edges_from_faces(faces)
     sizes = [points.shape[0]]
     select, up_index, up_weight = [], [], []
@@ -330,11 +443,38 @@ def check_mesh(vertices, faces) -> Tuple[np.ndarray, np.ndarray]:
     return vertices, faces
 
 
-def compute_mesh_hierarchy(vertices, faces, config: Optional[HierarchyConfig] = None) -> MeshHierarchy:
-    """The hierarchy of a mesh from its template vertices (V, 3) and faces (F, 3), computed in memory."""
+def check_skin_weights(skin_weights, num_vertices: int) -> Optional[np.ndarray]:
+    """(V, J) float32 skinning weights (numpy or torch in) or None; a bad shape raises ValueError."""
+    if skin_weights is None:
+        return None
+    w = _to_numpy(skin_weights).astype(np.float32)
+    if w.ndim != 2 or w.shape[0] != num_vertices:
+        raise ValueError(f"expected skinning weights ({num_vertices}, J), got {w.shape}")
+    return w
+
+
+def check_posed(posed, num_vertices: int, skin) -> Optional[np.ndarray]:
+    """(P, V, 3) float32 posed meshes (numpy or torch in) or None; they need skinning weights."""
+    if posed is None:
+        return None
+    if skin is None:
+        raise ValueError("posed meshes for the up-sampling fit need skinning weights")
+    p = _to_numpy(posed).astype(np.float32)
+    if p.ndim != 3 or p.shape[1:] != (num_vertices, 3):
+        raise ValueError(f"expected posed meshes (P, {num_vertices}, 3), got {p.shape}")
+    return p
+
+
+def compute_mesh_hierarchy(vertices, faces, config: Optional[HierarchyConfig] = None,
+                           skin_weights=None, posed=None) -> MeshHierarchy:
+    """The hierarchy of a mesh from its template vertices (V, 3) and faces (F, 3), computed in memory;
+    ``skin_weights`` (V, J): up-sample within the body's parts; ``posed`` (P, V, 3): posed meshes
+    of the body the up-sampling weights are fitted on besides the template (see the module docstring)."""
     cfg = config or HierarchyConfig()
     vertices, faces = check_mesh(vertices, faces)
-    return _compute(vertices, faces, cfg, hierarchy_key(vertices, faces, cfg))
+    skin = check_skin_weights(skin_weights, vertices.shape[0])
+    posed = check_posed(posed, vertices.shape[0], skin)
+    return _compute(vertices, faces, cfg, hierarchy_key(vertices, faces, cfg, skin, posed), skin, posed)
 
 
 def _to_numpy(x) -> np.ndarray:
