@@ -8,9 +8,11 @@ COCO-17 input) with untrained weights: speed does not depend on the weights.  Th
 is a COCO results file (what MMPose writes, no boxes) of posed open-body persons.
 
 Rows: the whole command as a user runs it (a fresh ``xformer predict`` process: start-up,
-checkpoint load, reading, selection, the network, writing ``predictions.npz``), and, in
-this process, ``predict_persons`` (crop, network, re-projection) at several batch sizes
-with the reading and writing timed apart.  Best of ``--rounds`` (other jobs on the cores
+checkpoint load, reading, selection, the network, the body-model fit, writing
+``predictions.npz``), and, in this process, ``predict_persons`` (crop, network, the fit of
+pose and betas, the body model's mesh, re-projection) at several batch sizes, the same
+without the parameters (``PredictConfig(body_model=False)``: the network's own up-sampled
+mesh) at batch 64, with the reading and writing timed apart.  Best of ``--rounds`` (other jobs on the cores
 only make a round slower), as wall time and as CPU time of this process and its children
 (on a shared machine the wall time is inflated; with one thread the CPU time is what an
 idle core takes).  No peer here recovers meshes from 2D on a CPU; the network
@@ -121,6 +123,10 @@ def main(argv=None):
         cfg = PredictConfig(batch_size=bs, progress=False)
         rows.append((f"predict_persons, batch {bs}", *best_of(lambda: predict_persons(loaded.task, persons, sel, cfg),
                                                                a.rounds)))
+        if bs == 64:  # the path without the parameters, beside it in the same run
+            plain = PredictConfig(batch_size=bs, progress=False, body_model=False)
+            rows.append(("  same, network mesh (no pose/betas)",
+                         *best_of(lambda: predict_persons(loaded.task, persons, sel, plain), a.rounds)))
     preds, _ = predict_persons(loaded.task, persons, sel, PredictConfig(progress=False))
     rows.append(("write predictions.npz", *best_of(lambda: preds.save(tmp / "p.npz"), a.rounds)))
 

@@ -26,8 +26,9 @@ import numpy as np
 
 from .rotations import axis_angle_to_matrix, matrix_to_axis_angle
 
-__all__ = ["FitConfig", "FitPlan", "fit_body", "kabsch", "part_rotations", "local_rotations",
-           "posed_points_affine", "solve_betas"]
+__all__ = ["FitConfig", "FitPlan", "fit_body", "kabsch", "part_covariances", "rotation_from_covariance",
+           "part_rotations", "local_rotations", "global_rotations", "posed_points_affine", "solve_betas",
+           "blend_correction", "bone_axes", "twist_angle", "twist_from_axis_angle", "clamp_twist"]
 
 
 @dataclass(frozen=True)
@@ -82,14 +83,18 @@ class FitPlan:
             depth[j] = depth[self.parents[j]] + 1
         self.depth_groups: List[np.ndarray] = [np.flatnonzero(depth == d) for d in range(depth.max() + 1)]
         self.twist_axes = bone_axes(self.joint_template, self.parents)
+        # rest points as one product: (P, 3) + betas @ (S, 3P)
+        self.rest_template = np.concatenate([self.joint_template, self.vertex_template], 0)
+        self.rest_shapedirs = np.ascontiguousarray(
+            np.concatenate([self.joint_shapedirs, self.vertex_shapedirs], 0).transpose(2, 0, 1).reshape(S, -1))
+        self.owner = owner
         lim = config.twist_limits
         self.twist_limits = None if lim is None else np.radians(np.asarray(lim, np.float64).reshape(J, 2))
 
     def rest_points(self, betas: np.ndarray) -> np.ndarray:
         """betas (B, S) -> shaped rest joints and subset vertices (B, P, 3) float64 (no pose correctives)."""
-        j = self.joint_template + np.einsum("jcs,bs->bjc", self.joint_shapedirs, betas)
-        v = self.vertex_template + np.einsum("vcs,bs->bvc", self.vertex_shapedirs, betas)
-        return np.concatenate([j, v], 1)
+        B = betas.shape[0]
+        return self.rest_template + (betas @ self.rest_shapedirs).reshape(B, -1, 3)
 
 
 def bone_axes(joints: np.ndarray, parents: np.ndarray) -> np.ndarray:
@@ -110,7 +115,11 @@ def bone_axes(joints: np.ndarray, parents: np.ndarray) -> np.ndarray:
 def twist_angle(local_rot: np.ndarray, axes: np.ndarray) -> np.ndarray:
     """(B, m, 3, 3) local rotations, (m, 3) unit axes -> (B, m) twist angles (radians, (-pi, pi])
     of the swing-twist decomposition R = S T(axis, angle)."""
-    aa = matrix_to_axis_angle(local_rot)
+    return twist_from_axis_angle(matrix_to_axis_angle(local_rot), axes)
+
+
+def twist_from_axis_angle(aa: np.ndarray, axes: np.ndarray) -> np.ndarray:
+    """(B, m, 3) axis-angle rotations, (m, 3) unit axes -> (B, m) twist angles (radians, (-pi, pi])."""
     th = np.linalg.norm(aa, axis=-1)
     w = np.cos(th / 2)
     vs = np.sinc(th / (2 * np.pi)) / 2 * np.einsum("bmc,mc->bm", aa, axes)  # sin(th/2) (axis . a)
@@ -125,6 +134,21 @@ def clamp_twist(local_rot: np.ndarray, axes: np.ndarray, limits: np.ndarray) -> 
     return local_rot @ axis_angle_to_matrix(delta[..., None] * axes)
 
 
+def part_covariances(target: np.ndarray, rest: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Weighted cross-covariances H (B, m, 3, 3) = sum_p w_p (y_p - ȳ)(x_p - x̄)^T of every part.
+
+    target, rest (B, P, 3); weights (m, P) >= 0 per part.
+    """
+    s = weights.sum(1)                                                   # (m,)
+    yc = (weights @ target) / s[None, :, None]                           # (B, m, 3)
+    xc = (weights @ rest) / s[None, :, None]
+    B, P = target.shape[:2]
+    outer = (target[:, :, :, None] * rest[:, :, None, :]).reshape(B, P, 9)
+    H = np.matmul(weights, outer).reshape(B, -1, 3, 3)                 # sum w y x^T
+    H -= s[None, :, None, None] * yc[..., :, None] * xc[..., None, :]
+    return H
+
+
 def kabsch(target: np.ndarray, rest: np.ndarray, weights: np.ndarray, prior: np.ndarray,
            prior_weight: float) -> np.ndarray:
     """Weighted rotations R (B, m, 3, 3) minimising sum_p w_p |R (x_p - x̄) - (y_p - ȳ)|^2
@@ -132,15 +156,12 @@ def kabsch(target: np.ndarray, rest: np.ndarray, weights: np.ndarray, prior: np.
 
     target, rest (B, P, 3); weights (m, P) >= 0 per part; prior (B, m, 3, 3).
     """
-    s = weights.sum(1)                                                   # (m,)
-    yc = np.einsum("mp,bpc->bmc", weights, target) / s[None, :, None]
-    xc = np.einsum("mp,bpc->bmc", weights, rest) / s[None, :, None]
-    B, P = target.shape[:2]
-    outer = (target[:, :, :, None] * rest[:, :, None, :]).reshape(B, P, 9)
-    H = np.matmul(weights, outer).reshape(B, -1, 3, 3)                 # sum w y x^T
-    H -= s[None, :, None, None] * yc[..., :, None] * xc[..., None, :]
-    H += prior_weight * prior
-    U, _, Vt = np.linalg.svd(H)
+    return rotation_from_covariance(part_covariances(target, rest, weights), prior, prior_weight)
+
+
+def rotation_from_covariance(H: np.ndarray, prior: np.ndarray, prior_weight: float) -> np.ndarray:
+    """(B, m, 3, 3) covariances, priors -> the proper rotations maximising tr(R^T (H + w prior))."""
+    U, _, Vt = np.linalg.svd(H + prior_weight * prior)
     d = np.sign(np.linalg.det(U @ Vt))
     U[..., :, 2] *= d[..., None]
     return U @ Vt
@@ -155,9 +176,10 @@ def part_rotations(plan: FitPlan, target: np.ndarray, rest: np.ndarray) -> np.nd
     G = np.empty((B, J, 3, 3))
     eye = np.broadcast_to(np.eye(3), (B, 1, 3, 3))
     w_scale = plan.config.parent_prior
+    H = part_covariances(target, rest, plan.part_weights)  # every part at once; the priors go in per depth
     for group in plan.depth_groups:
         prior = eye if group[0] == 0 else G[:, plan.parents[group]]
-        Rg = kabsch(target, rest, plan.part_weights[group], prior, w_scale)
+        Rg = rotation_from_covariance(H[:, group], prior, w_scale)
         if plan.twist_limits is not None and group[0] != 0:
             loc = clamp_twist(np.swapaxes(prior, -1, -2) @ Rg, plan.twist_axes[group], plan.twist_limits[group])
             Rg = prior @ loc
@@ -180,34 +202,36 @@ def global_rotations(local_rot: np.ndarray, parents: np.ndarray) -> np.ndarray:
     return G
 
 
-def posed_points_affine(plan: FitPlan, local_rot: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+def posed_points_affine(plan: FitPlan, local_rot: np.ndarray,
+                        global_rot: Optional[np.ndarray] = None) -> Tuple[np.ndarray, np.ndarray]:
     """Posed joints and subset vertices as c + L beta for fixed rotations, pelvis at the rest pelvis.
 
-    local_rot (B, J, 3, 3). Returns c (B, P, 3) and L (B, P, 3, S), float64. Linear blend skinning
-    with the pose correctives (if the model has them) at this pose, which do not depend on betas.
+    local_rot (B, J, 3, 3) (and their global rotations, if known). Returns c (B, P, 3) and
+    L (B, P, 3, S), float64. Linear blend skinning with the pose correctives (if the model has
+    them) at this pose, which do not depend on betas.
     """
     par = plan.parents
-    G = global_rotations(local_rot, par)
+    G = global_rotations(local_rot, par) if global_rot is None else global_rot
     B, J = G.shape[:2]
+    S = plan.num_betas
     jt, jsd = plan.joint_template, plan.joint_shapedirs
     a = np.empty((B, J, 3))          # posed joints at betas 0
-    D = np.empty((B, J, 3, plan.num_betas))
+    D = np.empty((B, J, 3, S))
     a[:, 0], D[:, 0] = jt[0], jsd[0]
     for j in range(1, J):
         p = par[j]
-        a[:, j] = a[:, p] + np.einsum("bcd,d->bc", G[:, p], jt[j] - jt[p])
+        a[:, j] = a[:, p] + G[:, p] @ (jt[j] - jt[p])
         D[:, j] = D[:, p] + G[:, p] @ (jsd[j] - jsd[p])
     W = plan.skin_weights
-    vt = plan.vertex_template
+    n = W.shape[0]
+    vt = plan.vertex_template[None, :, :, None]
     if plan.posedirs is not None:
         feat = (local_rot[:, 1:] - np.eye(3)).reshape(B, -1)
-        vt = vt + np.einsum("vcp,bp->bvc", plan.posedirs, feat)
-    else:
-        vt = np.broadcast_to(vt, (B,) + vt.shape)
+        vt = vt + np.einsum("vcp,bp->bvc", plan.posedirs, feat)[..., None]
     # sum_j w_ij [G_j (x_i - J_j) + Jposed_j]; the blended rotation sum_j w_ij G_j acts on x_i
-    Rb = np.einsum("vj,bjcd->bvcd", W, G)
-    cv = np.einsum("bvcd,bvd->bvc", Rb, vt) + np.einsum("vj,bjc->bvc", W, a - np.einsum("bjcd,jd->bjc", G, jt))
-    Lv = Rb @ plan.vertex_shapedirs[None] + np.einsum("vj,bjcs->bvcs", W, D - G @ jsd[None])
+    Rb = (W @ G.reshape(B, J, 9)).reshape(B, n, 3, 3)
+    cv = (Rb @ vt)[..., 0] + W @ (a - (G @ jt[:, :, None])[..., 0])
+    Lv = Rb @ plan.vertex_shapedirs[None] + (W @ (D - G @ jsd[None]).reshape(B, J, 3 * S)).reshape(B, n, 3, S)
     return np.concatenate([a, cv], 1), np.concatenate([D, Lv], 1)
 
 
@@ -228,25 +252,24 @@ def solve_betas(plan: FitPlan, target: np.ndarray, c: np.ndarray, L: np.ndarray)
     Aw = A * w3[None, :, None]
     N = np.swapaxes(Aw, 1, 2) @ A
     N[:, np.arange(S), np.arange(S)] += plan.config.beta_prior
-    rhs = np.einsum("bki,bk->bi", Aw, r)
-    x = np.linalg.solve(N, rhs[..., None])[..., 0]
+    rhs = np.swapaxes(Aw, 1, 2) @ r[..., None]
+    x = np.linalg.solve(N, rhs)[..., 0]
     return x[:, :S], x[:, S:]
 
 
-def blend_correction(plan: FitPlan, local_rot: np.ndarray, betas: np.ndarray, c: np.ndarray,
+def blend_correction(plan: FitPlan, global_rot: np.ndarray, betas: np.ndarray, c: np.ndarray,
                      L: np.ndarray) -> np.ndarray:
     """How far skinning moves each point from where its part's rigid transform alone puts it (B, P, 3).
 
     Subtracted from the targets before the next rigid fits, it makes them the points a rigid
     part would have produced, so the alternation converges to the skinned body's own pose.
-    local_rot (B, J, 3, 3), betas (B, S); c, L of :func:`posed_points_affine` at that pose.
+    global_rot (B, J, 3, 3), betas (B, S); c, L of :func:`posed_points_affine` at that pose.
     """
-    posed = c + np.einsum("bpcs,bs->bpc", L, betas)
+    posed = c + (L @ betas[:, None, :, None])[..., 0]
     J = plan.num_joints
-    G = global_rotations(local_rot, plan.parents)
     rest = plan.rest_points(betas)
-    owner = plan.skin_weights.argmax(1)
-    rigid = posed[:, owner] + np.einsum("bvcd,bvd->bvc", G[:, owner], rest[:, J:] - rest[:, owner])
+    owner = plan.owner
+    rigid = posed[:, owner] + (global_rot[:, owner] @ (rest[:, J:] - rest[:, owner])[..., None])[..., 0]
     corr = np.zeros_like(posed)
     corr[:, J:] = posed[:, J:] - rigid
     return corr
@@ -265,8 +288,8 @@ def fit_body(plan: FitPlan, joints: np.ndarray, vertices: np.ndarray) -> Tuple[n
     for _ in range(max(1, plan.config.iterations)):
         G = part_rotations(plan, target - corr, plan.rest_points(betas))
         loc = local_rotations(G, plan.parents)
-        c, L = posed_points_affine(plan, loc)
+        c, L = posed_points_affine(plan, loc, G)
         betas, trans = solve_betas(plan, target, c, L)
-        corr = blend_correction(plan, loc, betas, c, L)
-    pelvis = c[:, 0] + np.einsum("bcs,bs->bc", L[:, 0], betas) + trans
+        corr = blend_correction(plan, G, betas, c, L)
+    pelvis = c[:, 0] + (L[:, 0] @ betas[..., None])[..., 0] + trans
     return matrix_to_axis_angle(loc).reshape(B, -1), betas, pelvis

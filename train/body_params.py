@@ -13,8 +13,7 @@ from typing import Optional
 
 import numpy as np
 
-from smpl_layer.body_fit import FitConfig, FitPlan, bone_axes, fit_body, twist_angle
-from smpl_layer.rotations import axis_angle_to_matrix
+from smpl_layer.body_fit import FitConfig, FitPlan, bone_axes, fit_body, twist_from_axis_angle
 
 __all__ = ["BodyFitter", "BodyFit", "coarse_root_weights", "motion_twist_limits", "default_fit_config"]
 
@@ -42,19 +41,19 @@ def motion_twist_limits(body, motion_path: Optional[str] = None, split: str = "t
     """(J, 2) degrees: each joint's twist range in a motion set's ``split`` clips (default: the shipped
     CMU set's training clips), its ``quantiles`` widened by ``margin_deg``; (-180, 180) for joints
     without a twist axis.  A sample of ``max_frames`` frames, always the same."""
-    from synth.motion_file import SHIPPED, read_motion_set
+    from synth.motion_file import read_motion_set
 
-    from .task_assets import split_frames
+    from .task_assets import shipped_motion_set, split_frames
 
-    ms = read_motion_set(motion_path or SHIPPED["cmu"])
+    ms = read_motion_set(motion_path) if motion_path else shipped_motion_set()
     rows = split_frames(ms, split)
     if rows.size > max_frames:
         rows = np.sort(np.random.default_rng(0).choice(rows, max_frames, replace=False))
     J = body.num_joints
-    loc = axis_angle_to_matrix(ms.pose[rows].astype(np.float64).reshape(-1, J, 3))
+    aa = ms.pose[rows].astype(np.float64).reshape(-1, J, 3)
     jt = np.asarray(body.J_regressor, np.float64) @ np.asarray(body.v_template, np.float64)
     axes = bone_axes(jt, np.asarray(body.parents))
-    tw = np.degrees(twist_angle(loc, axes))
+    tw = np.degrees(twist_from_axis_angle(aa, axes))
     lim = np.stack([np.percentile(tw, quantiles[0], 0) - margin_deg,
                     np.percentile(tw, quantiles[1], 0) + margin_deg], 1)
     lim = np.clip(lim, -180.0, 180.0)

@@ -49,6 +49,9 @@ class PredictConfig:
     box_from: str = "file"            # file (the file's box, else the keypoints') | keypoints
     box_scale: float = BOX_SCALE      # crop side / longer box side
     progress: bool = True             # tqdm bar when there is more than one batch
+    #: the body model fitted to the network's outputs (pose, betas, its mesh); False: the network's own
+    #: joints and up-sampled mesh, no parameters (what predict wrote before; benchmarks compare the two)
+    body_model: bool = True
 
 
 @dataclass
@@ -60,15 +63,15 @@ class Predictions:
     vertices: np.ndarray      # (N, V, 3) float32
     camera: np.ndarray        # (N, 3) float32
     keypoints_2d: np.ndarray  # (N, K, 2) float32 image pixels
-    pose: np.ndarray          # (N, 3J) float32 axis-angle, root orientation in the camera frame
-    betas: np.ndarray         # (N, S) float32
+    pose: Optional[np.ndarray] = None   # (N, 3J) float32 axis-angle, root orientation in the camera frame
+    betas: Optional[np.ndarray] = None  # (N, S) float32
 
     def __len__(self):
         return len(self.person)
 
     def save(self, path) -> None:
         with atomic_open(path) as f:
-            np.savez(f, **{k: getattr(self, k) for k in PREDICTION_KEYS})
+            np.savez(f, **{k: getattr(self, k) for k in PREDICTION_KEYS if getattr(self, k) is not None})
 
 
 def check_predictable(task) -> None:
@@ -150,9 +153,9 @@ def _forward(task, kp_in: np.ndarray, images: Optional[np.ndarray], level: int):
     if images is not None:
         batch["image"] = torch.from_numpy(np.stack(images))
     with torch.no_grad():
-        out = task.forward(task.model, batch, branch_meshes=False, full_mesh=False)
-    coarse = fused_level(out, level, float(task.xcfg.fusion_lambda))
-    return out.joints.float().numpy(), coarse.float().numpy(), out.camera.float().numpy()
+        out = task.forward(task.model, batch, branch_meshes=False, full_mesh=level == 0)
+    mesh = out.vertices if level == 0 else fused_level(out, level, float(task.xcfg.fusion_lambda))
+    return out.joints.float().numpy(), mesh.float().numpy(), out.camera.float().numpy()
 
 
 def fused_level(out, level: int, fusion_lambda: float) -> torch.Tensor:
@@ -177,8 +180,9 @@ def predict_persons(task, persons: Persons, sel: Selection, cfg: PredictConfig =
     task.model.eval()
     kreg = task.assets.keypoint_regressor.numpy().astype(np.float64)
     root = int(getattr(task, "root_index", 0))
-    fitter = body_fitter(task)
-    root_w = coarse_root_weights(task.hierarchy, task.assets.joint_regressor[root].numpy(), fitter.level)
+    fitter = body_fitter(task) if cfg.body_model else None
+    level = fitter.level if fitter is not None else 0
+    root_w = coarse_root_weights(task.hierarchy, task.assets.joint_regressor[root].numpy(), level)
     rows = sel.index
     crops = crop_from_box(sel.bbox, cfg.box_scale)
     kp_in = network_input(persons.keypoints[rows], sel.labelled, crops)
@@ -186,7 +190,7 @@ def predict_persons(task, persons: Persons, sel: Selection, cfg: PredictConfig =
     failed: List[Tuple[int, str]] = []
     n, bs = len(rows), max(1, int(cfg.batch_size))
     v_count, j_count = task.assets.num_vertices, task.assets.num_joints
-    n_pose, n_betas = 3 * fitter.body.num_joints, fitter.plan.num_betas
+    n_pose, n_betas = (3 * fitter.body.num_joints, fitter.plan.num_betas) if fitter is not None else (0, 0)
     # filled batch by batch (no list of batches concatenated at the end: one copy of the meshes less)
     out = {"keep": np.zeros(n, np.int64), "joints": np.zeros((n, j_count, 3), np.float32),
            "vertices": np.zeros((n, v_count, 3), np.float32), "camera": np.zeros((n, 3), np.float32),
@@ -205,15 +209,17 @@ def predict_persons(task, persons: Persons, sel: Selection, cfg: PredictConfig =
             idx, imgs = _batch_images(reader, images, persons, rows, crops, idx, failed)
             if len(idx) == 0:
                 continue
-        j, v, c = _forward(task, kp_in[idx], imgs, fitter.level)
+        j, v, c = _forward(task, kp_in[idx], imgs, level)
         j, v, c = recenter(j, v, c, root, root_w)
         got = slice(done, done + len(idx))
-        fit = fitter.pose_body(fitter.fit(j, v))
-        c[:, 1:] += fit.pelvis[:, :2]  # the body's pelvis moves to the origin; its projection stays
+        if fitter is not None:
+            fit = fitter.pose_body(fitter.fit(j, v))
+            c[:, 1:] += fit.pelvis[:, :2]  # the body's pelvis moves to the origin; its projection stays
+            j, v = fit.joints, fit.vertices
+            out["pose"][got], out["betas"][got] = fit.pose, fit.betas
         out["keep"][got], out["camera"][got] = idx, c
-        out["joints"][got], out["vertices"][got] = fit.joints, fit.vertices
-        out["pose"][got], out["betas"][got] = fit.pose, fit.betas
-        out["kp2d"][got] = project_keypoints(fit.vertices, c, kreg, crops[idx])
+        out["joints"][got], out["vertices"][got] = j, v
+        out["kp2d"][got] = project_keypoints(v, c, kreg, crops[idx])
         done += len(idx)
         if bar is not None:
             bar.update(len(idx))
@@ -228,8 +234,8 @@ def predict_persons(task, persons: Persons, sel: Selection, cfg: PredictConfig =
         vertices=out["vertices"][:done],
         camera=out["camera"][:done],
         keypoints_2d=out["kp2d"][:done],
-        pose=out["pose"][:done],
-        betas=out["betas"][:done],
+        pose=out["pose"][:done] if fitter is not None else None,
+        betas=out["betas"][:done] if fitter is not None else None,
     )
     return preds, failed
 

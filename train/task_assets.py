@@ -4,12 +4,14 @@ The network only ever gets tensors (:class:`train.model.BodyAssets`); the file i
 """
 from __future__ import annotations
 
+import functools
 from typing import Dict
 
 from .config import ConfigError
 from .data.augment import COCO17_FLIP, SMPL24_FLIP, FlipMaps, flip_permutation_from_names, vertex_mirror_map
 
-__all__ = ["load_body", "body_and_assets", "flip_maps_for", "hierarchy_bodies", "body_hierarchy", "split_frames"]
+__all__ = ["load_body", "body_and_assets", "flip_maps_for", "hierarchy_bodies", "body_hierarchy", "split_frames",
+           "shipped_motion_set"]
 
 #: posed bodies the mesh hierarchy's up-sampling is fitted on: frames of the shipped motion set's training clips
 HIERARCHY_POSES = 32
@@ -51,6 +53,14 @@ def flip_maps_for(assets, keypoint_set: str) -> FlipMaps:
     return FlipMaps(kperm, jperm, vmap)
 
 
+@functools.lru_cache(maxsize=4)
+def shipped_motion_set(kind: str = "cmu"):
+    """The motion set shipped for ``kind`` (:data:`synth.motion_file.SHIPPED`), read once per process."""
+    from synth.motion_file import SHIPPED, read_motion_set
+
+    return read_motion_set(SHIPPED[kind])
+
+
 def split_frames(motion_set, split: str):
     """(n,) int64 frame rows of a :class:`synth.motion_file.MotionSet`'s clips of ``split``."""
     import numpy as np
@@ -65,11 +75,9 @@ def hierarchy_bodies(body, num: int = HIERARCHY_POSES, seed: int = 1):
     (betas 0), always the same frames; None for a body model other than SMPL's 24 joints."""
     import numpy as np
 
-    from synth.motion_file import SHIPPED, read_motion_set
-
     if body.num_joints != 24:
         return None
-    ms = read_motion_set(SHIPPED["cmu"])
+    ms = shipped_motion_set()
     rows = split_frames(ms, "train")
     pick = np.sort(np.random.default_rng(seed).choice(rows, min(num, rows.size), replace=False))
     return body(ms.pose[pick].astype(np.float32)).vertices
