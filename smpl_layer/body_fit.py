@@ -37,7 +37,7 @@ class FitConfig:
     num_betas: int = 10           # betas solved for (at most the model's)
     beta_prior: float = 1e-2      # ridge on betas, in m^2 per unit beta^2 (summed over points)
     joint_weight: float = 30.0    # weight of a joint against a vertex in the fits
-    parent_prior: float = 1e-2    # pull of a part's rotation towards its parent's, in m^2
+    parent_prior: float = 3e-3    # pull of a part's rotation towards its parent's, in m^2
     #: (J, 2) degrees or None: each joint's twist about its bone (local rotation) clamped to
     #: [low, high] (a part's few vertices determine its twist poorly: without limits forearms
     #: and shins turn inside out); e.g. the range of a motion set (train.body_params)

@@ -1,0 +1,145 @@
+"""The body-model output against the truth: fit variants on held-out shards, from the network's exact-2D outputs.
+
+    xformer generate --source cmu --split val --out /tmp/val --num-samples 1000 --seed 11 \
+        --shift-px 0 --scale 1 1 --workers 1 --quiet
+    python benchmarks/bench_body_fit.py /tmp/val                      # the shipped default checkpoint
+
+Runs the checkpoint's keypoint branch on the shards' clean 2D (as ``xformer eval --clean-input``),
+then prints, per output: PVE (mean, p99 and max of the vertex error, mm, each mesh centred on
+its regressed pelvis), PA-PVE, MPJPE, PA-MPJPE, faces turned > 90 deg against the true surface,
+the 99th percentile of |log edge-length ratio| over all edges, and the fit's time per body
+(batch of all samples, one thread).  Rows: the network's up-sampled mesh and its coarse levels,
+then :func:`smpl_layer.body_fit.fit_body` variants (``--variants`` adds more: Python dict
+literals of ``FitConfig`` fields plus ``level`` and ``twist``).
+"""
+from __future__ import annotations
+
+import argparse
+import ast
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+#: label -> FitConfig fields (+ level: 1 = 216 vertices, 2 = 54 in keypoint_mocap); "twist" = the motion set's limits
+VARIANTS = {
+    "naive: 1 pass, weak priors, L1": dict(level=1, iterations=1, beta_prior=1e-4, joint_weight=1.0, parent_prior=1e-4),
+    "+ blend correction (2 passes), L1": dict(level=1, beta_prior=1e-4, joint_weight=1.0, parent_prior=1e-4),
+    "+ joints x30, priors 1e-2, L1": dict(level=1, parent_prior=1e-2),
+    "+ twist limits, L1": dict(level=1, parent_prior=1e-2, twist=True),
+    "same on L2 (54 tokens)": dict(level=2, parent_prior=1e-2, twist=True),
+    "default (L2, parent prior 3e-3)": dict(level=2, twist=True),
+}
+
+
+def network_outputs(task, shards: str):
+    """Network joints, coarse levels and full mesh, true joints and vertices on the shards' clean 2D."""
+    import torch
+
+    from train.data.build import build_source
+    from train.data.config import DataConfig, SourceConfig
+    from train.data.integrity import DataChecks
+    from train.data.mixing import MixedDataset
+    from train.trainer import make_eval_loader
+
+    src = build_source("heldout", SourceConfig(path=shards, kind="mocap", clean_input=True), DataConfig(), task,
+                       "val", DataChecks(False, "auto"))
+    acc = {k: [] for k in ("joints", "levels", "full", "gt_j", "gt_v")}
+    task.model.eval()
+    with torch.no_grad():
+        for b in make_eval_loader(MixedDataset([src], ["heldout"]), 250, 0):
+            out = task.forward(task.model, b)
+            acc["joints"].append(out.joints.numpy())
+            acc["levels"].append([v.numpy() for v in out.kp.vertices[1:]])
+            acc["full"].append(out.vertices.numpy())
+            acc["gt_j"].append(b["joints_3d"].numpy())
+            acc["gt_v"].append(b["vertices"].float().numpy())
+    levels = [np.concatenate([lv[i] for lv in acc["levels"]]) for i in range(len(acc["levels"][0]))]
+    return {k: np.concatenate(v) for k, v in acc.items() if k != "levels"}, levels
+
+
+def surface_row(label, v, j, gt_v, gt_j, root_row, faces, edges, dt=None):
+    import torch
+
+    from train.metrics import edge_log_ratio, faces_turned, procrustes_align
+
+    def centre(x):
+        return x - np.einsum("v,bvc->bc", root_row, x.astype(np.float64))[:, None].astype(np.float32)
+
+    v, g = centre(v), centre(gt_v)
+    e = np.linalg.norm(v - g, axis=-1) * 1000
+    pa = procrustes_align(torch.from_numpy(v).double(), torch.from_numpy(g).double()).numpy()
+    pj = procrustes_align(torch.from_numpy(j).double(), torch.from_numpy(gt_j).double()).numpy()
+    turned = faces_turned(torch.from_numpy(v), torch.from_numpy(g), faces).item()
+    ratio = edge_log_ratio(torch.from_numpy(v), torch.from_numpy(g), edges).numpy()
+    mp = (np.linalg.norm((j - j[:, :1]) - (gt_j - gt_j[:, :1]), axis=-1) * 1000).mean()
+    print(f"{label:36s}{e.mean():7.1f}{np.percentile(e, 99):7.0f}{e.max():7.0f}"
+          f"{(np.linalg.norm(pa - g, axis=-1) * 1000).mean():8.1f}{mp:7.1f}"
+          f"{(np.linalg.norm(pj - gt_j, axis=-1) * 1000).mean():7.1f}{turned:8.2f}{np.percentile(ratio, 99):8.3f}"
+          + (f"{dt * 1e3:8.2f}" if dt is not None else ""), flush=True)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("shards", help="a folder of held-out shards (xformer generate --split val)")
+    ap.add_argument("--checkpoint", help="default: the shipped default checkpoint")
+    ap.add_argument("--variants", nargs="*", default=[],
+                    help="more fit variants as dict literals, e.g. \"{'level': 2, 'iterations': 3, 'twist': True}\"")
+    a = ap.parse_args(argv)
+    import os
+
+    import torch
+
+    from smpl_layer.body_fit import FitConfig, FitPlan, fit_body
+    from train.body_params import coarse_root_weights, motion_twist_limits
+    from train.build import build_task
+    from train.checkpoint import load_checkpoint, load_model_state, model_spec
+    from train.metrics import mesh_edges
+    from train.weights import DEFAULT_CHECKPOINT
+
+    torch.set_num_threads(1)
+    ck_path = a.checkpoint or DEFAULT_CHECKPOINT
+    ck = load_checkpoint(ck_path)
+    task = build_task(model_spec(ck, ck_path, False))
+    load_model_state(ck_path, task.model, ck["model"])
+    body, h = task.body, task.hierarchy
+    z, levels = network_outputs(task, a.shards)
+    root_row = np.asarray(body.J_regressor[task.root_index], np.float64)
+    faces = torch.as_tensor(np.asarray(body.faces, np.int64))
+    edges = mesh_edges(faces)
+    print(f"{len(z['joints'])} samples of {a.shards}, {ck_path}, load average {os.getloadavg()[0]:.1f}")
+    print(f"{'':36s}{'PVE':>7s}{'p99':>7s}{'max':>7s}{'PA-PVE':>8s}{'MPJPE':>7s}{'PA-MPJ':>7s}{'turned%':>8s}"
+          f"{'edge99':>8s}{'ms/body':>8s}")
+    surface_row("network: up-sampled mesh", z["full"], z["joints"], z["gt_v"], z["gt_j"], root_row, faces, edges)
+    targets = {}
+    for lvl, coarse in enumerate(levels, start=1):
+        w = coarse_root_weights(h, root_row, lvl)
+        c = coarse - np.einsum("v,bvc->bc", w, coarse.astype(np.float64))[:, None].astype(np.float32)
+        g = z["gt_v"][:, h.select_full[lvl]]
+        g = g - np.einsum("v,bvc->bc", root_row, z["gt_v"].astype(np.float64))[:, None].astype(np.float32)
+        print(f"network: level {lvl} ({c.shape[1]} vertices) PVE {np.linalg.norm(c - g, axis=-1).mean() * 1000:.1f}")
+        targets[lvl] = c
+    joints = z["joints"] - z["joints"][:, :1]
+    twist = tuple(map(tuple, motion_twist_limits(body).tolist()))
+    variants = dict(VARIANTS)
+    for text in a.variants:
+        variants[text] = ast.literal_eval(text)
+    for label, kw in variants.items():
+        kw = dict(kw)
+        lvl = kw.pop("level", 2)
+        if kw.pop("twist", False):
+            kw["twist_limits"] = twist
+        plan = FitPlan(body, h.select_full[lvl], FitConfig(**kw))
+        t = time.perf_counter()
+        pose, betas, _ = fit_body(plan, joints, targets[lvl])
+        dt = (time.perf_counter() - t) / len(joints)
+        out = body(pose.astype(np.float32), betas.astype(np.float32))
+        surface_row(label, out.vertices, out.joints, z["gt_v"], z["gt_j"], root_row, faces, edges, dt)
+
+
+if __name__ == "__main__":
+    main()
