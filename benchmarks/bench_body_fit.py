@@ -87,6 +87,9 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("shards", help="a folder of held-out shards (xformer generate --split val)")
     ap.add_argument("--checkpoint", help="default: the shipped default checkpoint")
+    ap.add_argument("--render", help="write a PNG here: the truth, the network's mesh and the default fit "
+                                     "(rows) of --render-samples, front and side views")
+    ap.add_argument("--render-samples", default="0,137,402,650")
     ap.add_argument("--variants", nargs="*", default=[],
                     help="more fit variants as dict literals, e.g. \"{'level': 2, 'iterations': 3, 'twist': True}\"")
     a = ap.parse_args(argv)
@@ -139,6 +142,28 @@ def main(argv=None):
         dt = (time.perf_counter() - t) / len(joints)
         out = body(pose.astype(np.float32), betas.astype(np.float32))
         surface_row(label, out.vertices, out.joints, z["gt_v"], z["gt_j"], root_row, faces, edges, dt)
+        if label.startswith("default") and a.render:
+            idx = [int(i) for i in a.render_samples.split(",")]
+            render_rows(a.render, [m[idx] for m in (z["gt_v"], z["full"], out.vertices)], body.faces, root_row)
+
+
+def render_rows(path, meshes, faces, root_row, size=256):
+    """One row per mesh set (P, V, 3): front and side (turned 90 deg about y) views side by side."""
+    import cv2
+
+    from smpl_layer.rotations import axis_angle_to_matrix
+    from synth.render import render_shaded
+
+    side = axis_angle_to_matrix(np.array([0, np.pi / 2, 0.0])).astype(np.float32)
+    cam = np.tile(np.array([[size / 2.56, 1.28, 1.28]], np.float32), (len(meshes[0]), 1))  # pixels, 2.56 m square
+    rows = []
+    for m in meshes:
+        m = m - np.einsum("v,bvc->bc", root_row, m.astype(np.float64))[:, None].astype(np.float32)
+        front, turned = render_shaded(m, faces, cam, (size, size)), render_shaded(m @ side.T, faces, cam, (size, size))
+        rows.append(np.concatenate([np.concatenate(pair, 1) for pair in zip(front, turned)], 1))
+    img = np.concatenate(rows, 0)
+    img = cv2.resize(img, (img.shape[1] // 2, img.shape[0] // 2), interpolation=cv2.INTER_AREA)
+    cv2.imwrite(str(path), cv2.cvtColor(img, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 9])
 
 
 if __name__ == "__main__":
