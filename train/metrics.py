@@ -24,6 +24,7 @@ their mean (default).
 """
 from __future__ import annotations
 
+import math
 from typing import Optional, Sequence, Union
 
 import torch
@@ -136,31 +137,38 @@ def face_normals(vertices: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
 
 
 def faces_turned(pred: torch.Tensor, gt: torch.Tensor, faces: torch.Tensor, max_angle_deg: float = 90.0,
-                 reduction: str = "mean") -> torch.Tensor:
+                 reduction: str = "mean", chunk: int = 64) -> torch.Tensor:
     """Percentage of faces whose normal is turned by more than ``max_angle_deg`` from the true face's.
 
     pred, gt (B, V, 3) in one frame; faces (F, 3).  Faces degenerate in the truth are left out.
+    ``chunk`` bodies at a time (a full mesh's face arrays for a batch of 512 would be gigabytes).
     """
-    n_p, n_g = face_normals(pred.double(), faces), face_normals(gt.double(), faces)
-    norm = torch.linalg.norm(n_p, dim=-1) * torch.linalg.norm(n_g, dim=-1)
-    ok = torch.linalg.norm(n_g, dim=-1) > 1e-12
-    cos = (n_p * n_g).sum(-1) / norm.clamp_min(1e-30)
-    turned = (cos < torch.cos(torch.deg2rad(torch.tensor(max_angle_deg, dtype=torch.float64)))) & ok
-    pct = 100.0 * turned.sum(1).double() / ok.sum(1).clamp_min(1).double()
+    cos_max = math.cos(math.radians(max_angle_deg))
+    out = []
+    for s in range(0, pred.shape[0], chunk):
+        n_p, n_g = face_normals(pred[s:s + chunk].float(), faces), face_normals(gt[s:s + chunk].float(), faces)
+        len_g = torch.linalg.norm(n_g, dim=-1)
+        ok = len_g > 1e-12
+        cos = (n_p * n_g).sum(-1) / (torch.linalg.norm(n_p, dim=-1) * len_g).clamp_min(1e-30)
+        turned = (cos < cos_max) & ok
+        out.append(100.0 * turned.sum(1).double() / ok.sum(1).clamp_min(1).double())
+    pct = torch.cat(out) if out else pred.new_zeros(0, dtype=torch.float64)
     return _reduce(pct.to(pred.dtype), reduction)
 
 
 def edge_log_ratio(pred: torch.Tensor, gt: torch.Tensor, edges: torch.Tensor) -> torch.Tensor:
     """(B, E) |log(predicted edge length / true edge length)|; edges (E, 2) from :func:`mesh_edges`."""
     e = torch.as_tensor(edges, dtype=torch.long, device=pred.device)
-    lp = torch.linalg.norm(pred[:, e[:, 0]].double() - pred[:, e[:, 1]].double(), dim=-1)
-    lg = torch.linalg.norm(gt[:, e[:, 0]].double() - gt[:, e[:, 1]].double(), dim=-1)
+    lp = torch.linalg.norm(pred[:, e[:, 0]] - pred[:, e[:, 1]], dim=-1)
+    lg = torch.linalg.norm(gt[:, e[:, 0]] - gt[:, e[:, 1]], dim=-1)
     return torch.abs(torch.log(lp.clamp_min(1e-12) / lg.clamp_min(1e-12)))
 
 
 def edges_stretched(pred: torch.Tensor, gt: torch.Tensor, edges: torch.Tensor, max_log_ratio: float = 0.35,
-                    reduction: str = "mean") -> torch.Tensor:
+                    reduction: str = "mean", chunk: int = 64) -> torch.Tensor:
     """Percentage of edges with |log length ratio| above ``max_log_ratio`` (below 1 % = its 99th
-    percentile under the threshold). pred, gt (B, V, 3); edges (E, 2)."""
-    pct = 100.0 * (edge_log_ratio(pred, gt, edges) > max_log_ratio).double().mean(1)
+    percentile under the threshold). pred, gt (B, V, 3); edges (E, 2); ``chunk`` bodies at a time."""
+    out = [100.0 * (edge_log_ratio(pred[s:s + chunk], gt[s:s + chunk], edges) > max_log_ratio).double().mean(1)
+           for s in range(0, pred.shape[0], chunk)]
+    pct = torch.cat(out) if out else pred.new_zeros(0, dtype=torch.float64)
     return _reduce(pct.to(pred.dtype), reduction)
