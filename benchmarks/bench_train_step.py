@@ -29,14 +29,15 @@ def build(config: str):
     from smpl_layer import BodyModel
     from tools.cmd_train import resolve_config_path
     from train.config import load_config
-    from train.hierarchy_cache import HierarchyConfig, build_mesh_hierarchy
     from train.model import BodyAssets, XFormer
+    from train.task_assets import body_hierarchy
 
     cfg = load_config(resolve_config_path(config)).model.xformer
     if not cfg.use_image:
         raise SystemExit(f"{config} has no image branch; this benchmark times image batches")
-    assets = BodyAssets.from_body_model(BodyModel.load("open"))
-    hier = build_mesh_hierarchy(assets.template_vertices, assets.faces, HierarchyConfig(counts=cfg.mesh_sizes))
+    body = BodyModel.load("open")
+    assets = BodyAssets.from_body_model(body)
+    hier = body_hierarchy(body, assets, cfg.mesh_sizes)  # the tasks' own (part-wise) up-sampling
     return XFormer(cfg, assets, hier).train()
 
 
