@@ -8,13 +8,17 @@ pose (B, 3J) and betas (B, S) of the model whose joints and vertices come closes
    (joint j, its children, and the subset vertices whose largest skinning weight is j's) are
    matched to the same points of the shaped rest body by a weighted Kabsch fit, joint by joint
    in tree order; the parent's global rotation is a weak prior, so a part with too few points
-   (a hand on a 54-vertex mesh) takes its parent's rotation instead of a degenerate one.
+   (a hand on a 54-vertex mesh) takes its parent's rotation instead of a degenerate one; with
+   ``FitConfig.twist_limits`` each local rotation's twist about its bone is clamped
+   (:func:`clamp_twist`).
 2. **Local rotations** (:func:`local_rotations`): ``R_local = R_parent^T R_global``.
 3. **Betas** (:func:`solve_betas`): for fixed rotations the posed joints and the posed vertices
    (pose correctives held at the current pose) are affine in betas (:func:`posed_points_affine`),
    so betas and a translation follow from one ridge-regularised linear least squares.
 
-Steps 1 and 3 alternate ``FitConfig.iterations`` times.  Everything is batched numpy, float64;
+Steps 1 and 3 alternate ``FitConfig.iterations`` times; between them the targets are corrected by
+how far skinning moves each vertex from its part's rigid transform (:func:`blend_correction`), so
+that on exact input the alternation converges to the skinned body.  Everything is batched numpy, float64;
 :class:`FitPlan` holds what does not change per call (part point weights, rest arrays).
 """
 from __future__ import annotations
@@ -39,8 +43,9 @@ class FitConfig:
     joint_weight: float = 30.0    # weight of a joint against a vertex in the fits
     parent_prior: float = 3e-3    # pull of a part's rotation towards its parent's, in m^2
     #: (J, 2) degrees or None: each joint's twist about its bone (local rotation) clamped to
-    #: [low, high] (a part's few vertices determine its twist poorly: without limits forearms
-    #: and shins turn inside out); e.g. the range of a motion set (train.body_params)
+    #: [low, high], e.g. the range of a motion set (train.body_params): a part's few vertices
+    #: determine its twist poorly (on a network's 54 coarse vertices the limits took the faces
+    #: turned against the true surface from 3.4 % to 2.4 %, docs/performance.md)
     twist_limits: Optional[Tuple[Tuple[float, float], ...]] = None
 
 
