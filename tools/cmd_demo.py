@@ -72,12 +72,15 @@ def run_cli(argv, who: str = "xformer demo"):
 
 def comparison_table(results):
     """{label: eval JSON} -> the side-by-side lines the demo prints (computed from the files)."""
-    lines = [f"   {'network':20s}{'params':>10s}{'samples':>10s}{'MPJPE':>9s}{'PA-MPJPE':>10s}{'PVE':>8s}"]
+    lines = [f"   {'network':20s}{'params':>10s}{'samples':>10s}{'MPJPE':>9s}{'PA-MPJPE':>10s}{'PVE':>8s}"
+             f"{'body PVE':>10s}"]
     for label, r in results.items():
         kp = r["eval"]["branches"]["kp"]
+        body = r["eval"]["branches"].get("body", {})  # the body model fitted to the network's outputs
         pve = f"{kp['pve']:8.1f}" if kp.get("pve") is not None else f"{'-':>8s}"
+        body_pve = f"{body['pve']:10.1f}" if body.get("pve") is not None else f"{'-':>10s}"
         lines.append(f"   {label:20s}{r['params']:>10,d}{r['samples']:>10,d}{kp['mpjpe']:9.1f}"
-                     f"{kp['pa_mpjpe']:10.1f}{pve}")
+                     f"{kp['pa_mpjpe']:10.1f}{pve}{body_pve}")
     (a, ra), (b, rb) = list(results.items())[:2]
     ka, kb = ra["eval"]["branches"]["kp"], rb["eval"]["branches"]["kp"]
     ahead = ka["mpjpe"] <= kb["mpjpe"] and ka["pa_mpjpe"] <= kb["pa_mpjpe"]
