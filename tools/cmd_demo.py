@@ -80,6 +80,10 @@ def comparison_table(results):
     for label, r in results.items():
         lines.append(f"   {label:20s}{r['params']:>10,d}{r['samples']:>10,d}"
                      + "".join(f"{_cell(r['sets'][n]):>14s}" for n in names))
+        bodies = r.get("bodies", {})
+        if any(bodies.get(n) for n in names):  # the body model fitted to the network's outputs
+            lines.append(f"   {'  its body model, PVE':40s}" + "".join(
+                f"{bodies[n]['pve']:>14.1f}" if bodies.get(n) else f"{'-':>14s}" for n in names))
     (a, ra), (b, rb) = list(results.items())[:2]
     for n in names:
         ka, kb = ra["sets"][n], rb["sets"][n]
@@ -154,14 +158,16 @@ def run(args):
                  *[f"{n}={data / 'heldout' / n}" for n in heldout], "--json", str(ev)], quiet=args.quiet)
         evaluation = json.loads(ev.read_text())
         results[label] = dict(trained_run(run_dir), eval=evaluation,
-                              sets={n: evaluation["sources"][n]["kp"] for n in heldout})
+                              sets={n: evaluation["sources"][n]["kp"] for n in heldout},
+                              bodies={n: evaluation["sources"][n].get("body") for n in heldout})
         written[f"{label} run"] = run_dir
 
     t = _step("held-out sets, last checkpoints")
     if len(results) > 1:
         print("\n".join(comparison_table(results)))
     (out / "comparison.json").write_text(json.dumps(
-        {k: {"params": v["params"], "samples": v["samples"], "sets": v["sets"]} for k, v in results.items()},
+        {k: {"params": v["params"], "samples": v["samples"], "sets": v["sets"], "bodies": v["bodies"]}
+         for k, v in results.items()},
         indent=1))
     written["comparison (JSON)"] = out / "comparison.json"
     print(f"\n== done in {(time.time() - t_all) / 60:.1f} min; written:")

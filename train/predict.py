@@ -7,8 +7,11 @@ normalised keypoints (missing ones as (0, 0, 0)) to the keypoint branch and, whe
 images are given and the network has an image branch, the image crops to the
 image branch (fused output).  Results per person (:class:`Predictions`):
 
-* ``joints_3d`` (N, J, 3) and ``vertices`` (N, V, 3): metres, camera frame, pelvis at
-  the origin (the joints' root joint; the mesh's own regressed pelvis);
+* ``pose`` (N, 3J) axis-angle (SMPL joint order, the root orientation in the camera frame) and
+  ``betas`` (N, S): the body model's parameters, fitted to the network's joints and coarse mesh
+  (:mod:`train.body_params`);
+* ``joints_3d`` (N, J, 3) and ``vertices`` (N, V, 3): the body model's joints and mesh for that
+  pose and those betas, metres, camera frame, pelvis (joint 0) at the origin;
 * ``camera`` (N, 3): the weak perspective ``x_n = s (X + tx)``, ``y_n = s (Y + ty)``
   in normalised coordinates of the person's crop (the crop is
   ``crop_from_box(bbox, box_scale)``; ``SquareCrop.camera_to_pixels`` gives it in
@@ -26,14 +29,15 @@ import numpy as np
 import torch
 
 from .atomic_io import atomic_open
+from .body_params import BodyFitter, coarse_root_weights
 from .data.crop import BOX_SCALE, SquareCrop, crop_from_box
 from .data.keypoint_files import NUM_COCO, Persons, Selection, image_id_array
 from .model import COCO17_NAMES
 
 __all__ = ["PredictConfig", "Predictions", "network_input", "recenter", "project_keypoints",
-           "predict_persons", "PREDICTION_KEYS", "check_predictable"]
+           "predict_persons", "PREDICTION_KEYS", "check_predictable", "body_fitter", "fused_level"]
 
-PREDICTION_KEYS = ("image_id", "person", "bbox", "joints_3d", "vertices", "camera", "keypoints_2d")
+PREDICTION_KEYS = ("image_id", "person", "bbox", "joints_3d", "vertices", "camera", "keypoints_2d", "pose", "betas")
 
 
 @dataclass
@@ -45,6 +49,9 @@ class PredictConfig:
     box_from: str = "keypoints"       # keypoints (the training framing) | file (the file's box, else the keypoints')
     box_scale: float = BOX_SCALE      # crop side / longer box side
     progress: bool = True             # tqdm bar when there is more than one batch
+    #: the body model fitted to the network's outputs (pose, betas, its mesh); False: the network's own
+    #: joints and up-sampled mesh, no parameters (what predict wrote before; benchmarks compare the two)
+    body_model: bool = True
 
 
 @dataclass
@@ -56,13 +63,15 @@ class Predictions:
     vertices: np.ndarray      # (N, V, 3) float32
     camera: np.ndarray        # (N, 3) float32
     keypoints_2d: np.ndarray  # (N, K, 2) float32 image pixels
+    pose: Optional[np.ndarray] = None   # (N, 3J) float32 axis-angle, root orientation in the camera frame
+    betas: Optional[np.ndarray] = None  # (N, S) float32
 
     def __len__(self):
         return len(self.person)
 
     def save(self, path) -> None:
         with atomic_open(path) as f:
-            np.savez(f, **{k: getattr(self, k) for k in PREDICTION_KEYS})
+            np.savez(f, **{k: getattr(self, k) for k in PREDICTION_KEYS if getattr(self, k) is not None})
 
 
 def check_predictable(task) -> None:
@@ -142,7 +151,7 @@ class _CropReader:
         return to_network(img)
 
 
-def _forward(task, kp_in: np.ndarray, images: Optional[np.ndarray]):
+def _forward(task, kp_in: np.ndarray, images: Optional[np.ndarray], level: int):
     batch = {"keypoints_2d": torch.from_numpy(kp_in),
              "has_image": torch.full((len(kp_in),), float(images is not None))}
     if images is not None:
@@ -150,9 +159,19 @@ def _forward(task, kp_in: np.ndarray, images: Optional[np.ndarray]):
     device = next(task.model.parameters()).device  # where the caller put the network (--device)
     batch = {k: v.to(device) for k, v in batch.items()}
     with torch.no_grad():
-        out = task.forward(task.model, batch, branch_meshes=False)
-    return (out.joints.float().cpu().numpy(), out.vertices.float().cpu().numpy(),
-            out.camera.float().cpu().numpy())
+        out = task.forward(task.model, batch, branch_meshes=False, full_mesh=level == 0)
+    mesh = out.vertices if level == 0 else fused_level(out, level, float(task.xcfg.fusion_lambda))
+    return out.joints.float().cpu().numpy(), mesh.float().cpu().numpy(), out.camera.float().cpu().numpy()
+
+
+def fused_level(out, level: int, fusion_lambda: float) -> torch.Tensor:
+    """(B, n_level, 3): one coarse level of the fused mesh (the branches blended as the network blends
+    its joints and its full mesh, which is linear in the coarse levels); no full mesh is built."""
+    kp = out.kp.vertices[level]
+    if out.img is None:
+        return kp
+    w = torch.where(out.has_image, fusion_lambda, 1.0).to(kp.dtype)[:, None, None]
+    return torch.lerp(out.img.vertices[level], kp, w)
 
 
 def predict_persons(task, persons: Persons, sel: Selection, cfg: PredictConfig = PredictConfig(),
@@ -167,7 +186,9 @@ def predict_persons(task, persons: Persons, sel: Selection, cfg: PredictConfig =
     task.model.eval()
     kreg = task.assets.keypoint_regressor.numpy().astype(np.float64)
     root = int(getattr(task, "root_index", 0))
-    root_w = task.assets.joint_regressor[root].numpy().astype(np.float64)
+    fitter = body_fitter(task) if cfg.body_model else None
+    level = fitter.level if fitter is not None else 0
+    root_w = coarse_root_weights(task.hierarchy, task.assets.joint_regressor[root].numpy(), level)
     rows = sel.index
     crops = crop_from_box(sel.bbox, cfg.box_scale)
     kp_in = network_input(persons.keypoints[rows], sel.labelled, crops)
@@ -175,10 +196,12 @@ def predict_persons(task, persons: Persons, sel: Selection, cfg: PredictConfig =
     failed: List[Tuple[int, str]] = []
     n, bs = len(rows), max(1, int(cfg.batch_size))
     v_count, j_count = task.assets.num_vertices, task.assets.num_joints
+    n_pose, n_betas = (3 * fitter.body.num_joints, fitter.plan.num_betas) if fitter is not None else (0, 0)
     # filled batch by batch (no list of batches concatenated at the end: one copy of the meshes less)
     out = {"keep": np.zeros(n, np.int64), "joints": np.zeros((n, j_count, 3), np.float32),
            "vertices": np.zeros((n, v_count, 3), np.float32), "camera": np.zeros((n, 3), np.float32),
-           "kp2d": np.zeros((n, NUM_COCO, 2), np.float32)}
+           "kp2d": np.zeros((n, NUM_COCO, 2), np.float32), "pose": np.zeros((n, n_pose), np.float32),
+           "betas": np.zeros((n, n_betas), np.float32)}
     done = 0
     bar = None
     if cfg.progress and n > bs:
@@ -192,10 +215,16 @@ def predict_persons(task, persons: Persons, sel: Selection, cfg: PredictConfig =
             idx, imgs = _batch_images(reader, images, persons, rows, crops, idx, failed)
             if len(idx) == 0:
                 continue
-        j, v, c = _forward(task, kp_in[idx], imgs)
+        j, v, c = _forward(task, kp_in[idx], imgs, level)
         j, v, c = recenter(j, v, c, root, root_w)
         got = slice(done, done + len(idx))
-        out["keep"][got], out["joints"][got], out["vertices"][got], out["camera"][got] = idx, j, v, c
+        if fitter is not None:
+            fit = fitter.pose_body(fitter.fit(j, v))
+            c[:, 1:] += fit.pelvis[:, :2]  # the body's pelvis moves to the origin; its projection stays
+            j, v = fit.joints, fit.vertices
+            out["pose"][got], out["betas"][got] = fit.pose, fit.betas
+        out["keep"][got], out["camera"][got] = idx, c
+        out["joints"][got], out["vertices"][got] = j, v
         out["kp2d"][got] = project_keypoints(v, c, kreg, crops[idx])
         done += len(idx)
         if bar is not None:
@@ -211,8 +240,21 @@ def predict_persons(task, persons: Persons, sel: Selection, cfg: PredictConfig =
         vertices=out["vertices"][:done],
         camera=out["camera"][:done],
         keypoints_2d=out["kp2d"][:done],
+        pose=out["pose"][:done] if fitter is not None else None,
+        betas=out["betas"][:done] if fitter is not None else None,
     )
     return preds, failed
+
+
+def body_fitter(task) -> BodyFitter:
+    """The task's :class:`train.body_params.BodyFitter`, built once: it fits the coarsest level, the
+    network's own vertex tokens (the finer coarse levels are fixed up-samplings of it; measured in
+    docs/performance.md, the coarsest gave the better and the faster fit)."""
+    fitter = getattr(task, "_body_fitter", None)
+    if fitter is None:
+        fitter = BodyFitter(task.body, task.hierarchy, level=task.hierarchy.num_levels - 1)
+        task._body_fitter = fitter
+    return fitter
 
 
 def _batch_images(reader, folder, persons, rows, crops, idx, failed):

@@ -6,18 +6,17 @@ Built from a model spec (:mod:`train.build`): ``spec["xformer"]`` is the full
 """
 from __future__ import annotations
 
-from typing import Dict
+from typing import Dict, Optional
 
 import numpy as np
 import torch
 
 from typed_config import from_dict
 
-from .hierarchy_cache import HierarchyConfig, build_mesh_hierarchy
 from .losses import LossWeights, Targets, XFormerLoss
 from .model import XFormer, XFormerConfig
 from .task import Task
-from .task_assets import body_and_assets, flip_maps_for
+from .task_assets import body_and_assets, body_hierarchy, flip_maps_for
 
 __all__ = ["XFormerTask"]
 
@@ -30,8 +29,7 @@ class XFormerTask(Task):
         body, kset, assets = body_and_assets(spec, body)
         xcfg = from_dict(XFormerConfig, spec.get("xformer") or {}, "model.xformer")
         weights = from_dict(LossWeights, spec.get("loss_weights") or {}, "loss.weights")
-        hierarchy = build_mesh_hierarchy(assets.template_vertices, assets.faces,
-                                         HierarchyConfig(counts=xcfg.mesh_sizes) if xcfg.mesh_sizes else None)
+        hierarchy = body_hierarchy(body, assets, xcfg.mesh_sizes)
         self.assets, self.hierarchy, self.xcfg = assets, hierarchy, xcfg
         self.model = XFormer(xcfg, assets, hierarchy)
         self.loss_fn = XFormerLoss.from_assets(assets, hierarchy, weights)
@@ -41,6 +39,7 @@ class XFormerTask(Task):
         self.ddp_find_unused = bool(xcfg.use_image)
         self.decoded_input_prob = float(spec.get("decoded_input_prob", 0.0))
         self.eval_decoded_input = False
+        self.body = body  # the body model the network was trained on: predict poses it (train.body_params)
         self.body_name = getattr(body, "name", "")
         self.body_sha256 = getattr(body, "sha256", "")
         self.num_vertices = assets.num_vertices
@@ -53,8 +52,10 @@ class XFormerTask(Task):
         self.loss_fn.to(device)
         return self
 
-    def forward(self, model, batch, branch_meshes: bool = True):
-        """The network on a batch; ``branch_meshes=False``: only the fused full mesh (inference)."""
+    def forward(self, model, batch, branch_meshes: bool = True, full_mesh: Optional[bool] = None):
+        """The network on a batch; ``branch_meshes=False``: only the fused full mesh (inference);
+        ``full_mesh=False``: no full mesh at all (only the coarse levels; default: unless training
+        with a loss that reads only those)."""
         kp = batch["keypoints_2d"]
         has_image = batch["has_image"] > 0
         images = batch.get("image") if self.xcfg.use_image and bool(has_image.any()) else None
@@ -68,7 +69,8 @@ class XFormerTask(Task):
             use_dec = has_image  # inference from the image alone: decoded keypoints feed the keypoint branch
         return model(images=images, keypoints=kp[..., :2], keypoint_confidence=kp[..., 2],
                      has_image=has_image, use_decoded_keypoints=use_dec,
-                     full_mesh=not model.training or self.loss_fn.needs_full_mesh, branch_meshes=branch_meshes)
+                     full_mesh=(not model.training or self.loss_fn.needs_full_mesh) if full_mesh is None else full_mesh,
+                     branch_meshes=branch_meshes)
 
     def targets(self, batch):
         t = Targets()
@@ -99,9 +101,40 @@ class XFormerTask(Task):
         # PVE is pelvis-aligned on each mesh's own regressed pelvis (the field's convention), so it
         # measures the mesh, not where the joint head put the root
         w = self.assets.joint_regressor[self.root_index].to(out.joints.device)
-        preds = {"kp": {"joints": out.kp.joints, "vertices": out.kp.full_vertices, "root_weights": w}}
+        surface = self._surface(out.joints.device)
+        preds = {"kp": {"joints": out.kp.joints, "vertices": out.kp.full_vertices, "root_weights": w, **surface}}
         if out.img is not None:
             preds["img"] = {"joints": out.img.joints, "vertices": out.img.full_vertices,
-                            "rows": out.has_image, "root_weights": w}
-        preds["fused"] = {"joints": out.joints, "vertices": out.vertices, "root_weights": w}
+                            "rows": out.has_image, "root_weights": w, **surface}
+        preds["fused"] = {"joints": out.joints, "vertices": out.vertices, "root_weights": w, **surface}
+        body = self.body_predictions(out)
+        if body is not None:
+            preds["body"] = {**body, "root_weights": w, **surface}
         return preds
+
+    def _surface(self, device):
+        """The mesh's faces and edges, for the surface metrics of :mod:`train.evaluate`."""
+        if getattr(self, "_edges", None) is None:
+            from .metrics import mesh_edges
+
+            self._edges = mesh_edges(self.assets.faces)
+        return {"faces": self.assets.faces.to(device), "edges": self._edges.to(device)}
+
+    def body_predictions(self, out):
+        """{"joints", "vertices"} of the body model fitted to the fused joints and coarse mesh
+        (:mod:`train.body_params`; what ``xformer predict`` writes), pelvis at the origin; None
+        without a body model or without that coarse level in ``out``."""
+        from .body_params import coarse_root_weights
+        from .predict import body_fitter, fused_level, recenter
+
+        fitter = body_fitter(self) if self.body is not None else None
+        if fitter is None or out.kp.vertices[fitter.level] is None:
+            return None
+        root_w = coarse_root_weights(self.hierarchy, self.assets.joint_regressor[self.root_index].numpy(),
+                                     fitter.level)
+        coarse = fused_level(out, fitter.level, float(self.xcfg.fusion_lambda)).float().cpu().numpy()
+        j, v, _ = recenter(out.joints.float().cpu().numpy(), coarse, out.camera.float().cpu().numpy(),
+                           self.root_index, root_w)
+        fit = fitter.pose_body(fitter.fit(j, v))
+        dev = out.joints.device
+        return {"joints": torch.from_numpy(fit.joints).to(dev), "vertices": torch.from_numpy(fit.vertices).to(dev)}
