@@ -1,8 +1,10 @@
 """Skeleton maps: which BVH joint drives each SMPL joint, the file's units and axes.
 
 Built in for the three CMU BVH releases (cgspeed, B. Hahne): ``cmu-mb``
-(MotionBuilder-friendly), ``cmu-3dsmax`` and ``cmu-daz``; ``auto`` picks the one
-whose joint names a file has. Any other rig through a YAML file::
+(MotionBuilder-friendly), ``cmu-3dsmax`` and ``cmu-daz``, and ``smpl``: the body
+model's own skeleton with SMPL's joint names, centimetres, y up, facing +z (what
+``xformer predict --sequence --export bvh`` writes); ``auto`` picks the one whose
+joint names a file has. Any other rig through a YAML file::
 
     name: my-rig
     units: 0.01            # metres per BVH unit, or auto (from the rig's height)
@@ -72,6 +74,7 @@ BUILTIN = {
         **_sides([("hip", "lThigh", "rThigh"), ("knee", "lShin", "rShin"), ("ankle", "lFoot", "rFoot"),
                   ("collar", "lCollar", "rCollar"), ("shoulder", "lShldr", "rShldr"),
                   ("elbow", "lForeArm", "rForeArm"), ("wrist", "lHand", "rHand")])}),
+    "smpl": SkeletonMap("smpl", {name: name for name in SMPL_JOINTS}, 0.01, "y", "z"),
 }
 
 

@@ -1,0 +1,303 @@
+"""Sequences: frames and tracks of a video's keypoint files, smoothing, and motion files that read back.
+
+The round trips write a track's motion as AMASS npz and BVH, read them back through the
+real ``generate`` CLI (a subprocess) with no random rotation, jitter or noise, and
+compare the shards' joints with the body layer's joints for the motion written:
+the generator's canonical orientation (heading removed, ``synth.geometry.canonical_transform``)
+is applied to the expected joints too, so the comparison is exact in every frame
+(no per-frame alignment hides an error).
+"""
+import glob
+import json
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import h5py
+import numpy as np
+import pytest
+
+from smpl_layer import BodyModel
+from smpl_layer.rotations import axis_angle_to_matrix
+from synth.bvh.kinematics import euler_matrices
+from synth.bvh.reader import read_bvh
+from synth.bvh.skeletons import detect
+from synth.geometry import CANONICAL, canonical_transform
+from train.data.keypoint_files import KeypointFileError, read_keypoint_file, select_persons
+from train.motion_export import amass_arrays, matrix_to_euler_zyx, write_amass, write_bvh
+from train.sequence import sequence_frames
+from train.smoothing import OneEuroConfig, one_euro, smooth_rotations
+from train.track_motion import TrackConfig, fill_gaps, pelvis_in_camera, track_motions
+from train.tracking import TrackerConfig, box_iou, link_by_overlap, tracks_from_ids
+
+sys.path.insert(0, str(Path(__file__).parent))
+from sequence_helpers import (
+    FRAMES,
+    MISSING,
+    camera_pose,
+    cmu_clip,
+    make_video,
+    write_coco_results,
+    write_openpose_folder,  # noqa: E402
+)
+from synth_helpers import cli, scratch  # noqa: E402,F401
+
+
+@pytest.fixture(scope="module")
+def video():
+    return make_video()
+
+
+@pytest.fixture(scope="module")
+def body():
+    return BodyModel.load("open")
+
+
+def _same_partition(track, person):
+    """Tracks equal the persons up to renumbering."""
+    pairs = set(zip(track.tolist(), person.tolist()))
+    return len(pairs) == len(set(track.tolist())) == len(set(person.tolist()))
+
+
+def _persons_of_rows(video, persons, frame):
+    """The true person of every row: the one whose keypoints those are."""
+    out = []
+    for r in range(len(persons)):
+        d = [np.abs(video.keypoints[p, frame[r]] - persons.keypoints[r]).max() for p in range(2)]
+        out.append(int(np.argmin(d)))
+    return np.asarray(out)
+
+
+# ---- frames and tracks -------------------------------------------------------------------------
+@pytest.mark.parametrize("names", [False, True])
+def test_crossing_persons_are_tracked_by_overlap(video, scratch, names):  # noqa: F811
+    path = write_coco_results(video, scratch / f"crossing_{names}.json", names=names)
+    persons = read_keypoint_file(path)
+    frames = sequence_frames(path, persons)
+    assert frames.track is None and frames.num_frames == FRAMES
+    sel = select_persons(persons)
+    assert len(sel.index) == len(persons) == 2 * FRAMES - 1
+    truth = _persons_of_rows(video, persons, frames.frame)
+    # the boxes overlap while the persons cross: a tracker that matched by position alone would swap them
+    b = sel.bbox
+    crossing = [t for t in range(FRAMES) if (frames.frame == t).sum() == 2
+                and box_iou(b[frames.frame == t][:1], b[frames.frame == t][1:])[0, 0] > 0.1]
+    assert len(crossing) >= 3
+    track = link_by_overlap(frames.frame, b, TrackerConfig(iou_threshold=0.3, max_gap=3))
+    assert _same_partition(track, truth) and len(set(track.tolist())) == 2
+    # a gap of one frame needs max_gap >= 2: with 1 the missing person comes back as a new track
+    assert len(set(link_by_overlap(frames.frame, b, TrackerConfig(0.3, 1)).tolist())) == 3
+
+
+def test_given_track_ids_are_the_tracks(video, scratch):  # noqa: F811
+    path = write_coco_results(video, scratch / "tracked.json", track_ids=["walker", 7])
+    persons = read_keypoint_file(path)
+    frames = sequence_frames(path, persons)
+    truth = _persons_of_rows(video, persons, frames.frame)
+    assert [{"walker": 0, 7: 1}[t] for t in frames.track] == truth.tolist()
+    assert _same_partition(tracks_from_ids(frames.frame, frames.track), truth)
+    with pytest.raises(ValueError, match="twice in frame"):
+        tracks_from_ids(np.zeros(2, np.int64), ["a", "a"])
+
+
+def test_track_ids_on_some_entries_only_fail_naming_the_entry(video, scratch):  # noqa: F811
+    path = write_coco_results(video, scratch / "half.json", track_ids=[1, 2])
+    data = json.loads(path.read_text())
+    del data[3]["track_id"]
+    path.write_text(json.dumps(data))
+    with pytest.raises(KeypointFileError, match=r"\[3\]\.track_id: missing"):
+        sequence_frames(path, read_keypoint_file(path))
+
+
+def test_openpose_folder_frames_follow_file_names(video, scratch):  # noqa: F811
+    folder = write_openpose_folder(video, scratch / "openpose_seq")
+    persons = read_keypoint_file(folder)
+    frames = sequence_frames(folder, persons)
+    assert frames.num_frames == FRAMES
+    assert frames.labels[5] == "clip_000000000005"
+    assert np.bincount(frames.frame, minlength=FRAMES)[MISSING[1]] == 1
+    truth = _persons_of_rows(video, persons, frames.frame)
+    sel = select_persons(persons)
+    assert _same_partition(link_by_overlap(frames.frame, sel.bbox, TrackerConfig(0.3, 3)), truth)
+
+
+def test_number_ids_keep_missing_frames(video, scratch):  # noqa: F811
+    path = write_coco_results(video, scratch / "gap.json")
+    data = [e for e in json.loads(path.read_text()) if e["image_id"] != 103]  # frame 3 empty
+    path.write_text(json.dumps(data))
+    frames = sequence_frames(path, read_keypoint_file(path))
+    assert frames.num_frames == FRAMES and 3 not in frames.frame.tolist()
+
+
+# ---- smoothing ---------------------------------------------------------------------------------
+def _lag(clean, other, max_lag=8):
+    """Integer shift (frames) maximising the cross-correlation: > 0 when ``other`` is late."""
+    a, b = (clean - clean.mean()).ravel(), (other - other.mean()).ravel()
+    cc = [np.dot(a[max_lag:-max_lag], b[max_lag + k:len(b) - max_lag + k]) for k in range(-max_lag, max_lag + 1)]
+    return int(np.argmax(cc)) - max_lag
+
+
+def test_one_euro_removes_jitter_with_a_small_lag():
+    t = np.arange(300) / 30.0
+    clean = 0.3 * np.sin(2 * np.pi * 0.5 * t)[:, None]  # a quaternion component's size and pace
+    noisy = clean + np.random.default_rng(0).normal(0, 0.02, clean.shape)
+    out = one_euro(noisy, 30.0, OneEuroConfig())
+    jitter = lambda x: np.abs(np.diff(x - clean, 2, axis=0))[30:].mean()  # noqa: E731
+    assert jitter(out) < 0.5 * jitter(noisy)
+    assert _lag(clean[30:], out[30:]) in (0, 1, 2) and _lag(clean[30:], noisy[30:]) == 0
+    slow = one_euro(noisy, 30.0, OneEuroConfig(0.2, 0.0))  # a plain low-pass at 0.2 Hz lags more
+    assert _lag(clean[30:], slow[30:]) > _lag(clean[30:], out[30:])
+    assert np.allclose(one_euro(np.full((50, 2), 3.0), 30.0), 3.0)
+
+
+def test_rotation_smoothing_ignores_quaternion_sign_and_keeps_a_constant():
+    a = np.pi - 1e-3
+    aa = np.tile([[0.0, 0.0, a]], (40, 1))[:, None]
+    aa[::2] = [0.0, 0.0, a - 2 * np.pi]  # the same rotation, its quaternion of the other sign
+    R_in = axis_angle_to_matrix(aa)
+    out = smooth_rotations(aa, 30.0)
+    assert np.abs(axis_angle_to_matrix(out) - R_in[1]).max() < 1e-6
+
+
+# ---- camera, gaps, euler angles ----------------------------------------------------------------
+def test_pelvis_from_a_pinhole_projection():
+    rng = np.random.default_rng(1)
+    f, c = 1200.0, np.array([640.0, 360.0])
+    p = np.stack([rng.uniform(-2, 2, 20), rng.uniform(-1, 1, 20), rng.uniform(3, 12, 20)], 1)
+    S = f / p[:, 2]                       # pixels per metre at the pelvis' depth
+    uv = f * p[:, :2] / p[:, 2:] + c      # the pelvis' image position
+    cam = np.concatenate([S[:, None], uv / S[:, None]], 1)  # U = S (X + TX) at X = 0
+    assert np.allclose(pelvis_in_camera(cam, f, c), p, atol=1e-9)
+
+
+def test_gaps_are_filled_between_their_neighbours():
+    pose = np.zeros((3, 72))
+    pose[:, 5] = [0.0, 0.9, 1.0]  # a joint turning about z; frames 0, 3, 4
+    full, observed, index, p, b, c = fill_gaps(np.array([0, 3, 4]), pose, np.ones((3, 10)), np.eye(3))
+    assert full.tolist() == [0, 1, 2, 3, 4] and observed.tolist() == [True, False, False, True, True]
+    assert index.tolist() == [0, -1, -1, 1, 2]
+    assert np.allclose(p[[0, 3, 4]], pose) and 0 < p[1, 5] < p[2, 5] < 0.9
+    assert abs(p[1, 5] - 0.3) < 0.01 and abs(p[2, 5] - 0.6) < 0.01  # nlerp: nearly uniform in angle
+    assert np.allclose(c[1], [2 / 3, 1 / 3, 0])
+
+
+def test_euler_zyx_round_trip_with_the_bvh_reader():
+    rng = np.random.default_rng(2)
+    R = axis_angle_to_matrix(rng.normal(0, 1.5, (500, 3)))
+    R[0] = euler_matrices(np.radians([[30.0, 90.0, 10.0]]), "zyx")[0]  # gimbal lock
+    back = euler_matrices(matrix_to_euler_zyx(R), "zyx")
+    assert np.abs(back - R).max() < 1e-9
+
+
+# ---- motion files that read back ---------------------------------------------------------------
+def _predictions(pose_cam, betas, frames_n):
+    """Predictions-like rows of one person: camera-frame poses, a moving box, a camera."""
+    bbox = np.tile([100.0, 50.0, 200.0, 400.0], (frames_n, 1))
+    bbox[:, 0] += 3 * np.arange(frames_n)
+    cam = np.tile([0.8, 0.0, 0.1], (frames_n, 1))
+    cam[:, 0] += 0.01 * np.arange(frames_n)
+    return SimpleNamespace(pose=pose_cam.astype(np.float32), betas=betas.astype(np.float32),
+                           bbox=bbox.astype(np.float32), camera=cam.astype(np.float32))
+
+
+def _shard_joints(folder):
+    J, F = [], []
+    for f in sorted(glob.glob(str(Path(folder) / "*.h5"))):
+        with h5py.File(f) as h:
+            J.append(h["joints_3d"][:])
+            F.append(h["frame_index"][:])
+    return np.concatenate(J).astype(np.float64), np.concatenate(F)
+
+
+def _expected(body, motion, betas):
+    """Root-relative joints of the motion's pose (y-up world root) and betas, turned as the generator turns them."""
+    T = len(motion.frames)
+    j = body(motion.pose, np.tile(betas, (T, 1)), return_vertices=False).joints.astype(np.float64)
+    j -= j[:, :1]
+    G = canonical_transform(axis_angle_to_matrix(motion.pose[:, :3]))
+    return np.einsum("tab,tjb->tja", G, j)
+
+
+GENERATE = ("--fps", "30", "--roll", "0", "0", "--pitch", "0", "0", "--yaw", "0", "0", "--shift-px", "0",
+            "--scale", "1", "1", "--quiet")
+
+
+@pytest.fixture(scope="module")
+def written_track(scratch, body):  # noqa: F811
+    T = 40
+    pose_cam = camera_pose(cmu_clip(3, T, step=1))
+    betas = np.tile(np.random.default_rng(5).normal(0, 1.0, 10), (T, 1))
+    frame = np.arange(T)
+    keep = frame != 17  # one frame missing: filled in
+    preds = _predictions(pose_cam[keep], betas[keep], keep.sum())
+    motions = track_motions(preds, frame[keep], np.zeros(keep.sum(), np.int64), ["track_00"], TrackConfig(fps=30))
+    assert len(motions) == 1 and len(motions[0].frames) == T and motions[0].observed.sum() == T - 1
+    tracks = scratch / "rt" / "tracks"
+    m = motions[0]
+    write_amass(tracks / "track_00_poses.npz", m, body.rest_pelvis())
+    write_bvh(tracks / "track_00.bvh", m, body.rest_joints(m.shape[None])[0])
+    return m, tracks, pose_cam
+
+
+def test_amass_npz_layout(written_track, body):
+    m, tracks, _ = written_track
+    with np.load(tracks / "track_00_poses.npz") as z:
+        assert z["poses"].shape == (40, 156) and z["trans"].shape == (40, 3) and z["betas"].shape == (10,)
+        assert float(z["mocap_framerate"]) == 30.0 and str(z["gender"]) == "neutral"
+        assert np.array_equal(z["poses"][:, 3:66], m.pose[:, 3:66])
+        assert np.array_equal(z["poses"][:, 66:69], m.pose[:, 66:69])      # SMPL L_hand -> SMPL-H 22
+        assert np.array_equal(z["poses"][:, 111:114], m.pose[:, 69:72])    # SMPL R_hand -> SMPL-H 37
+        assert not z["poses"][:, 69:111].any() and not z["poses"][:, 114:].any()
+        # z-up: a person upright in the camera stands along +z
+        up = axis_angle_to_matrix(z["poses"][:, :3])[:, :, 1]
+        assert (up[:, 2] > 0.8).all()
+        # the pelvis in the z-up world is J0 + trans
+        a = amass_arrays(m, body.rest_pelvis())
+        assert np.allclose(a["trans"] + body.rest_pelvis()(m.shape), m.pelvis @ np.array(
+            [[1, 0, 0], [0, 0, -1], [0, 1, 0]]).T)
+
+
+def test_amass_round_trip_through_generate(written_track, body, scratch):  # noqa: F811
+    m, tracks, _ = written_track
+    out = scratch / "rt" / "gen_amass"
+    r = cli("generate", "--source", "amass", "--amass-root", tracks, "--out", out, "--keep-betas", *GENERATE)
+    assert r.returncode == 0, r.stderr
+    J, F = _shard_joints(out)
+    assert sorted(F.tolist()) == list(range(40))
+    err = np.linalg.norm(J - _expected(body, m, m.shape)[F], axis=-1)
+    assert err.max() < 1e-4  # float32 shards: exact
+
+
+def test_bvh_round_trip_through_generate(written_track, body, scratch):  # noqa: F811
+    m, tracks, _ = written_track
+    bvh = read_bvh(tracks / "track_00.bvh")
+    assert detect(str(tracks / "track_00.bvh"), bvh.names).name == "smpl"
+    out = scratch / "rt" / "gen_bvh"
+    # BVH carries no shape: generate the mean body, whose joints are the motion's pose on betas 0
+    r = cli("generate", "--source", "bvh", "--bvh-root", tracks, "--bvh-skeleton", "auto", "--out", out,
+            "--sample-betas", "--betas-std", "0", *GENERATE)
+    assert r.returncode == 0, r.stderr
+    J, F = _shard_joints(out)
+    assert sorted(F.tolist()) == list(range(40))
+    err = np.linalg.norm(J - _expected(body, m, np.zeros(10))[F], axis=-1)
+    # the file's skeleton has the track's shape (betas ~ N(0, 1) here), the generator's body the mean one:
+    # bone directions transfer, and where several bones leave one joint (hips, collars) the shapes differ
+    assert err.mean() < 0.003 and err.max() < 0.010, (err.mean(), err.max())
+
+
+def test_bvh_of_the_mean_shape_reads_back_exactly(scratch, body):  # noqa: F811
+    T = 20
+    pose_cam = camera_pose(cmu_clip(4, T, step=2))
+    preds = _predictions(pose_cam, np.zeros((T, 10)), T)
+    m = track_motions(preds, np.arange(T), np.zeros(T, np.int64), ["mean"], TrackConfig(fps=25))[0]
+    tracks = scratch / "rt_mean"
+    write_bvh(tracks / "mean.bvh", m, body.rest_joints(np.zeros((1, 10)))[0])
+    out = scratch / "rt_mean_gen"
+    r = cli("generate", "--source", "bvh", "--bvh-root", tracks, "--out", out, "--sample-betas", "--betas-std", "0",
+            *GENERATE[:1], "25", *GENERATE[2:])
+    assert r.returncode == 0, r.stderr
+    J, F = _shard_joints(out)
+    assert np.linalg.norm(J - _expected(body, m, np.zeros(10))[F], axis=-1).max() < 1e-4
+    # and the root's world orientation survived: the camera-frame pose turned by Rx(180)
+    assert np.allclose(axis_angle_to_matrix(m.pose[:, :3]), CANONICAL @ axis_angle_to_matrix(pose_cam[:, :3]),
+                       atol=1e-6)
