@@ -76,7 +76,8 @@ def add_arguments(p):
     g.add_argument("--motion-file", default=S, metavar="NPZ", help="a motion-set file (tools.build_motion_set)")
     g.add_argument("--bvh-root", default=S, metavar="DIR", help="a folder of BVH files (every *.bvh below it)")
     g.add_argument("--bvh-skeleton", default=S, metavar="MAP",
-                   help="auto (default: detected from the joint names) | cmu-mb | cmu-3dsmax | cmu-daz | smpl | FILE.yaml")
+                   help="auto (default: detected from the joint names) | cmu-mb | cmu-3dsmax | cmu-daz | smpl | "
+                        "FILE.yaml")
     g.add_argument("--subsets", default=S, help="comma-separated AMASS subsets to include")
     g.add_argument("--exclude-subsets", default=S, help="comma-separated AMASS subsets to leave out")
     g.add_argument("--primitives", default=S, help=f"comma-separated, from {','.join(PRIMITIVES)}")

@@ -8,6 +8,12 @@ keypoints and writes ``DIR/predictions.npz`` (``image_id``, ``person``, ``bbox``
 mesh file per person and with ``--overlays`` one PNG per image (needs ``--images``).
 With ``--images`` and a checkpoint that has the image branch, the image crops go
 through it too (fused output).
+
+With ``--sequence`` the input is the frames of one video (an OpenPose folder, one
+file per frame in name order, or a COCO results list whose image ids are the frames);
+persons are linked across frames (the file's ``track_id``, else box overlap) and each
+track is written as ``DIR/tracks/<track>_poses.npz`` (AMASS) and, with ``--export
+bvh``, ``DIR/tracks/<track>.bvh`` (see train/track_outputs.py and docs/training.md).
 """
 import json
 import sys
@@ -34,6 +40,35 @@ def add_arguments(p):
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch's default)")
+    _add_sequence_arguments(p)
+    _add_view_arguments(p)
+
+
+def _add_sequence_arguments(p):
+    g = p.add_argument_group("sequences (the input is the frames of one video)")
+    g.add_argument("--sequence", action="store_true",
+                   help="link persons across frames and write one motion file per track under DIR/tracks")
+    g.add_argument("--fps", type=float, default=30.0, help="the video's frame rate (default 30)")
+    g.add_argument("--smooth", action="store_true", help="One-Euro filter the tracks' pose, shape and translation")
+    g.add_argument("--smooth-min-cutoff", type=float, default=0.5, help="One-Euro cutoff at rest, Hz (default 0.5)")
+    g.add_argument("--smooth-beta", type=float, default=4.0, help="One-Euro speed coefficient (default 4)")
+    g.add_argument("--export", choices=["bvh"], action="append", default=[],
+                   help="also write each track as BVH (the AMASS npz is always written)")
+    g.add_argument("--track-iou", type=float, default=0.3,
+                   help="box overlap (IoU) below which a detection is not a track's person (default 0.3)")
+    g.add_argument("--track-max-gap", type=int, default=10,
+                   help="frames a track waits for its person to reappear (default 10)")
+    g.add_argument("--focal-px", type=float, default=1000.0,
+                   help="nominal focal length of the video's camera, pixels: the tracks' depth (default 1000)")
+
+
+def _add_view_arguments(p):
+    g = p.add_argument_group("overlays and meshes")
+    g.add_argument("--side-view", action="store_true",
+                   help="overlays: add a panel with the meshes turned by 90 degrees about the vertical axis")
+    g.add_argument("--up", choices=["camera", "y"], default="camera",
+                   help="meshes: camera frame (default: x right, y down, z forward) or y up (x right, y up, "
+                        "z towards the camera) for viewers")
 
 
 def _fail(msg):
@@ -55,6 +90,9 @@ def run(args):
         return _fail("--overlays needs --images DIR")
     if args.min_keypoints < 1 or args.batch_size < 1:
         return _fail("--min-keypoints and --batch-size must be >= 1")
+    bad = _check_sequence_arguments(args)
+    if bad:
+        return _fail(bad)
     if args.threads:
         torch.set_num_threads(args.threads)
     cfg = PredictConfig(batch_size=args.batch_size, min_keypoints=args.min_keypoints,
@@ -63,6 +101,7 @@ def run(args):
     try:
         persons = read_keypoint_file(args.keypoints)
         images = ImageFolder(args.images) if args.images else None
+        frames = _sequence_frames(args, persons)
         loaded = load_task(args.checkpoint)
         check_predictable(loaded.task)
     except (KeypointFileError, CheckpointError, ConfigError, OSError, ValueError) as e:
@@ -80,12 +119,14 @@ def run(args):
     if args.meshes:
         from train.predict_outputs import write_meshes
 
-        write_meshes(preds, faces, out / "meshes", args.meshes)
+        write_meshes(preds, faces, out / "meshes", args.meshes, up=args.up)
     overlay_failed = []
     if args.overlays:
         from train.predict_outputs import write_overlays
 
-        _, overlay_failed = write_overlays(preds, persons, faces, images, out / "overlays", cfg.box_scale)
+        _, overlay_failed = write_overlays(preds, persons, faces, images, out / "overlays", cfg.box_scale,
+                                           side_view=args.side_view)
+    tracks = _write_tracks(args, loaded.task, preds, persons, frames, cfg.box_scale, out) if args.sequence else None
     from train.atomic_io import write_atomic
 
     write_atomic(out / "skipped.json", json.dumps({"skipped": skipped, "overlays_not_written": [
@@ -101,5 +142,44 @@ def run(args):
           f"{branch}{rate}")
     if overlay_failed:
         print(f"overlays: {len(overlay_failed)} images not written (listed in skipped.json)")
+    if tracks is not None:
+        print(f"tracks: {len(tracks)} ({', '.join(f'{m.name} {len(m.frames)} frames' for m in tracks[:6])}"
+              f"{' ...' if len(tracks) > 6 else ''}) in {out / 'tracks'}")
     print(f"written {out / 'predictions.npz'}")
     return 0
+
+
+def _check_sequence_arguments(args):
+    seq_only = [f for f, on in (("--smooth", args.smooth), ("--export", args.export)) if on]
+    if seq_only and not args.sequence:
+        return f"{' and '.join(seq_only)} need --sequence"
+    if not (args.fps > 0 and args.focal_px > 0 and args.smooth_min_cutoff > 0 and args.smooth_beta >= 0):
+        return "--fps, --focal-px and --smooth-min-cutoff must be > 0 and --smooth-beta >= 0"
+    if not 0 <= args.track_iou <= 1 or args.track_max_gap < 1:
+        return "--track-iou must be in [0, 1] and --track-max-gap >= 1"
+    return None
+
+
+def _sequence_frames(args, persons):
+    if not args.sequence:
+        return None
+    from train.sequence import sequence_frames
+
+    return sequence_frames(args.keypoints, persons)
+
+
+def _write_tracks(args, task, preds, persons, frames, box_scale, out):
+    from train.smoothing import OneEuroConfig
+    from train.track_motion import TrackConfig
+    from train.track_outputs import SequenceConfig, write_tracks
+    from train.tracking import TrackerConfig
+
+    body = getattr(task, "body", None)
+    if body is None:
+        from smpl_layer import BodyModel
+
+        body = BodyModel.load("open")
+    smooth = OneEuroConfig(args.smooth_min_cutoff, args.smooth_beta) if args.smooth else None
+    cfg = SequenceConfig(TrackerConfig(args.track_iou, args.track_max_gap),
+                         TrackConfig(args.fps, args.focal_px, box_scale, smooth), "bvh" in args.export)
+    return write_tracks(preds, persons, frames, body, out / "tracks", cfg)
