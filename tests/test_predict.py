@@ -162,7 +162,7 @@ def test_meshes_load_back_and_overlays_line_up(trained, tmp_path, capsys):
     images = write_images(tmp_path / "img", p, color=(0, 0, 0))
     ann = write_coco_annotations(tmp_path / "ann.json", p)
     _, z = _predict(trained["weights"], ann, tmp_path / "out", "--meshes", "obj", "--images", images, "--overlays",
-                    capsys=capsys)
+                    "--no-overlay-keypoints", capsys=capsys)
     _, faces = _regressor_and_faces(trained["body"])
     for i in range(N):
         m = trimesh.load(tmp_path / "out" / "meshes" / f"{z['image_id'][i]}_{z['person'][i]:02d}.obj", process=False)

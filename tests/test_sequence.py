@@ -301,3 +301,113 @@ def test_bvh_of_the_mean_shape_reads_back_exactly(scratch, body):  # noqa: F811
     # and the root's world orientation survived: the camera-frame pose turned by Rx(180)
     assert np.allclose(axis_angle_to_matrix(m.pose[:, :3]), CANONICAL @ axis_angle_to_matrix(pose_cam[:, :3]),
                        atol=1e-6)
+
+
+# ---- predict --sequence, end to end ------------------------------------------------------------
+def _true_person(video, frame, bbox):
+    """The video's person whose keypoints' box is ``bbox`` (xywh) in ``frame``."""
+    from train.data.crop import box_from_keypoints
+
+    boxes = box_from_keypoints(video.keypoints[:, frame, :, :2], np.ones((2, 17), bool))
+    return int(np.argmin(np.abs(boxes - bbox).max(1)))
+
+
+@pytest.fixture(scope="module")
+def predicted_sequence(video, scratch):  # noqa: F811
+    folder = write_openpose_folder(video, scratch / "video_openpose")
+    out = scratch / "video_pred"
+    r = cli("predict", "default", "--keypoints", folder, "--sequence", "--export", "bvh", "--out", out,
+            "--no-progress")
+    assert r.returncode == 0, r.stderr
+    assert "tracks: 2 (track_00 16 frames, track_01 16 frames)" in r.stdout
+    with np.load(out / "predictions.npz") as z:
+        preds = {k: z[k] for k in z.files}
+    return out, preds, json.loads((out / "tracks" / "tracks.json").read_text())
+
+
+def test_predict_sequence_tracks_the_crossing_persons(video, predicted_sequence):
+    out, preds, summary = predicted_sequence
+    assert len(preds["person"]) == 2 * FRAMES - 1
+    seen = set()
+    for t in summary["tracks"]:
+        rows = np.asarray(t["prediction_rows"])
+        frames = np.arange(t["first_frame"], t["first_frame"] + t["num_frames"])
+        who = {_true_person(video, f, preds["bbox"][r]) for f, r in zip(frames, rows) if r >= 0}
+        assert len(who) == 1, t["track"]   # one person per track, through the crossing
+        seen |= who
+        missing = frames[rows < 0].tolist()
+        assert missing == ([MISSING[1]] if who == {MISSING[0]} else [])
+    assert seen == {0, 1}
+
+
+def _expected_from_predictions(body, pose_cam, betas):
+    """The generator's view of predicted camera-frame poses on ``betas``: root-relative, heading removed."""
+    T = len(pose_cam)
+    j = body(pose_cam, np.tile(betas, (T, 1)), return_vertices=False).joints.astype(np.float64)
+    j -= j[:, :1]
+    world_root = CANONICAL @ axis_angle_to_matrix(pose_cam[:, :3].astype(np.float64))
+    G = canonical_transform(world_root) @ CANONICAL  # camera -> world -> the generator's canonical frame
+    return np.einsum("tab,tjb->tja", G, j)
+
+
+@pytest.mark.parametrize("kind", ["amass", "bvh"])
+def test_predicted_tracks_read_back_through_generate(predicted_sequence, body, scratch, kind):  # noqa: F811
+    out, preds, summary = predicted_sequence
+    gen = scratch / f"video_gen_{kind}"
+    if kind == "amass":
+        args = ("--source", "amass", "--amass-root", out / "tracks", "--keep-betas")
+    else:
+        args = ("--source", "bvh", "--bvh-root", out / "tracks", "--bvh-skeleton", "auto", "--sample-betas",
+                "--betas-std", "0")
+    r = cli("generate", *args, "--out", gen, *GENERATE)
+    assert r.returncode == 0, r.stderr
+    J, F, S = [], [], []
+    for f in sorted(glob.glob(str(gen / "*.h5"))):
+        with h5py.File(f) as h:
+            J.append(h["joints_3d"][:])
+            F.append(h["frame_index"][:])
+            S += [h["sources"].asstr()[i] for i in h["source_id"][:]]
+    J, F, S = np.concatenate(J).astype(np.float64), np.concatenate(F), np.asarray(S)
+    assert len(J) == sum(t["num_frames"] for t in summary["tracks"])
+    errs = []
+    for t in summary["tracks"]:
+        rows = np.asarray(t["prediction_rows"])
+        with np.load(out / "tracks" / f"{t['track']}_poses.npz") as z:
+            shape = z["betas"]
+        sel = S == (f"{t['track']}_poses.npz" if kind == "amass" else f"{t['track']}.bvh")
+        assert sel.sum() == t["num_frames"]
+        frames, got = F[sel], J[sel]
+        obs = rows[frames] >= 0
+        pose = preds["pose"][rows[frames][obs]]
+        want = _expected_from_predictions(body, pose, shape if kind == "amass" else np.zeros(10))
+        errs.append(np.linalg.norm(got[obs] - want, axis=-1))
+    err = np.concatenate(errs)
+    if kind == "amass":  # the same pose and shape: float error only
+        assert err.max() < 2e-4, err.max()
+    else:  # the mean body on the track's skeleton's limb directions (see the BVH round trip above)
+        assert err.mean() < 0.004 and err.max() < 0.015, (err.mean(), err.max())
+
+
+def test_predict_sequence_with_given_track_ids(video, scratch):  # noqa: F811
+    path = write_coco_results(video, scratch / "video_tracked.json", track_ids=["walker", 7])
+    out = scratch / "video_pred_ids"
+    r = cli("predict", "default", "--keypoints", path, "--sequence", "--smooth", "--out", out, "--no-progress")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((out / "tracks" / "tracks.json").read_text())
+    assert summary["tracker"] == "given track ids" and summary["smoothing"]["beta"] == 4.0
+    assert sorted(t["track"] for t in summary["tracks"]) == ["track_7", "track_walker"]
+    with np.load(out / "predictions.npz") as z:
+        bbox = z["bbox"]
+    for t in summary["tracks"]:
+        rows = np.asarray(t["prediction_rows"])
+        frames = np.arange(t["first_frame"], t["first_frame"] + t["num_frames"])
+        who = {_true_person(video, f, bbox[r]) for f, r in zip(frames, rows) if r >= 0}
+        assert who == {0 if t["track"] == "track_walker" else 1}
+        assert (out / "tracks" / f"{t['track']}_poses.npz").exists()
+        assert not (out / "tracks" / f"{t['track']}.bvh").exists()
+
+
+def test_sequence_flags_need_sequence(scratch, video):  # noqa: F811
+    path = write_coco_results(video, scratch / "video_flags.json")
+    r = cli("predict", "default", "--keypoints", path, "--smooth", "--out", scratch / "flags")
+    assert r.returncode == 2 and "--smooth need --sequence" in r.stderr and "Traceback" not in r.stderr

@@ -64,6 +64,8 @@ def _add_sequence_arguments(p):
 
 def _add_view_arguments(p):
     g = p.add_argument_group("overlays and meshes")
+    g.add_argument("--no-overlay-keypoints", dest="overlay_keypoints", action="store_false",
+                   help="overlays: the meshes only (default: the input and the re-projected 2D keypoints too)")
     g.add_argument("--side-view", action="store_true",
                    help="overlays: add a panel with the meshes turned by 90 degrees about the vertical axis")
     g.add_argument("--up", choices=["camera", "y"], default="camera",
@@ -125,7 +127,7 @@ def run(args):
         from train.predict_outputs import write_overlays
 
         _, overlay_failed = write_overlays(preds, persons, faces, images, out / "overlays", cfg.box_scale,
-                                           side_view=args.side_view)
+                                           keypoints=args.overlay_keypoints, side_view=args.side_view)
     tracks = _write_tracks(args, loaded.task, preds, persons, frames, cfg.box_scale, out) if args.sequence else None
     from train.atomic_io import write_atomic
 

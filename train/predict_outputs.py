@@ -84,8 +84,8 @@ def overlay_keypoints(image: np.ndarray, inputs: np.ndarray, model: np.ndarray) 
     return draw_legend(out, [("input 2D keypoints", INPUT_COLOR), ("model, re-projected", MODEL_COLOR)])
 
 
-def write_overlays(preds, persons, faces: np.ndarray, images, out_dir, box_scale: float, side_view: bool = False
-                   ) -> Tuple[List[Path], List[Tuple[str, str]]]:
+def write_overlays(preds, persons, faces: np.ndarray, images, out_dir, box_scale: float, keypoints: bool = True,
+                   side_view: bool = False) -> Tuple[List[Path], List[Tuple[str, str]]]:
     """One PNG per image with predicted persons; returns (written, [(image label, reason)])."""
     import cv2
 
@@ -115,8 +115,9 @@ def write_overlays(preds, persons, faces: np.ndarray, images, out_dir, box_scale
             failed.append((label, str(e)))
             continue
         rows = np.asarray(rows)
-        rgb = overlay_keypoints(overlay_image(img, preds.vertices[rows], faces, cams[rows]), inputs[rows],
-                                preds.keypoints_2d[rows])
+        rgb = overlay_image(img, preds.vertices[rows], faces, cams[rows])
+        if keypoints:
+            rgb = overlay_keypoints(rgb, inputs[rows], preds.keypoints_2d[rows])
         if side_view:
             from .overlay_drawing import side_panel
 
