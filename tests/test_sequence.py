@@ -411,3 +411,44 @@ def test_sequence_flags_need_sequence(scratch, video):  # noqa: F811
     path = write_coco_results(video, scratch / "video_flags.json")
     r = cli("predict", "default", "--keypoints", path, "--smooth", "--out", scratch / "flags")
     assert r.returncode == 2 and "--smooth need --sequence" in r.stderr and "Traceback" not in r.stderr
+
+
+# ---- overlays a person can judge -----------------------------------------------------------------
+def test_overlays_show_both_keypoint_sets_and_a_side_view(video, scratch):  # noqa: F811
+    import cv2
+    import trimesh
+
+    from train.overlay_drawing import INPUT_COLOR, MODEL_COLOR
+
+    folder = write_openpose_folder(video, scratch / "video_overlay")
+    images = scratch / "video_images"
+    images.mkdir(exist_ok=True)
+    H, W = 640, 600
+    for t in range(FRAMES):
+        cv2.imwrite(str(images / f"clip_{t:012d}.png"), np.full((H, W, 3), 90, np.uint8))
+    out = scratch / "video_overlay_out"
+    r = cli("predict", "default", "--keypoints", folder, "--images", images, "--overlays", "--side-view",
+            "--meshes", "obj", "--up", "y", "--out", out, "--no-progress")
+    assert r.returncode == 0, r.stderr
+    with np.load(out / "predictions.npz") as z:
+        preds = {k: z[k] for k in z.files}
+    # y-up meshes: the predictions' camera-frame vertices turned by 180 degrees about x
+    m = trimesh.load(out / "meshes" / f"{preds['image_id'][0]}_{preds['person'][0]:02d}.obj", process=False)
+    np.testing.assert_allclose(m.vertices, preds["vertices"][0] * [1, -1, -1], atol=1e-5)
+    png = cv2.cvtColor(cv2.imread(str(out / "overlays" / "clip_000000000002.png")), cv2.COLOR_BGR2RGB)
+    assert png.shape == (H, 2 * W, 3)  # the image and the side panel beside it
+    rows = np.flatnonzero(preds["image_id"] == "clip_000000000002")
+
+    def has_color(xy, color):
+        x, y = int(round(xy[0])), int(round(xy[1]))
+        patch = png[max(0, y - 3):y + 4, max(0, x - 3):x + 4].reshape(-1, 3).astype(int)
+        return bool((np.abs(patch - color).max(1) < 40).any())
+
+    for r_ in rows:
+        p = _true_person(video, 2, preds["bbox"][r_])
+        model = preds["keypoints_2d"][r_]
+        # every input keypoint shows (drawn last); the model's crosses show around them
+        assert all(has_color(xy, INPUT_COLOR) for xy in video.keypoints[p, 2, :, :2])
+        assert np.mean([has_color(xy, MODEL_COLOR) for xy in model]) > 0.9
+    side = png[:, W:]
+    assert (np.abs(side.astype(int) - side[H - 1, W - 1]).max(-1) > 30).mean() > 0.02  # a body was rendered there

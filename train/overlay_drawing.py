@@ -1,9 +1,9 @@
 """What an overlay PNG shows besides the meshes: 2D keypoints, a legend, a side view.
 
-* the input 2D keypoints (the file's, those with confidence > 0) and the model's
-  keypoints re-projected through its camera (``Predictions.keypoints_2d``), each as
-  dots joined by the COCO-17 skeleton, in two colours named by a legend; where the two
-  agree the model explains its input;
+* the input 2D keypoints (the file's, those with confidence > 0; dots) and the model's
+  keypoints re-projected through its camera (``Predictions.keypoints_2d``; crosses),
+  each joined by the COCO-17 skeleton, in two colours named by a legend; the model's
+  are drawn first, so where the two agree a dot sits in the middle of a cross;
 * a side view: the meshes turned by 90 degrees about the vertical image axis (each
   about its own pelvis, the camera's y axis), rendered with the same cameras on grey, so
   depth errors (a leaning torso, a bent knee seen flat) show.
@@ -17,6 +17,8 @@ import numpy as np
 from smpl_layer.keypoints import COCO17_EDGES
 
 __all__ = ["INPUT_COLOR", "MODEL_COLOR", "draw_keypoints", "draw_legend", "side_view_vertices", "side_panel"]
+
+SIDE_TITLE = "side view: turned 90 deg about the vertical axis"
 
 INPUT_COLOR = (40, 200, 60)    # RGB: the input keypoints
 MODEL_COLOR = (230, 40, 200)   # RGB: the model's re-projected keypoints
@@ -40,12 +42,12 @@ def draw_keypoints(image: np.ndarray, xy: np.ndarray, shown: np.ndarray, color: 
     for a, b in COCO17_EDGES:
         if shown[a] and shown[b]:
             cv2.line(out, tuple(map(int, p[a])), tuple(map(int, p[b])), color, t, cv2.LINE_AA, _SHIFT)
-    r = (2 * t + 1) * one
     for k in np.flatnonzero(shown):
         c = tuple(map(int, p[k]))
         if marker == "dot":
-            cv2.circle(out, c, r, color, -1, cv2.LINE_AA, _SHIFT)
-        else:  # a cross: the other set's dots stay visible underneath
+            cv2.circle(out, c, (t + 1) * one, color, -1, cv2.LINE_AA, _SHIFT)
+        else:  # a cross larger than a dot: a dot drawn on it leaves its arms showing
+            r = (2 * t + 2) * one
             for d in ((r, r), (r, -r)):
                 cv2.line(out, (c[0] - d[0], c[1] - d[1]), (c[0] + d[0], c[1] + d[1]), color, t + 1, cv2.LINE_AA,
                          _SHIFT)
@@ -53,7 +55,7 @@ def draw_keypoints(image: np.ndarray, xy: np.ndarray, shown: np.ndarray, color: 
 
 
 def draw_legend(image: np.ndarray, entries: Sequence[Tuple[str, Tuple[int, int, int]]]) -> np.ndarray:
-    """A box in the top-left corner naming each colour (a copy of the (H, W, 3) uint8 image)."""
+    """A box in the top-left corner naming each colour (a copy of the (H, W, 3) uint8 image); colour None: text only."""
     import cv2
 
     out = np.ascontiguousarray(image.copy())
@@ -66,7 +68,8 @@ def draw_legend(image: np.ndarray, entries: Sequence[Tuple[str, Tuple[int, int, 
     out[4:4 + box_h, 4:4 + box_w] = (0.35 * region + 0.65 * 255).astype(np.uint8)
     for i, (text, color) in enumerate(entries):
         y = 4 + 4 + i * line_h
-        cv2.rectangle(out, (10, y + 4), (10 + line_h - 10, y + line_h - 6), color, -1)
+        if color is not None:
+            cv2.rectangle(out, (10, y + 4), (10 + line_h - 10, y + line_h - 6), color, -1)
         cv2.putText(out, text, (10 + line_h, y + line_h - 8), cv2.FONT_HERSHEY_SIMPLEX, scale, (20, 20, 20), t,
                     cv2.LINE_AA)
     return out
@@ -93,4 +96,4 @@ def side_panel(vertices: np.ndarray, faces: np.ndarray, cameras_px: np.ndarray, 
         shaded = render_shaded(v, faces, cam, (h, w))[0]
         mask = render_silhouettes(v, faces, cam, (h, w))[0]
         out[mask] = shaded[mask]
-    return np.clip(out + 0.5, 0, 255).astype(np.uint8)
+    return draw_legend(np.clip(out + 0.5, 0, 255).astype(np.uint8), [(SIDE_TITLE, None)])

@@ -79,8 +79,9 @@ def overlay_keypoints(image: np.ndarray, inputs: np.ndarray, model: np.ndarray) 
 
     out = image
     for p in range(len(inputs)):
-        out = draw_keypoints(out, inputs[p, :, :2], inputs[p, :, 2] > 0, INPUT_COLOR, "dot")
         out = draw_keypoints(out, model[p], np.isfinite(model[p]).all(1), MODEL_COLOR, "cross")
+    for p in range(len(inputs)):  # inputs on top: every one of them stays visible
+        out = draw_keypoints(out, inputs[p, :, :2], inputs[p, :, 2] > 0, INPUT_COLOR, "dot")
     return draw_legend(out, [("input 2D keypoints", INPUT_COLOR), ("model, re-projected", MODEL_COLOR)])
 
 
