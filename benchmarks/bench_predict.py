@@ -10,7 +10,10 @@ is a COCO results file (what MMPose writes, no boxes) of posed open-body persons
 Rows: the whole command as a user runs it (a fresh ``xformer predict`` process: start-up,
 checkpoint load, reading, selection, the network, writing ``predictions.npz``), and, in
 this process, ``predict_persons`` (crop, network, re-projection) at several batch sizes
-with the reading and writing timed apart.  Best of ``--rounds`` (other jobs on the cores
+with the reading and writing timed apart.  Sequences (``sequence_rows``): the same number
+of persons as one video (two persons a frame, CMU motion, the file's track ids), the whole
+command with ``--sequence`` and with ``--sequence --smooth``, and the tracks alone
+(linking, motions, AMASS files) without and with the One-Euro filter.  Best of ``--rounds`` (other jobs on the cores
 only make a round slower), as wall time and as CPU time of this process and its children
 (on a shared machine the wall time is inflated; with one thread the CPU time is what an
 idle core takes).  No peer here recovers meshes from 2D on a CPU; the network
@@ -49,6 +52,61 @@ def write_results(path: Path, n: int, seed: int = 0) -> Path:
             for i in range(n)]
     path.write_text(json.dumps(rows))
     return path
+
+
+def write_sequence_results(path: Path, n: int) -> Path:
+    """A COCO results list of one video: two persons per frame (n / 2 frames) walking by, posed by CMU motion."""
+    from smpl_layer import BodyModel
+    from synth.motion_file import SHIPPED, read_motion_set
+
+    body = BodyModel.load("open")
+    clips = read_motion_set(SHIPPED["cmu"])
+    frames = max(1, n // 2)
+    rows = []
+    for k in range(2):
+        pose = np.asarray(clips.clip(k)[0], np.float32)
+        pose = pose[np.arange(frames) % len(pose)]
+        pose[:, :3] = 0
+        kp = body.keypoints(pose, keypoint_set="coco17") * np.array([1.0, -1.0, -1.0])
+        x = 150 + 300 * k + 100 * np.sin(np.arange(frames) / 50.0)
+        uv = np.stack([x, np.full(frames, 300.0)], 1)[:, None] + 200 * kp[..., :2]
+        rows += [{"image_id": int(t), "category_id": 1, "score": 0.9, "track_id": k,
+                  "keypoints": np.concatenate([uv[t], np.full((17, 1), 0.9)], 1).ravel().round(2).tolist()}
+                 for t in range(frames)]
+    rows.sort(key=lambda r: r["image_id"])
+    path.write_text(json.dumps(rows[:n]))
+    return path
+
+
+def sequence_rows(a, ck: Path, tmp: Path, env, loaded):
+    """``predict --sequence`` with and without ``--smooth``: the whole command, and the tracks alone in this process."""
+    from train.data.keypoint_files import read_keypoint_file, select_persons
+    from train.predict import PredictConfig, predict_persons
+    from train.sequence import sequence_frames
+    from train.smoothing import OneEuroConfig
+    from train.track_motion import TrackConfig
+    from train.track_outputs import SequenceConfig, write_tracks
+
+    res = write_sequence_results(tmp / "sequence.json", a.persons)
+    rows = []
+    for extra in ((), ("--smooth",)):
+        cmd = [sys.executable, "-m", "tools.cli", "predict", str(ck), "--keypoints", str(res), "--out",
+               str(tmp / "seq_out"), "--no-progress", "--threads", str(a.threads), "--sequence", *extra]
+
+        def command():
+            r = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=ROOT)
+            if r.returncode:
+                raise SystemExit(r.stderr)
+        rows.append((" ".join(["xformer predict --sequence", *extra, "(whole process)"]), *best_of(command, a.rounds)))
+    persons = read_keypoint_file(res)
+    frames = sequence_frames(res, persons)
+    preds, _ = predict_persons(loaded.task, persons, select_persons(persons), PredictConfig(progress=False))
+    body = loaded.task.body
+    for label, smooth in (("tracks: link + files", None), ("tracks: link + smooth + files", OneEuroConfig())):
+        cfg = SequenceConfig(motion=TrackConfig(smooth=smooth))
+        rows.append((label, *best_of(lambda: write_tracks(preds, persons, frames, body, tmp / "tracks", cfg),
+                                     a.rounds)))
+    return rows
 
 
 def make_checkpoint(path: Path) -> Path:
@@ -123,6 +181,7 @@ def main(argv=None):
                                                                a.rounds)))
     preds, _ = predict_persons(loaded.task, persons, sel, PredictConfig(progress=False))
     rows.append(("write predictions.npz", *best_of(lambda: preds.save(tmp / "p.npz"), a.rounds)))
+    rows += sequence_rows(a, ck, tmp, env, loaded)
 
     print(f"{a.persons} persons, open body model ({loaded.task.assets.num_vertices} vertices), keypoint branch, "
           f"{a.threads} thread(s), load average {os.getloadavg()[0]:.1f}, torch {torch.__version__}")
