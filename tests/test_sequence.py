@@ -107,6 +107,12 @@ def test_track_ids_on_some_entries_only_fail_naming_the_entry(video, scratch):  
     path.write_text(json.dumps(data))
     with pytest.raises(KeypointFileError, match=r"\[3\]\.track_id: missing"):
         sequence_frames(path, read_keypoint_file(path))
+    for e in data:  # both persons of one frame on one track
+        e["track_id"] = 1 if e["image_id"] == data[2]["image_id"] else e.get("track_id", 2)
+    assert sum(e["image_id"] == data[2]["image_id"] for e in data) == 2
+    path.write_text(json.dumps(data))
+    r = cli("predict", "default", "--keypoints", path, "--sequence", "--out", path.parent / "dup")
+    assert r.returncode == 2 and "Traceback" not in r.stderr and "a track has one person per frame" in r.stderr
 
 
 def test_openpose_folder_frames_follow_file_names(video, scratch):  # noqa: F811

@@ -88,4 +88,12 @@ def sequence_frames(path, persons: Persons) -> SequenceFrames:
     """Frame numbers (and a tracker's ids, if given) of every person row read from ``path``."""
     p = Path(path)
     frame, labels = _frames_of_folder(persons, p) if p.is_dir() else _frames_of_ids(persons)
-    return SequenceFrames(frame, labels, given_track_ids(p, persons))
+    track = given_track_ids(p, persons)
+    if track is not None:
+        first = {}
+        for i, (f, t) in enumerate(zip(frame.tolist(), track)):
+            j = first.setdefault((f, t), i)
+            if j != i:
+                raise KeypointFileError(f"{path}: [{i}].track_id: {t!r} is also the track of [{j}] in the same "
+                                        f"frame ({labels[f]}); a track has one person per frame")
+    return SequenceFrames(frame, labels, track)
