@@ -417,6 +417,8 @@ def test_sequence_flags_need_sequence(scratch, video):  # noqa: F811
     path = write_coco_results(video, scratch / "video_flags.json")
     r = cli("predict", "default", "--keypoints", path, "--smooth", "--out", scratch / "flags")
     assert r.returncode == 2 and "--smooth need --sequence" in r.stderr and "Traceback" not in r.stderr
+    r = cli("predict", "default", "--keypoints", path, "--side-view", "--out", scratch / "flags")
+    assert r.returncode == 2 and "--side-view need --overlays" in r.stderr and "Traceback" not in r.stderr
 
 
 # ---- overlays a person can judge -----------------------------------------------------------------

@@ -92,7 +92,7 @@ def run(args):
         return _fail("--overlays needs --images DIR")
     if args.min_keypoints < 1 or args.batch_size < 1:
         return _fail("--min-keypoints and --batch-size must be >= 1")
-    bad = _check_sequence_arguments(args)
+    bad = _check_sequence_and_view_arguments(args)
     if bad:
         return _fail(bad)
     if args.threads:
@@ -151,10 +151,16 @@ def run(args):
     return 0
 
 
-def _check_sequence_arguments(args):
+def _check_sequence_and_view_arguments(args):
     seq_only = [f for f, on in (("--smooth", args.smooth), ("--export", args.export)) if on]
     if seq_only and not args.sequence:
         return f"{' and '.join(seq_only)} need --sequence"
+    view_only = [f for f, on in (("--side-view", args.side_view), ("--no-overlay-keypoints",
+                                                                   not args.overlay_keypoints)) if on]
+    if view_only and not args.overlays:
+        return f"{' and '.join(view_only)} need --overlays"
+    if args.up != "camera" and not args.meshes:
+        return "--up needs --meshes obj|glb"
     if not (args.fps > 0 and args.focal_px > 0 and args.smooth_min_cutoff > 0 and args.smooth_beta >= 0):
         return "--fps, --focal-px and --smooth-min-cutoff must be > 0 and --smooth-beta >= 0"
     if not 0 <= args.track_iou <= 1 or args.track_max_gap < 1:
@@ -176,11 +182,7 @@ def _write_tracks(args, task, preds, persons, frames, box_scale, out):
     from train.track_outputs import SequenceConfig, write_tracks
     from train.tracking import TrackerConfig
 
-    body = getattr(task, "body", None)
-    if body is None:
-        from smpl_layer import BodyModel
-
-        body = BodyModel.load("open")
+    body = task.body  # the body model the poses and betas are of
     smooth = OneEuroConfig(args.smooth_min_cutoff, args.smooth_beta) if args.smooth else None
     cfg = SequenceConfig(TrackerConfig(args.track_iou, args.track_max_gap),
                          TrackConfig(args.fps, args.focal_px, box_scale, smooth), "bvh" in args.export)
