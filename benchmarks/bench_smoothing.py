@@ -13,6 +13,13 @@ and frames (the first second left out: the filter starts from the first frame):
   cross-correlation of the smoothed joint velocities with the clean ones.
 
     python benchmarks/bench_smoothing.py [--clips 6] [--frames 240]
+    python benchmarks/bench_smoothing.py --predicted [--noise-px 2]
+
+``--predicted``: the same clips as videos of one person for the shipped checkpoint instead
+of parameter noise: the open body's COCO-17 keypoints projected orthographically (250 px
+per metre, drifting across the image) plus ``--noise-px`` of Gaussian pixel noise, predicted
+frame by frame (``predict_persons``), made a track (``track_motions``) with and without the
+filter; joints root-relative in the tracks' y-up world against the true ones.
 """
 import argparse
 import os
@@ -66,14 +73,53 @@ def lag_frames(clean, other, max_lag=10):
     return float(lags[k])
 
 
+def predicted_runs(body, ms, args):
+    """Per clip {name: (T, 24, 3) root-relative joints}: the truth and the checkpoint's tracks."""
+    from smpl_layer.rotations import axis_angle_to_matrix, matrix_to_axis_angle
+    from synth.geometry import CANONICAL
+    from train.data.keypoint_files import Persons, select_persons
+    from train.predict import PredictConfig, predict_persons
+    from train.track_motion import TrackConfig, track_motions
+    from train.weights import load_task
+
+    task = load_task("default").task
+    rng = np.random.default_rng(1)
+    out = []
+    for c in range(args.clips):
+        pose, _ = clip_at_30(ms, c, args.frames)
+        T = len(pose)
+        cam = pose.copy()
+        cam[:, :3] = matrix_to_axis_angle(CANONICAL @ axis_angle_to_matrix(pose[:, :3]))
+        kp, jc = body.keypoints(cam, np.zeros((T, 10)), keypoint_set="coco17", return_joints=True)
+        uv = 250.0 * (kp[..., :2] - jc[:, :1, :2]) + np.stack([320 + 60 * np.sin(np.arange(T) / 40.0),
+                                                               np.full(T, 300.0)], 1)[:, None]
+        uv = uv + rng.normal(0, args.noise_px, uv.shape)
+        kps = np.concatenate([uv, np.ones(uv.shape[:2] + (1,))], -1)
+        persons = Persons("video", "coco-results", list(range(T)), np.zeros(T, np.int64), kps,
+                          np.full((T, 4), np.nan), np.ones(T), [""] * T)
+        preds, _ = predict_persons(task, persons, select_persons(persons), PredictConfig(progress=False))
+        truth = joints(body, pose, np.zeros((T, 3)))
+        runs = {"truth": truth - truth[:, :1]}
+        for name, cfg in [("predicted", None)] + SETTINGS[:3]:
+            m = track_motions(preds, np.arange(T), np.zeros(T, np.int64), ["t"], TrackConfig(smooth=cfg))[0]
+            j = body(m.pose, np.tile(m.shape, (T, 1)), return_vertices=False).joints.astype(np.float64)
+            runs[name] = j - j[:, :1]
+        out.append(runs)
+    return out
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--clips", type=int, default=6)
     ap.add_argument("--frames", type=int, default=240)
     ap.add_argument("--noise-deg", type=float, default=3.0)
     ap.add_argument("--noise-cm", type=float, default=2.0)
+    ap.add_argument("--predicted", action="store_true", help="the shipped checkpoint's tracks of synthetic videos")
+    ap.add_argument("--noise-px", type=float, default=2.0)
     args = ap.parse_args()
     body = BodyModel.load("open")
+    if args.predicted:
+        return report_predicted(body, args)
     ms = read_motion_set(SHIPPED["cmu"])
     rng = np.random.default_rng(0)
     rows = {name: [] for name in ["clean", "noisy"] + [n for n, _ in SETTINGS]}
@@ -95,6 +141,24 @@ def main():
     print("| motion | jitter (mm/frame^2) | joint error vs clean (mm) | lag (frames) |")
     print("|---|---:|---:|---:|")
     for name, r in rows.items():
+        a = np.array(r)
+        print(f"| {name} | {a[:, 0].mean():.2f} | {a[:, 1].mean():.1f} | {a[:, 2].mean():.1f} |")
+
+
+def report_predicted(body, args):
+    ms = read_motion_set(SHIPPED["cmu"])
+    runs = predicted_runs(body, ms, args)
+    skip = int(FPS)
+    print(f"{args.clips} CMU clips x {args.frames} frames at 30 fps as videos, exact 2D + {args.noise_px} px noise, "
+          "default checkpoint; root-relative joints")
+    print("| motion | jitter (mm/frame^2) | joint error vs truth (mm) | lag (frames) |")
+    print("|---|---:|---:|---:|")
+    for name in runs[0]:
+        r = []
+        for run in runs:
+            J, X = run["truth"][skip:], run[name][skip:]
+            r.append((np.linalg.norm(np.diff(X, 2, axis=0), axis=-1).mean() * 1000,
+                      np.linalg.norm(X - J, axis=-1).mean() * 1000, lag_frames(J, X)))
         a = np.array(r)
         print(f"| {name} | {a[:, 0].mean():.2f} | {a[:, 1].mean():.1f} | {a[:, 2].mean():.1f} |")
 
