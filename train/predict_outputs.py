@@ -27,7 +27,8 @@ import numpy as np
 from .atomic_io import write_atomic
 from .data.crop import crop_from_box
 
-__all__ = ["file_label", "write_meshes", "write_overlays", "overlay_image", "overlay_keypoints", "MESH_FRAMES"]
+__all__ = ["file_label", "persons_rows", "write_meshes", "write_overlays", "overlay_image", "overlay_keypoints",
+           "MESH_FRAMES"]
 
 _UNSAFE = re.compile(r"[^A-Za-z0-9._-]+")
 
@@ -39,6 +40,12 @@ def file_label(image_id) -> str:
 
 #: mesh frames: camera (as predicted) and y up (Rx(180 deg): y and z flip, a proper rotation)
 MESH_FRAMES = {"camera": np.array([1.0, 1.0, 1.0], np.float32), "y": np.array([1.0, -1.0, -1.0], np.float32)}
+
+
+def persons_rows(preds, persons) -> np.ndarray:
+    """(N,) row of the :class:`train.data.keypoint_files.Persons` each prediction came from (image id, person)."""
+    where = {(str(i), int(p)): r for r, (i, p) in enumerate(zip(persons.image_id, persons.person))}
+    return np.asarray([where[(str(i), int(p))] for i, p in zip(preds.image_id.tolist(), preds.person)], np.int64)
 
 
 def write_meshes(preds, faces: np.ndarray, out_dir, fmt: str = "obj", up: str = "camera") -> List[Path]:
@@ -101,8 +108,7 @@ def write_overlays(preds, persons, faces: np.ndarray, images, out_dir, box_scale
         groups.setdefault(iid, []).append(i)
     crops = crop_from_box(preds.bbox, box_scale)
     cams = crops.camera_to_pixels(preds.camera)
-    row_of = {(str(i), int(p)): r for r, (i, p) in enumerate(zip(persons.image_id, persons.person))}
-    inputs = persons.keypoints[[row_of[(str(i), int(p))] for i, p in zip(preds.image_id.tolist(), preds.person)]]
+    inputs = persons.keypoints[persons_rows(preds, persons)]
     written, failed = [], []
     for iid, rows in groups.items():
         label = file_label(iid)

@@ -17,7 +17,7 @@ import numpy as np
 
 from .atomic_io import write_atomic
 from .motion_export import write_amass, write_bvh
-from .predict_outputs import file_label
+from .predict_outputs import file_label, persons_rows
 from .sequence import SequenceFrames
 from .track_motion import TrackConfig, TrackMotion, track_motions
 from .tracking import TrackerConfig, link_by_overlap, tracks_from_ids
@@ -32,15 +32,9 @@ class SequenceConfig:
     bvh: bool = False
 
 
-def _persons_rows(preds, persons) -> np.ndarray:
-    """(N,) row of the Persons each prediction came from (by image id and person index)."""
-    where = {(str(i), int(p)): r for r, (i, p) in enumerate(zip(persons.image_id, persons.person))}
-    return np.asarray([where[(str(i), int(p))] for i, p in zip(preds.image_id.tolist(), preds.person)], np.int64)
-
-
 def prediction_frames(preds, persons, frames: SequenceFrames) -> Tuple[np.ndarray, list]:
     """(frame (N,) int64, the tracker's id per prediction or None) of the prediction rows."""
-    rows = _persons_rows(preds, persons)
+    rows = persons_rows(preds, persons)
     given = None if frames.track is None else [frames.track[r] for r in rows]
     return frames.frame[rows], given
 
