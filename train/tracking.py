@@ -12,7 +12,7 @@ frames keeps their track when they reappear near where they were.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import List, Sequence
+from typing import Dict, Sequence, Tuple
 
 import numpy as np
 
@@ -46,24 +46,25 @@ def link_by_overlap(frame: np.ndarray, boxes: np.ndarray, cfg: TrackerConfig = T
         raise ValueError(f"tracker: iou_threshold must be in [0, 1] and max_gap >= 1, "
                          f"got {cfg.iou_threshold} and {cfg.max_gap}")
     frame = np.asarray(frame, np.int64)
+    boxes = np.asarray(boxes, np.float64)
     out = np.full(len(frame), -1, np.int64)
-    last_box: List[np.ndarray] = []
-    last_frame: List[int] = []
-    for f in np.unique(frame):
-        rows = np.flatnonzero(frame == f)
-        alive = [t for t in range(len(last_box)) if f - last_frame[t] <= cfg.max_gap]
+    last: Dict[int, Tuple[int, np.ndarray]] = {}  # live track -> (frame last seen, box there)
+    count = 0
+    order = np.argsort(frame, kind="stable")
+    frames, starts = np.unique(frame[order], return_index=True)
+    for f, rows in zip(frames, np.split(order, starts[1:])):
+        last = {t: v for t, v in last.items() if f - v[0] <= cfg.max_gap}  # the others have ended
+        alive = list(last)
         matched = {}
         if alive:
-            iou = box_iou(boxes[rows], np.stack([last_box[t] for t in alive]))
+            iou = box_iou(boxes[rows], np.stack([last[t][1] for t in alive]))
             r, c = linear_sum_assignment(-iou)
             matched = {int(i): alive[j] for i, j in zip(r, c) if iou[i, j] >= cfg.iou_threshold and iou[i, j] > 0}
         for i, row in enumerate(rows):
             t = matched.get(i)
             if t is None:
-                t = len(last_box)
-                last_box.append(None)
-                last_frame.append(0)
-            last_box[t], last_frame[t] = np.asarray(boxes[row], np.float64), int(f)
+                t, count = count, count + 1
+            last[t] = (int(f), boxes[row])
             out[row] = t
     return out
 
