@@ -108,6 +108,7 @@ class DetectorNoiseConfig:
     truncation_sides: Tuple[float, float, float, float] = (0.2, 0.2, 0.2, 0.4)  # left, right, top, bottom
     occlusion_rate_factor: float = 2.0        # self-occluded keypoints: jitter and miss rates times this
     occlusion_missing_prob: float = 0.2       # self-occluded keypoints: chance of being missing
+    clean_prob: float = 0.0                   # share of samples left exact, confidence 1 (ground-truth 2D)
     face_absent_prob: float = 0.1             # share of samples without nose, eyes, ears
     head_absent_prob: float = 0.1             # share without neck and head (sets that have them)
     dropout_prob: float = 0.03                # any keypoint missing at random (WHAM masks 3%)
@@ -291,7 +292,7 @@ def _validate_detector(d: DetectorNoiseConfig, need) -> None:
         need(not bad, f"noise.detector.{name}: rates must be in [0, 1], got {bad}")
     for name in ("jitter_scale", "miss_scale", "swap_scale", "bias", "occlusion_rate_factor", "confidence_noise"):
         need(getattr(d, name) >= 0, f"noise.detector.{name} must be >= 0, got {getattr(d, name)}")
-    for name in ("truncation_prob", "occlusion_missing_prob", "face_absent_prob", "head_absent_prob",
+    for name in ("truncation_prob", "occlusion_missing_prob", "clean_prob", "face_absent_prob", "head_absent_prob",
                  "dropout_prob"):
         need(0 <= getattr(d, name) <= 1, f"noise.detector.{name} must be in [0, 1], got {getattr(d, name)}")
     _range("noise.detector.truncation_cut", d.truncation_cut, 0.0, 1.0)

@@ -52,7 +52,7 @@ BODY_BOX_OVER_KEYPOINT_BOX = {"coco17": 1.49, "h36m17": 1.29, "smpl24": 1.29}
 
 # Variates of a sample key (synth.rng): field f uses slots SLOT_DETECTOR + 256 f + (0 .. 255).
 _F_CLASS, _F_RADIUS, _F_ANGLE, _F_SWAP, _F_DROPOUT, _F_OCCLUDED, _F_CONF = 0, 1, 2, 3, 4, 5, 6  # _F_CONF: 6, 7 (pairs)
-_F_SAMPLE = 8       # per sample: truncation (flag, side, cut), face group, head group, confidence factor
+_F_SAMPLE = 8       # per sample: truncation (flag, side, cut), face group, head group, confidence factor, clean
 _F_BIAS = 0         # on sequence keys: fields 0 (radius) and 1 (angle)
 _FIELD = 256
 MAX_KEYPOINTS = _FIELD // 2  # the confidence noise's Gaussian pairs fill two fields
@@ -189,6 +189,14 @@ def truncation_window(keys: np.ndarray, target: np.ndarray, size: int, prob: flo
     return win
 
 
+def crop_window(keys: np.ndarray, target: np.ndarray, size: int, cfg) -> np.ndarray:
+    """(N, 4) visible window of each crop under the recipe ``cfg`` (``truncation_window``; the
+    samples left clean see the whole crop). keys (N,), target (N, K, 2) exact crop pixels."""
+    win = truncation_window(keys, target, size, cfg.truncation_prob, cfg.truncation_cut, cfg.truncation_sides)
+    win[clean_samples(keys, cfg.clean_prob)] = (0.0, 0.0, float(size), float(size))
+    return win
+
+
 def inside_window(xy: np.ndarray, window: np.ndarray) -> np.ndarray:
     """(N, K) bool: points xy (N, K, 2) inside windows (N, 4) [x0, x1) x [y0, y1)."""
     w = window[:, None]
@@ -308,7 +316,7 @@ def apply(keys: np.ndarray, sequence_keys: np.ndarray, target: np.ndarray, keypo
     swapped = sample_swaps(keys, pairs, swap_rate)
     bias = sequence_bias(sequence_keys, K) * (cfg.bias * radii[0])[..., None]
     xy = swap_pairs(target, pairs, swapped) + bias + class_offsets(keys, classes, radii)
-    window = truncation_window(keys, target, size, cfg.truncation_prob, cfg.truncation_cut, cfg.truncation_sides)
+    window = crop_window(keys, target, size, cfg)
     # a heatmap's peak lies in the image: an error that would leave it ends at its border
     lo, hi = _float32_within(window[:, :2], window[:, 2:])
     xy = np.clip(xy, lo[:, None], hi[:, None])
@@ -321,7 +329,16 @@ def apply(keys: np.ndarray, sequence_keys: np.ndarray, target: np.ndarray, keypo
     conf = np.where(missing, 0.0, conf)
     xy = np.where(missing[..., None], 0.0, xy)
     out = np.concatenate([xy, conf[..., None]], axis=-1).astype(np.float32)
+    clean = clean_samples(keys, cfg.clean_prob)
+    if clean.any():  # exact, as a source of ground-truth 2D gives them: nothing decided above applies
+        out[clean] = np.concatenate([target[clean], np.ones(target[clean].shape[:-1] + (1,))], -1)
+        classes[clean], swapped[clean], missing[clean], bias[clean] = 0, False, False, 0.0
     return DetectorNoise(out, classes, swapped, missing, occluded, window, bias, s2)
+
+
+def clean_samples(keys: np.ndarray, prob: float) -> np.ndarray:
+    """(N,) bool: the samples of keys (N,) left exact (a share ``prob`` of them)."""
+    return R.uniform(np.asarray(keys, np.int64), _slot(_F_SAMPLE) + 6, 1)[:, 0] < prob
 
 
 def default_rates() -> Dict[str, Dict[str, float]]:

@@ -272,10 +272,8 @@ def _render(render, cfg, verts, bodies, genders, samples, keys):
                                        vertex_labels=model.vertex_labels, return_depth=True)
         vis = image_shards.keypoint_visibility(samples["keypoints_3d"], samples["keypoints_2d_target"], depth)
         if cfg.noise.model == "detector":  # crops cut at a border: no image beyond it, as the inputs see
-            from .detector_noise import inside_window, truncation_window
-            d = cfg.noise.detector
-            win = truncation_window(keys, samples["keypoints_2d_target"], size, d.truncation_prob,
-                                    d.truncation_cut, d.truncation_sides)
+            from .detector_noise import crop_window, inside_window
+            win = crop_window(keys, samples["keypoints_2d_target"], size, cfg.noise.detector)
             image_shards.blank_outside(rgb, win)
             vis = np.where(inside_window(samples["keypoints_2d_target"], win), vis,
                            image_shards.NOT_IN_CROP).astype(np.uint8)

@@ -389,3 +389,19 @@ def test_verify_recomputes_the_inputs(noisy, tmp_path):
     (bad / "manifest.json").write_text(json.dumps(man))
     r = cli("verify", bad)
     assert r.returncode == 1 and "detector-noise recipe" in r.stdout, r.stdout
+
+
+def test_clean_share_leaves_samples_exact_and_the_others_as_they_were(noisy, scratch):
+    """--detector-clean P: a share P of the samples exact with confidence 1 (as ground-truth 2D gives
+    them), drawn per sample; every other sample's input is the recipe's without the share."""
+    out = scratch / "clean_share"
+    _ok(cli("generate", "--out", out, "--detector-noise", "--detector-clean", 0.4, *BASE))
+    a, b = _read(noisy), _read(out)
+    kp, tgt = b["keypoints_2d"], b["keypoints_2d_target"]
+    exact = (kp[..., :2] == tgt).all(axis=(1, 2)) & (kp[..., 2] == 1).all(axis=1)
+    assert abs(exact.mean() - 0.4) < 4 * np.sqrt(0.4 * 0.6 / N), exact.mean()
+    np.testing.assert_array_equal(exact, D.clean_samples(b["seed"], 0.4))
+    np.testing.assert_array_equal(kp[~exact], a["keypoints_2d"][~exact])
+    assert not (a["keypoints_2d"][exact] == kp[exact]).all()  # those were noisy without the share
+    for k in ("keypoints_2d_target", "camera", "joints_3d", "pose"):
+        np.testing.assert_array_equal(a[k], b[k])

@@ -35,6 +35,7 @@ DETECTOR_OVERRIDES = {
     "detector_jitter_scale": "jitter_scale", "detector_miss_scale": "miss_scale",
     "detector_swap_scale": "swap_scale", "detector_bias": "bias", "detector_truncation": "truncation_prob",
     "detector_occluded_missing": "occlusion_missing_prob", "detector_face_absent": "face_absent_prob",
+    "detector_clean": "clean_prob",
     "detector_head_absent": "head_absent_prob", "detector_dropout": "dropout_prob",
 }
 
@@ -151,6 +152,7 @@ def _add_detector_arguments(p, S):
                        ("bias", "per-sequence bias, fraction of the good radius (default 0.5)"),
                        ("truncation", "share of crops cut at a border (default 0.1)"),
                        ("occluded-missing", "chance a self-occluded keypoint is missing (default 0.2)"),
+                       ("clean", "share of samples left exact with confidence 1, as ground-truth 2D (default 0)"),
                        ("face-absent", "share of samples without face points (default 0.1)"),
                        ("head-absent", "share without neck and head, for sets that have them (default 0.1)"),
                        ("dropout", "chance any keypoint is missing (default 0.03)")):
