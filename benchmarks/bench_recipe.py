@@ -31,7 +31,9 @@ def _rates(scale):
 
 #: row -> (training sets: {name: (extra generate flags, sampling weight)}, what the row changes)
 ROWS = {
-    "recipe": ({"cmu": ((), 1.0)}, "CMU training subjects, the paper's rotation / crop / jitter, detector-like 2D"),
+    "recipe": ({"cmu": ((), 1.0)}, "CMU training subjects, the paper's rotation / crop / jitter, detector-like 2D "
+                                   "on half the samples"),
+    "all-noisy": ({"cmu_noisy": (("--detector-clean", "0"), 1.0)}, "detector-like 2D on every sample"),
     "clean-2d": ({"cmu_clean": (("--no-detector-noise",), 1.0)}, "the same without detector-like 2D errors"),
     "noise-x0.5": ({"cmu_half": (_rates(0.5), 1.0)}, "jitter, miss and swap rates halved"),
     "noise-x2": ({"cmu_double": (_rates(2), 1.0)}, "jitter, miss and swap rates doubled"),

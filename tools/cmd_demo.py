@@ -40,12 +40,13 @@ def add_arguments(p):
 
 
 def training_command(out, samples, source="cmu", workers=2, model="open", detector_noise=True):
-    """The ``xformer generate`` argv of a training set in ``out``: the paper's recipe plus detector-like 2D errors."""
+    """The ``xformer generate`` argv of a training set in ``out``: the paper's recipe plus detector-like 2D
+    errors on half the samples (``heldout_sets.TRAINING_NOISE``)."""
     src = ["--source", "cmu", "--split", "train"] if source == "cmu" else \
         ["--primitives", TRAIN_PRIMITIVES, "--procedural-seed", "1"]
     return ["generate", "--model", model, "--workers", str(workers), "--quiet", "--samples-per-shard", "2048",
             "--out", str(out), "--num-samples", str(samples), "--seed", "1", *src,
-            *(heldout_sets.DETECTOR_NOISE if detector_noise else ())]
+            *(heldout_sets.TRAINING_NOISE if detector_noise else ())]
 
 
 def _step(title):

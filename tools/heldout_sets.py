@@ -19,6 +19,9 @@ from typing import Dict, List, Sequence
 
 #: ``xformer generate`` flags of the detector-like 2D errors (docs/synth.md, "Detector-like 2D errors")
 DETECTOR_NOISE = ("--detector-noise",)
+#: the training sets' recipe: half the samples with those errors, half exact (a network that never
+#: sees exact inputs does worse on them; docs/results.md, "The training recipe")
+TRAINING_NOISE = DETECTOR_NOISE + ("--detector-clean", "0.5")
 #: no crop jitter: held-out samples framed like the training data's mean
 FRAMING = ("--shift-px", "0", "--scale", "1", "1")
 #: set name -> (its ``xformer generate`` source flags, its seed)
