@@ -94,6 +94,8 @@ def main(argv=None) -> int:
         sources = json.loads(ev.read_text())["sources"]
         results[label] = dict(trained_run(run), config=config, heldout={
             name: {k: s["kp"].get(k) for k in ("mpjpe", "pa_mpjpe", "pve")} for name, s in sources.items()})
+        if all("body" in s for s in sources.values()):  # the body model fitted to the network's outputs
+            results[label]["body_model"] = {name: s["body"] for name, s in sources.items()}
 
     card = {
         "network": "XFormer keypoint branch (keypoint_mocap), open body model, COCO-17 input",
