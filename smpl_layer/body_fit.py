@@ -40,6 +40,9 @@ class FitConfig:
     iterations: int = 2           # alternations of rotations and betas
     num_betas: int = 10           # betas solved for (at most the model's)
     beta_prior: float = 1e-2      # ridge on betas, in m^2 per unit beta^2 (summed over points)
+    #: betas clipped to +- this (None: free): shapes beyond the training distribution's (the
+    #: generator clips its sampled betas at 3) are a network's errors, not people
+    beta_limit: Optional[float] = 3.0
     joint_weight: float = 30.0    # weight of a joint against a vertex in the fits
     parent_prior: float = 3e-3    # pull of a part's rotation towards its parent's, in m^2
     #: (J, 2) degrees or None: each joint's twist about its bone (local rotation) clamped to
@@ -259,7 +262,14 @@ def solve_betas(plan: FitPlan, target: np.ndarray, c: np.ndarray, L: np.ndarray)
     N[:, np.arange(S), np.arange(S)] += plan.config.beta_prior
     rhs = np.swapaxes(Aw, 1, 2) @ r[..., None]
     x = np.linalg.solve(N, rhs)[..., 0]
-    return x[:, :S], x[:, S:]
+    betas, trans = x[:, :S], x[:, S:]
+    lim = plan.config.beta_limit
+    if lim is not None and np.any(np.abs(betas) > lim):
+        # clipped betas: the translation that is best for them, the weighted mean residual
+        betas = np.clip(betas, -lim, lim)
+        res = target - c - np.einsum("bpcs,bs->bpc", L, betas)
+        trans = np.einsum("p,bpc->bc", w, res) / w.sum()
+    return betas, trans
 
 
 def blend_correction(plan: FitPlan, global_rot: np.ndarray, betas: np.ndarray, c: np.ndarray,

@@ -84,3 +84,23 @@ def test_default_fit_stays_near_exact_bodies(body, bodies):
     again = body(p.astype(np.float32), b.astype(np.float32))
     err = np.linalg.norm((again.vertices - again.joints[:, :1]) - (out.vertices - out.joints[:, :1]), axis=-1)
     assert err.mean() < 0.015, err.mean()
+
+
+def test_betas_beyond_the_limit_are_clipped_with_the_best_translation(body, bodies):
+    """A body of betas 6 (twice what the generator samples at most) fits to betas clipped at 3; the
+    translation is the one that is best for the clipped betas (the mean weighted residual is 0)."""
+    from smpl_layer.body_fit import solve_betas
+
+    pose, _, _, vid = bodies
+    wide = np.full((30, 10), 6.0, np.float32)
+    out = body(pose, wide)
+    plan = FitPlan(body, vid, FitConfig(beta_prior=1e-4))
+    _, b, _ = fit_body(plan, out.joints, out.vertices[:, vid])
+    assert np.abs(b).max() <= 3.0 + 1e-12 and (np.abs(b) > 2.9).any()
+    c, L = posed_points_affine(plan, axis_angle_to_matrix(pose.reshape(-1, 24, 3).astype(np.float64)))
+    target = np.concatenate([out.joints, out.vertices[:, vid]], 1).astype(np.float64)
+    betas, t = solve_betas(plan, target, c, L)
+    res = target - c - np.einsum("bpcs,bs->bpc", L, betas) - t[:, None]
+    np.testing.assert_allclose(np.einsum("p,bpc->bc", plan.point_weights, res), 0, atol=1e-9)
+    free = FitPlan(body, vid, FitConfig(beta_prior=1e-4, beta_limit=None))
+    assert np.abs(fit_body(free, out.joints, out.vertices[:, vid])[1]).max() > 4

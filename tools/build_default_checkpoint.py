@@ -1,6 +1,6 @@
 """Build the shipped ``default`` checkpoint (``train/checkpoints/default.pt``) and its model-card facts.
 
-    python tools/build_default_checkpoint.py --out build/default_ckpt            # 2 x --minutes CPU-minutes
+    python tools/build_default_checkpoint.py --out build/default_ckpt --parallel   # 2 x 60 CPU-minutes
     python tools/build_default_checkpoint.py --out /tmp/x --minutes 0.05 --train-samples 256   # smoke run
 
 Every step is an ``xformer`` command run in this process, so the card's ``commands`` are
@@ -54,8 +54,8 @@ def _cli_parallel(argvs, commands):
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--out", required=True, help="work folder (data, runs, evaluations, card.json)")
-    p.add_argument("--minutes", type=float, default=15.0, help="CPU minutes of training per network")
-    p.add_argument("--train-samples", type=int, default=30000)
+    p.add_argument("--minutes", type=float, default=60.0, help="CPU minutes of training per network")
+    p.add_argument("--train-samples", type=int, default=100000)
     p.add_argument("--val-samples", type=int, default=1000)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--parallel", action="store_true",
