@@ -141,7 +141,7 @@ def test_open_body_model_hierarchy():
 
 @pytest.fixture(scope="module")
 def posed_open_bodies():
-    """The open body, 32 posed training bodies (what tasks fit the up-sampling on) and 50 posed
+    """The open body, 96 posed training bodies (what tasks fit the up-sampling on) and 50 posed
     bodies from held-out clips of the shipped CMU set (what it is tested on)."""
     from smpl_layer import BodyModel
     from synth.motion_file import SHIPPED, read_motion_set

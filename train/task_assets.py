@@ -13,8 +13,9 @@ from .data.augment import COCO17_FLIP, SMPL24_FLIP, FlipMaps, flip_permutation_f
 __all__ = ["load_body", "body_and_assets", "flip_maps_for", "hierarchy_bodies", "body_hierarchy", "split_frames",
            "shipped_motion_set"]
 
-#: posed bodies the mesh hierarchy's up-sampling is fitted on: frames of the shipped motion set's training clips
-HIERARCHY_POSES = 32
+#: posed bodies the mesh hierarchy's up-sampling is fitted on: frames of the shipped motion set's training
+#: clips (32 left a 32-35 mm worst vertex over 400 held-out poses at the 431 level, 96 under 29 mm)
+HIERARCHY_POSES = 96
 
 
 def load_body(name: str):
