@@ -60,12 +60,7 @@ class FolderLock:
             except BlockingIOError:
                 holder = self._holder(fd)
                 os.close(fd)
-                if not wait:
-                    raise FolderBusy(f"{self.path}: {self.what} is already running here ({holder})") from None
-                if log and not told:
-                    log(f"waiting: {self.what} is already running here ({holder}, lock {self.path})")
-                    told = True
-                time.sleep(poll_s)
+                told = self._wait_busy(holder, wait, log, told, poll_s)
                 continue
             try:
                 same = os.path.samestat(os.fstat(fd), os.stat(self.path))
@@ -80,6 +75,16 @@ class FolderLock:
             if log and told:
                 log(f"lock {self.path} taken: the other run has finished")
             return self
+
+    def _wait_busy(self, holder: str, wait: bool, log, told: bool, poll_s: float) -> bool:
+        """The lock is held by ``holder``: raise FolderBusy (``wait`` False), else say so once and
+        sleep ``poll_s``; returns whether it has been said."""
+        if not wait:
+            raise FolderBusy(f"{self.path}: {self.what} is already running here ({holder})") from None
+        if log and not told:
+            log(f"waiting: {self.what} is already running here ({holder}, lock {self.path})")
+        time.sleep(poll_s)
+        return bool(log) or told
 
     def _holder_record(self) -> bytes:
         return json.dumps({"pid": os.getpid(), "host": socket.gethostname(), "since": round(time.time(), 3),
@@ -105,12 +110,7 @@ class FolderLock:
                         os.close(fd)
                 except OSError:
                     holder = "another process"
-                if not wait:
-                    raise FolderBusy(f"{self.path}: {self.what} is already running here ({holder})") from None
-                if log and not told:
-                    log(f"waiting: {self.what} is already running here ({holder}, lock {self.path})")
-                    told = True
-                time.sleep(poll_s)
+                told = self._wait_busy(holder, wait, log, told, poll_s)
         with open(holder_path, "wb") as f:
             f.write(self._holder_record())
         self._portable = lock
