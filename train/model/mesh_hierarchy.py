@@ -226,8 +226,8 @@ def hierarchy_key(vertices: np.ndarray, faces: np.ndarray, config: HierarchyConf
     else:
         h.update(b"skin:")
         h.update(np.ascontiguousarray(skin_weights, dtype=np.float32).tobytes())
-    if posed is not None:
-        h.update(b"posed:")
+    if posed is not None:  # v2: the sum-to-one row weighted by the number of poses
+        h.update(b"posed-v2:")
         h.update(np.ascontiguousarray(posed, dtype=np.float32).tobytes())
     h.update(json.dumps({"config": params, "version": _ALGORITHM_VERSION}, sort_keys=True).encode())
     return h.hexdigest()[:32]
@@ -396,7 +396,9 @@ def _convex_weights(p: np.ndarray, cand: np.ndarray, reg: float, skin: Optional[
     inv = 1.0 / d2
     w0 = inv / inv.sum()
     m = cand.shape[0]
-    rho = 10.0  # weight of the sum-to-one row
+    # weight of the sum-to-one row, growing with the poses' position rows so that it binds as
+    # firmly for many poses as for the template alone (10 there)
+    rho = 10.0 * np.sqrt(rel.shape[1] // 3)
     rows = [rel.T / scale, rho * np.ones((1, m)), np.sqrt(reg) * np.eye(m)]
     rhs = [np.zeros(rel.shape[1]), [rho], np.sqrt(reg) * w0]
     if skin is not None:
