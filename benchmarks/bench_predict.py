@@ -94,7 +94,7 @@ def sequence_rows(a, ck: Path, tmp: Path, env, loaded):
     rows = []
     for extra in ((), ("--smooth",)):
         cmd = [sys.executable, "-m", "tools.cli", "predict", str(ck), "--keypoints", str(res), "--out",
-               str(tmp / "seq_out"), "--no-progress", "--threads", str(a.threads), "--sequence", *extra]
+               str(tmp / "seq_out"), "--quiet", "--threads", str(a.threads), "--sequence", *extra]
 
         def command():
             r = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=ROOT)

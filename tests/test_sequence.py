@@ -323,7 +323,7 @@ def predicted_sequence(video, scratch):  # noqa: F811
     folder = write_openpose_folder(video, scratch / "video_openpose")
     out = scratch / "video_pred"
     r = cli("predict", "default", "--keypoints", folder, "--sequence", "--export", "bvh", "--out", out,
-            "--no-progress")
+            "--quiet")
     assert r.returncode == 0, r.stderr
     assert "tracks: 2 (track_00 16 frames, track_01 16 frames)" in r.stdout
     with np.load(out / "predictions.npz") as z:
@@ -397,7 +397,7 @@ def test_predicted_tracks_read_back_through_generate(predicted_sequence, body, s
 def test_predict_sequence_with_given_track_ids(video, scratch):  # noqa: F811
     path = write_coco_results(video, scratch / "video_tracked.json", track_ids=["walker", 7])
     out = scratch / "video_pred_ids"
-    r = cli("predict", "default", "--keypoints", path, "--sequence", "--smooth", "--out", out, "--no-progress")
+    r = cli("predict", "default", "--keypoints", path, "--sequence", "--smooth", "--out", out, "--quiet")
     assert r.returncode == 0, r.stderr
     summary = json.loads((out / "tracks" / "tracks.json").read_text())
     assert summary["tracker"] == "given track ids" and summary["smoothing"]["beta"] == 4.0
@@ -436,7 +436,7 @@ def test_overlays_show_both_keypoint_sets_and_a_side_view(video, scratch):  # no
         cv2.imwrite(str(images / f"clip_{t:012d}.png"), np.full((H, W, 3), 90, np.uint8))
     out = scratch / "video_overlay_out"
     r = cli("predict", "default", "--keypoints", folder, "--images", images, "--overlays", "--side-view",
-            "--meshes", "obj", "--up", "y", "--out", out, "--no-progress")
+            "--meshes", "obj", "--up", "y", "--out", out, "--quiet")
     assert r.returncode == 0, r.stderr
     with np.load(out / "predictions.npz") as z:
         preds = {k: z[k] for k in z.files}
