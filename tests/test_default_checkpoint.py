@@ -22,8 +22,11 @@ def test_weights_only_file_with_card(shipped):
     assert set(shipped) <= {"format", "model", "model_spec", "config_json", "card_json", "step"}
     card = json.loads(shipped["card_json"])
     ours, peer = card["results"]["keypoint branch"], card["results"]["MLP lifter (peer)"]
+    from tools import heldout_sets
+
     for sets in (ours["heldout"], peer["heldout"]):
-        assert set(sets) == {"heldout_cmu", "heldout_procedural"}
+        assert set(sets) == set(heldout_sets.set_names(tuple(heldout_sets.SETS)))
+    assert set(ours["body_model"]) == set(ours["heldout"])
     assert ours["params"] == sum(v.numel() for v in shipped["model"].values() if v.is_floating_point())
     assert any("xformer train --config keypoint_mocap" in c for c in card["commands"])
     assert "CMU" in card["data"]["licence"]
@@ -42,14 +45,21 @@ def test_network_is_the_keypoint_mocap_recipe(shipped):
 
 
 def test_eval_without_checkpoint_reproduces_the_card(tmp_path, shipped):
-    """Held-out CMU clips generated here (other seed than the card's set): within 25 % of the card."""
-    val = tmp_path / "val"
-    for args in (["generate", "--model", "open", "--out", val, "--num-samples", 300, "--seed", 7, "--source", "cmu",
-                  "--split", "val", "--shift-px", 0, "--scale", 1, 1, "--workers", 1, "--quiet"],
-                 ["eval", f"heldout={val}", "--clean-input", "--json", tmp_path / "eval.json"]):
+    """Held-out subjects generated here, clean and with detector-like 2D (another seed than the card's
+    sets): within 25 % of the card; the noisy copy is the harder one, as on the card."""
+    from tools.heldout_sets import DETECTOR_NOISE
+
+    base = ["generate", "--model", "open", "--num-samples", 300, "--seed", 7, "--source", "cmu", "--split", "test",
+            "--shift-px", 0, "--scale", 1, 1, "--workers", 1, "--quiet"]
+    for args in (base + ["--out", tmp_path / "clean"], base + list(DETECTOR_NOISE) + ["--out", tmp_path / "noisy"],
+                 ["eval", "default", f"subjects={tmp_path / 'clean'}", f"subjects_noisy={tmp_path / 'noisy'}",
+                  "--json", tmp_path / "eval.json"]):
         r = cli(*args, timeout=600)
         assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
-    got = json.loads((tmp_path / "eval.json").read_text())["sources"]["heldout"]["kp"]
-    card = json.loads(shipped["card_json"])["results"]["keypoint branch"]["heldout"]["heldout_cmu"]
-    assert got["mpjpe"] < 1.25 * card["mpjpe"] and got["pa_mpjpe"] < 1.25 * card["pa_mpjpe"], (got, card)
-    assert got["pve"] > got["mpjpe"] > got["pa_mpjpe"] > 0
+    got = json.loads((tmp_path / "eval.json").read_text())["sources"]
+    card = json.loads(shipped["card_json"])["results"]["keypoint branch"]["heldout"]
+    for name in ("subjects", "subjects_noisy"):
+        g, c = got[name]["kp"], card[name]
+        assert g["mpjpe"] < 1.25 * c["mpjpe"] and g["pa_mpjpe"] < 1.25 * c["pa_mpjpe"], (name, g, c)
+        assert g["pve"] > g["mpjpe"] > g["pa_mpjpe"] > 0
+    assert got["subjects_noisy"]["kp"]["mpjpe"] > got["subjects"]["kp"]["mpjpe"]
