@@ -97,6 +97,11 @@ def main(argv=None) -> int:
         if all("body" in s for s in sources.values()):  # the body model fitted to the network's outputs
             results[label]["body_model"] = {name: s["body"] for name, s in sources.items()}
 
+    dst = Path(a.weights) if a.weights else out / "default.pt"
+    last = out / "runs" / "keypoint_mocap" / "checkpoints" / "last.pt"
+    commands.append(f"python -m train.weights {last} {dst} --card {out / 'card.json'}")
+    # the card ships inside the weights: the work folder is OUT there, not this machine's path
+    commands = [c.replace(str(out), "OUT") for c in commands]
     card = {
         "network": "XFormer keypoint branch (keypoint_mocap), open body model, COCO-17 input",
         "data": {"motion": "shipped CMU motion set (synth/data/cmu_mb.npz), training subjects' clips, with pose "
@@ -113,8 +118,7 @@ def main(argv=None) -> int:
     (out / "card.json").write_text(json.dumps(card, indent=1))
     from train.weights import export_weights
 
-    dst = Path(a.weights) if a.weights else out / "default.pt"
-    export_weights(out / "runs" / "keypoint_mocap" / "checkpoints" / "last.pt", dst, card)
+    export_weights(last, dst, card)
     print(json.dumps(results, indent=1))
     print(f"written {dst} ({dst.stat().st_size / 1e6:.2f} MB) and {out / 'card.json'}")
     return 0
