@@ -44,7 +44,7 @@ def network_outputs(task, shards: str):
     from train.data.config import DataConfig, SourceConfig
     from train.data.integrity import DataChecks
     from train.data.mixing import MixedDataset
-    from train.trainer import make_eval_loader
+    from train.engine.trainer import make_eval_loader
 
     src = build_source("heldout", SourceConfig(path=shards, kind="mocap", clean_input=True), DataConfig(), task,
                        "val", DataChecks(False, "auto"))
@@ -65,7 +65,7 @@ def network_outputs(task, shards: str):
 def surface_row(label, v, j, gt_v, gt_j, root_row, faces, edges, dt=None):
     import torch
 
-    from train.metrics import edge_log_ratio, faces_turned, procrustes_align
+    from train.evaluation.metrics import edge_log_ratio, faces_turned, procrustes_align
 
     def centre(x):
         return x - np.einsum("v,bvc->bc", root_row, x.astype(np.float64))[:, None].astype(np.float32)
@@ -98,11 +98,11 @@ def main(argv=None):
     import torch
 
     from smpl_layer.body_fit import FitConfig, FitPlan, fit_body
-    from train.body_params import coarse_root_weights, motion_twist_limits
-    from train.build import build_task
-    from train.checkpoint import load_checkpoint, load_model_state, model_spec
-    from train.metrics import mesh_edges
-    from train.weights import DEFAULT_CHECKPOINT
+    from train.engine.checkpoint import load_checkpoint, load_model_state, model_spec
+    from train.evaluation.metrics import mesh_edges
+    from train.predict.body_params import coarse_root_weights, motion_twist_limits
+    from train.tasks.spec import build_task
+    from train.tasks.weights import DEFAULT_CHECKPOINT
 
     torch.set_num_threads(1)
     ck_path = a.checkpoint or DEFAULT_CHECKPOINT

@@ -108,7 +108,7 @@ def predict(checkpoint: str, keypoints: Path, out: Path, box_from: str, threads:
 
 
 def errors(pred: np.ndarray, gt: np.ndarray):
-    from train.protocols import per_sample_metrics
+    from train.evaluation.protocols import per_sample_metrics
 
     mask = np.ones(gt.shape[:2], bool)
     m = per_sample_metrics(pred, gt, mask, pred[:, 0], gt[:, 0])

@@ -23,7 +23,7 @@ sys.path.insert(0, str(ROOT))
 def main():
     from smpl_layer import BodyModel
     from train.model.mesh_hierarchy import HierarchyConfig, body_hierarchy_config, compute_mesh_hierarchy
-    from train.task_assets import hierarchy_bodies, shipped_motion_set, split_frames
+    from train.tasks.task_assets import hierarchy_bodies, shipped_motion_set, split_frames
 
     body = BodyModel.load("open")
     ms = shipped_motion_set()

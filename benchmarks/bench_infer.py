@@ -43,7 +43,6 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from train.hierarchy_cache import HierarchyConfig, build_mesh_hierarchy  # noqa: E402
 from train.model import (  # noqa: E402
     BodyAssets,
     KeypointInference,
@@ -52,6 +51,7 @@ from train.model import (  # noqa: E402
     get_config,
     synthetic_body_assets,
 )
+from train.tasks.hierarchy_cache import HierarchyConfig, build_mesh_hierarchy  # noqa: E402
 
 
 def _timed(call, repeats: int, warmup: int, rounds: int = 1):

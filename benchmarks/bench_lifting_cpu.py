@@ -22,9 +22,9 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from train.build import build_task  # noqa: E402
 from train.data.sample import pixels_to_normalized  # noqa: E402
-from train.metrics import mpjpe, pa_mpjpe  # noqa: E402
+from train.evaluation.metrics import mpjpe, pa_mpjpe  # noqa: E402
+from train.tasks.spec import build_task  # noqa: E402
 
 
 def load(path, vertex_index=None, mirror=None):

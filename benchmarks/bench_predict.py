@@ -84,11 +84,11 @@ def write_sequence_results(path: Path, n: int) -> Path:
 def sequence_rows(a, ck: Path, tmp: Path, env, loaded):
     """``predict --sequence`` with and without ``--smooth``: the whole command, and the tracks alone in this process."""
     from train.data.keypoint_files import read_keypoint_file, select_persons
-    from train.predict import PredictConfig, predict_persons
-    from train.sequence import sequence_frames
-    from train.smoothing import OneEuroConfig
-    from train.track_motion import TrackConfig
-    from train.track_outputs import SequenceConfig, write_tracks
+    from train.predict.persons import PredictConfig, predict_persons
+    from train.predict.sequence import sequence_frames
+    from train.predict.smoothing import OneEuroConfig
+    from train.predict.track_motion import TrackConfig
+    from train.predict.track_outputs import SequenceConfig, write_tracks
 
     res = write_sequence_results(tmp / "sequence.json", a.persons)
     rows = []
@@ -116,9 +116,9 @@ def make_checkpoint(path: Path) -> Path:
     import torch
 
     from tools.cmd_train import resolve_config_path
-    from train.build import build_task, spec_from_config
     from train.config import load_config
-    from train.weights import WEIGHTS_FORMAT
+    from train.tasks.spec import build_task, spec_from_config
+    from train.tasks.weights import WEIGHTS_FORMAT
 
     cfg = load_config(resolve_config_path("keypoint_mocap"))
     spec = spec_from_config(cfg)
@@ -155,8 +155,8 @@ def main(argv=None):
     import torch
 
     from train.data.keypoint_files import read_keypoint_file, select_persons
-    from train.predict import PredictConfig, predict_persons
-    from train.weights import load_task
+    from train.predict.persons import PredictConfig, predict_persons
+    from train.tasks.weights import load_task
 
     torch.set_num_threads(a.threads)
     tmp = Path(tempfile.mkdtemp(prefix="bench_predict_"))

@@ -3,7 +3,7 @@
 A known motion (shipped CMU clips at 30 fps, the open body, mean shape) gets noise
 like a per-frame predictor's (each joint rotation turned by a random rotation of
 ``--noise-deg`` std per axis, the pelvis moved by ``--noise-cm``), and is smoothed by
-``train.smoothing.smooth_track`` with several settings. Per setting, over all joints
+``train.predict.smoothing.smooth_track`` with several settings. Per setting, over all joints
 and frames (the first second left out: the filter starts from the first frame):
 
 * jitter: mean |frame-to-frame acceleration| of the joints, mm / frame^2 (world
@@ -32,7 +32,7 @@ import numpy as np  # noqa: E402
 from smpl_layer import BodyModel  # noqa: E402
 from smpl_layer.rotations import axis_angle_to_matrix, matrix_to_axis_angle  # noqa: E402
 from synth.motion_file import SHIPPED, read_motion_set  # noqa: E402
-from train.smoothing import OneEuroConfig, smooth_track  # noqa: E402
+from train.predict.smoothing import OneEuroConfig, smooth_track  # noqa: E402
 
 FPS = 30.0
 SETTINGS = [(f"min_cutoff {m:g}, beta {b:g}" + (" (default)" if (m, b) == (0.5, 4.0) else ""), OneEuroConfig(m, b))
@@ -78,9 +78,9 @@ def predicted_runs(body, ms, args):
     from smpl_layer.rotations import axis_angle_to_matrix, matrix_to_axis_angle
     from synth.geometry import CANONICAL
     from train.data.keypoint_files import Persons, select_persons
-    from train.predict import PredictConfig, predict_persons
-    from train.track_motion import TrackConfig, track_motions
-    from train.weights import load_task
+    from train.predict.persons import PredictConfig, predict_persons
+    from train.predict.track_motion import TrackConfig, track_motions
+    from train.tasks.weights import load_task
 
     task = load_task("default").task
     rng = np.random.default_rng(1)

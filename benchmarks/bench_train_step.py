@@ -30,7 +30,7 @@ def build(config: str):
     from tools.cmd_train import resolve_config_path
     from train.config import load_config
     from train.model import BodyAssets, XFormer
-    from train.task_assets import body_hierarchy
+    from train.tasks.task_assets import body_hierarchy
 
     cfg = load_config(resolve_config_path(config)).model.xformer
     if not cfg.use_image:

@@ -46,7 +46,7 @@ class FitConfig:
     joint_weight: float = 30.0    # weight of a joint against a vertex in the fits
     parent_prior: float = 3e-3    # pull of a part's rotation towards its parent's, in m^2
     #: (J, 2) degrees or None: each joint's twist about its bone (local rotation) clamped to
-    #: [low, high], e.g. the range of a motion set (train.body_params): a part's few vertices
+    #: [low, high], e.g. the range of a motion set (train.predict.body_params): a part's few vertices
     #: determine its twist poorly (on a network's 54 coarse vertices the limits took the faces
     #: turned against the true surface from 3.4 % to 2.4 %, docs/performance.md)
     twist_limits: Optional[Tuple[Tuple[float, float], ...]] = None

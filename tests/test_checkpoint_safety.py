@@ -12,7 +12,14 @@ import pytest
 import torch
 from synth_helpers import scratch, tmp_path  # noqa: F401 - folders pytest's pruning cannot remove mid-run
 
-from train.checkpoint import CheckpointError, load_checkpoint, model_spec, rng_state, save_checkpoint, set_rng_state
+from train.engine.checkpoint import (
+    CheckpointError,
+    load_checkpoint,
+    model_spec,
+    rng_state,
+    save_checkpoint,
+    set_rng_state,
+)
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 import torch
 
-from train.build import build_task
-from train.hierarchy_cache import HierarchyConfig, build_mesh_hierarchy
-from train.losses import LossWeights, Targets, XFormerLoss
+from train.engine.optim import lr_factor
 from train.model import XFormer, get_config, synthetic_body_assets
-from train.optim import lr_factor
+from train.model.losses import LossWeights, Targets, XFormerLoss
+from train.tasks.hierarchy_cache import HierarchyConfig, build_mesh_hierarchy
+from train.tasks.spec import build_task
 
 torch.set_num_threads(1)
 

@@ -13,7 +13,7 @@ import pytest
 from synth_helpers import scratch, tmp_path  # noqa: F401 - folders pytest's pruning cannot remove mid-run
 
 from synth.folder_lock import FolderBusy, FolderLock
-from train.checkpoint import load_checkpoint
+from train.engine.checkpoint import load_checkpoint
 
 ROOT = Path(__file__).resolve().parent.parent
 ENV = dict(os.environ, PYTHONPATH=f"{ROOT}:{ROOT / 'tests'}", OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")

@@ -12,11 +12,11 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from train.hierarchy_cache import build_mesh_hierarchy
 from train.model import XFormer, XFormerInference, get_config, synthetic_body_assets
 from train.model.conv_bn import ConvBNAct, fold_batchnorm, pointwise_conv, pointwise_conv_contiguous, trusted_folds
 from train.model.keypoint_decoder import KeypointDecoder
 from train.model.mobilenetv3 import MobileNetV3
+from train.tasks.hierarchy_cache import build_mesh_hierarchy
 
 torch.set_num_threads(1)
 CL = torch.channels_last

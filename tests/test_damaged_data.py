@@ -18,7 +18,7 @@ from synth_helpers import cli, scratch, tmp_path  # noqa: F401 - folders pytest'
 from test_train_coco import write_coco
 
 from synth.shard_check import scan
-from train.checkpoint import load_checkpoint
+from train.engine.checkpoint import load_checkpoint
 
 ROOT = Path(__file__).resolve().parent.parent
 ENV = dict(os.environ, PYTHONPATH=f"{ROOT}:{ROOT / 'tests'}", OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")

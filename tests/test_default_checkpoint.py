@@ -7,7 +7,7 @@ import pytest
 import torch
 from synth_helpers import cli
 
-from train.weights import DEFAULT_CHECKPOINT, WEIGHTS_FORMAT
+from train.tasks.weights import DEFAULT_CHECKPOINT, WEIGHTS_FORMAT
 
 
 @pytest.fixture(scope="module")

@@ -5,11 +5,11 @@ import pytest
 import torch
 from torch import nn
 
-from train.hierarchy_cache import build_mesh_hierarchy
 from train.model import KeypointInference, XFormer, XFormerInference, get_config, synthetic_body_assets
 from train.model.attention import FeedForward, MultiHeadAttention, SelfAttentionLayer
 from train.model.config import XFormerConfig
 from train.model.xformer_block import CrossModalLayer
+from train.tasks.hierarchy_cache import build_mesh_hierarchy
 
 torch.set_num_threads(1)
 

@@ -30,7 +30,7 @@ def test_outputs_get_the_umask_mode(tmp_path, mask):
     assert not [p for p in out.rglob("*") if p.name.endswith(".tmp")]  # nothing left of the atomic writes
     # a checkpoint, through the trainer's own writer
     ck = tmp_path / "ck.pt"
-    r = cli_python(f"from train.checkpoint import save_checkpoint; save_checkpoint({str(ck)!r}, {{'step': 1}})",
+    r = cli_python(f"from train.engine.checkpoint import save_checkpoint; save_checkpoint({str(ck)!r}, {{'step': 1}})",
                    mask)
     assert r.returncode == 0, r.stderr
     assert _mode(ck) == want

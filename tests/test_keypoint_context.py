@@ -5,9 +5,9 @@ import math
 import pytest
 import torch
 
-from train.hierarchy_cache import build_mesh_hierarchy
 from train.model import XFormer, keypoint_only, small, synthetic_body_assets
 from train.model.attention import SelfAttentionLayer
+from train.tasks.hierarchy_cache import build_mesh_hierarchy
 
 torch.set_num_threads(1)
 

@@ -64,7 +64,7 @@ RULES = {
     "synth": ((), ("train", "tools")),
     "train/model": (("train.model",), ("train", "synth", "tools", "h5py")),
     # the data pipeline takes the data section (train.data.config), never the whole run config
-    "train/data": ((), ("train.config", "train.build", "train.trainer", "tools")),
+    "train/data": ((), ("train.config", "train.tasks.spec", "train.engine", "tools")),
     "train": ((), ("tools",)),
 }
 

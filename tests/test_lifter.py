@@ -1,4 +1,4 @@
-"""The MLP lifter peer (train.model.lifter, train.lifter_task) and the keypoint normalisation it shares."""
+"""The MLP lifter peer (train.model.lifter, train.tasks.lifter_task) and the keypoint normalisation it shares."""
 import json
 
 import numpy as np
@@ -6,9 +6,9 @@ import pytest
 import torch
 from synth_helpers import cli
 
-from train.build import build_task
-from train.checkpoint import save_checkpoint
+from train.engine.checkpoint import save_checkpoint
 from train.model.keypoint_norm import camera_from_normalized, normalize_keypoints
+from train.tasks.spec import build_task
 
 torch.set_num_threads(1)
 SPEC = {"kind": "lifter", "config": "mlp-lifter", "body_model": "open", "keypoint_set": "coco17",

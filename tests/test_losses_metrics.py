@@ -1,17 +1,17 @@
-"""Losses (train/losses.py) and metrics (train/metrics.py)."""
+"""Losses (train/model/losses.py) and metrics (train/evaluation/metrics.py)."""
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 import torch
 
-from train.hierarchy_cache import build_mesh_hierarchy
-from train.losses import LossWeights, Targets, XFormerLoss, masked_l1
-from train.metrics import mpjpe, pa_mpjpe, procrustes_align, pve, root_center
+from train.evaluation.metrics import mpjpe, pa_mpjpe, procrustes_align, pve, root_center
 from train.model import synthetic_body_assets
 from train.model.heads import project_weak_perspective
 from train.model.heatmaps import encode_heatmaps
+from train.model.losses import LossWeights, Targets, XFormerLoss, masked_l1
 from train.model.xformer import BranchOutput, XFormerOutput
+from train.tasks.hierarchy_cache import build_mesh_hierarchy
 
 torch.set_num_threads(1)
 
@@ -261,7 +261,7 @@ def test_total_is_the_weighted_sum(setup):
 def test_pve_is_aligned_on_each_mesh_own_pelvis():
     """Joints that sit anywhere (the root-aligned joint loss leaves their translation free) do
     not enter PVE when the pelvis regressor is given: an exact mesh scores 0 mm."""
-    from train.evaluate import per_sample_metrics
+    from train.evaluation.evaluate import per_sample_metrics
 
     g = torch.Generator().manual_seed(0)
     gj, gv = torch.randn(3, 24, 3, generator=g), torch.randn(3, 50, 3, generator=g)
@@ -279,7 +279,7 @@ def test_pve_is_aligned_on_each_mesh_own_pelvis():
 def test_surface_metrics_on_a_known_mesh():
     """A unit square of two triangles: one vertex moved across the diagonal flips one face of two
     and shortens two of five edges by log(1 / 0.8246) = 0.193; a mesh twice as large turns no face."""
-    from train.metrics import edge_log_ratio, edges_stretched, faces_turned, mesh_edges
+    from train.evaluation.metrics import edge_log_ratio, edges_stretched, faces_turned, mesh_edges
 
     gt = torch.tensor([[[0.0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]]], dtype=torch.float64)
     faces = torch.tensor([[0, 1, 2], [0, 2, 3]])

@@ -1,4 +1,4 @@
-"""Mesh hierarchy (train/model/mesh_hierarchy.py, cached by train/hierarchy_cache.py): sizes, selection,
+"""Mesh hierarchy (train/model/mesh_hierarchy.py, cached by train/tasks/hierarchy_cache.py): sizes, selection,
 up-sampling, cache."""
 from pathlib import Path
 
@@ -7,13 +7,13 @@ import pytest
 import torch
 import trimesh
 
-from train.hierarchy_cache import (
+from train.model import synthetic_body_assets
+from train.tasks.hierarchy_cache import (
     HierarchyConfig,
     build_mesh_hierarchy,
     default_cache_dir,
     load_hierarchy,
 )
-from train.model import synthetic_body_assets
 
 DATA = Path(__file__).resolve().parents[1] / "smpl_layer" / "data"
 
@@ -145,7 +145,7 @@ def posed_open_bodies():
     bodies from held-out clips of the shipped CMU set (what it is tested on)."""
     from smpl_layer import BodyModel
     from synth.motion_file import SHIPPED, read_motion_set
-    from train.task_assets import hierarchy_bodies, split_frames
+    from train.tasks.task_assets import hierarchy_bodies, split_frames
 
     body = BodyModel.load("open")
     ms = read_motion_set(SHIPPED["cmu"])

@@ -6,8 +6,6 @@ from pathlib import Path
 import pytest
 import torch
 
-from train.hierarchy_cache import build_mesh_hierarchy
-from train.losses import LossWeights, Targets, XFormerLoss
 from train.model import (
     BodyAssets,
     KeypointInference,
@@ -27,7 +25,9 @@ from train.model import (
 from train.model.gcn import SemGraphConv, adjacency_from_edges
 from train.model.heads import BranchHead, MeshUpsampler, project_weak_perspective
 from train.model.heatmaps import decode_heatmaps, encode_heatmaps
+from train.model.losses import LossWeights, Targets, XFormerLoss
 from train.model.transfer import is_image_key
+from train.tasks.hierarchy_cache import build_mesh_hierarchy
 
 torch.set_num_threads(1)
 DATA = Path(__file__).resolve().parents[1] / "smpl_layer" / "data"

@@ -29,8 +29,8 @@ N = 6
 def trained(scratch):  # noqa: F811
     """A keypoint-only checkpoint trained to convergence on N persons (2D only, L_proj), as weights file."""
     from train.config import config_from_dict
-    from train.run import run_training
-    from train.weights import export_weights
+    from train.engine.launch import run_training
+    from train.tasks.weights import export_weights
 
     old = os.environ.get("XFORMER_CACHE_DIR")
     os.environ["XFORMER_CACHE_DIR"] = str(scratch / "cache")
@@ -120,7 +120,7 @@ def test_annotations_reprojection_matches_the_input(trained, tmp_path):
 
 def _network_keypoints(weights, p, reg, crop):
     """The network's own mesh (up-sampled, not the body model) re-projected, in this process."""
-    from train.weights import load_task
+    from train.tasks.weights import load_task
 
     task = load_task(str(weights)).task.model.eval()
     cx, cy, side = crop
@@ -221,7 +221,7 @@ def test_bad_input_is_one_line_exit_2(trained, tmp_path, capsys):
 
 
 def test_default_checkpoint(trained, tmp_path, monkeypatch, capsys):
-    import train.weights as w
+    import train.tasks.weights as w
     from tools.cli import main
 
     ann = write_coco_annotations(tmp_path / "ann.json", trained["persons"])
@@ -237,9 +237,9 @@ def test_default_checkpoint(trained, tmp_path, monkeypatch, capsys):
 
 def test_image_branch_runs_fused(trained, tmp_path, capsys):
     """A full-model checkpoint with --images: the npz holds 0.5 (keypoint branch + image branch)."""
-    from train.build import build_task
-    from train.checkpoint import save_checkpoint
     from train.data.images import crop_square, read_image, to_network
+    from train.engine.checkpoint import save_checkpoint
+    from train.tasks.spec import build_task
 
     spec = {"kind": "xformer", "config": "small", "body_model": trained["body"],
             "overrides": dict(TINY_NET, decoder_channels=[16, 16, 16])}
@@ -272,8 +272,8 @@ def test_image_branch_runs_fused(trained, tmp_path, capsys):
         alone = task.model(keypoints=torch.from_numpy(kin[..., :2]), keypoint_confidence=torch.from_numpy(kin[..., 2]))
     # the body model is fitted to the joints and the 1st coarse level of the fused mesh; the network's
     # full mesh, read at that level's vertices (up-sampling keeps them), is an independent route to it
-    from train.body_params import coarse_root_weights
-    from train.predict import body_fitter, recenter
+    from train.predict.body_params import coarse_root_weights
+    from train.predict.persons import body_fitter, recenter
 
     fitter = body_fitter(task)
     idx = task.hierarchy.select_full[fitter.level]
@@ -289,7 +289,7 @@ def test_image_branch_runs_fused(trained, tmp_path, capsys):
 def test_network_input_carries_the_detector_score():
     """A detector's score reaches the network as the keypoint's confidence (capped at 1; 0 when not kept)."""
     from train.data.crop import crop_from_box
-    from train.predict import network_input
+    from train.predict.persons import network_input
     kp = np.zeros((1, 17, 3))
     kp[0, :, :2] = np.arange(34).reshape(17, 2) + 100.0
     kp[0, :, 2] = np.linspace(0.05, 1.3, 17)

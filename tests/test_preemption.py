@@ -14,7 +14,7 @@ import torch
 import torch.multiprocessing as mp
 from synth_helpers import scratch, tmp_path  # noqa: F401 - folders pytest's pruning cannot remove mid-run
 
-from train.checkpoint import load_checkpoint
+from train.engine.checkpoint import load_checkpoint
 
 ROOT = Path(__file__).resolve().parent.parent
 STEPS = 60
@@ -157,7 +157,7 @@ def _ddp_worker(rank, world, port, out_dir, result_dir):
     _join_ddp(rank, world, port)
     from train_stubs import StubTask, memory_dataset, stub_config
 
-    from train.trainer import Trainer
+    from train.engine.trainer import Trainer
 
     class SignalledTask(StubTask):
         calls = 0
@@ -208,7 +208,7 @@ def _ddp_lr_worker(rank, world, port, out_dir, result_dir):
     _join_ddp(rank, world, port)
     from train_stubs import StubTask, memory_dataset, stub_config
 
-    from train.trainer import Trainer
+    from train.engine.trainer import Trainer
 
     class UnevenTask(StubTask):
         """Rank 1 is the slower machine: its own clock runs ahead of rank 0's."""

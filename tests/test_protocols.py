@@ -11,9 +11,16 @@ from synth_helpers import cli, scratch, tmp_path  # noqa: F401 (own temp folders
 from train_stubs import OracleNet
 
 from train.data.spin_npz import SpinNpzSource, parse_imgname
-from train.protocol_eval import ProtocolError, ProtocolOptions, evaluate_protocol
-from train.protocols import aggregate, auc_counts, frontal_rows, h36m_regressor_rows, pck_counts, per_sample_metrics
-from train.task import Task
+from train.evaluation.protocol_eval import ProtocolError, ProtocolOptions, evaluate_protocol
+from train.evaluation.protocols import (
+    aggregate,
+    auc_counts,
+    frontal_rows,
+    h36m_regressor_rows,
+    pck_counts,
+    per_sample_metrics,
+)
+from train.tasks.task import Task
 
 torch.set_num_threads(1)
 H36M_NAMES = ["pelvis", "R_hip", "R_knee", "R_ankle", "L_hip", "L_knee", "L_ankle", "spine", "thorax", "neck",
@@ -194,8 +201,8 @@ def test_3dpw_ground_truth_from_smpl_and_pve(tmp_path, scratch):  # noqa: F811
 
 # --- the command line ---------------------------------------------------------------------------------
 def test_eval_cli_tables_and_json(tmp_path, scratch):  # noqa: F811
-    from train.build import build_task
-    from train.checkpoint import save_checkpoint
+    from train.engine.checkpoint import save_checkpoint
+    from train.tasks.spec import build_task
 
     body = tiny_body_file(scratch / "body.npz")
     spec = {"kind": "xformer", "config": "keypoint-only", "body_model": body, "overrides": TINY_NET}
@@ -243,7 +250,7 @@ def test_17_joint_files_read_by_name_and_scored_like_the_24(tmp_path, scratch, o
     assert evaluate_protocol(oracle(off), src, ProtocolOptions("h36m-p1"))["metrics"]["mpjpe"] == pytest.approx(52 / 14)
     # with a Human3.6M regressor MPI-INF-3DHP's 17 are the 14 + pelvis, spine, jaw: a 3DHP file has no jaw
     if order == "3dhp17":
-        from train.protocol_eval import _joint_order_notes
+        from train.evaluation.protocol_eval import _joint_order_notes
 
         assert _joint_order_notes(src.arrays, True) == ["MPI-INF-3DHP's 17-joint order: 16 of the 17 evaluation "
                                                         "joints (no jaw)"]
@@ -252,8 +259,8 @@ def test_17_joint_files_read_by_name_and_scored_like_the_24(tmp_path, scratch, o
 def test_eval_cli_on_a_17_joint_file(tmp_path, scratch):  # noqa: F811
     from real_data_helpers import H36M17, write_body3d_npz
 
-    from train.build import build_task
-    from train.checkpoint import save_checkpoint
+    from train.engine.checkpoint import save_checkpoint
+    from train.tasks.spec import build_task
 
     body = tiny_body_file(scratch / "body.npz")
     spec = {"kind": "xformer", "config": "keypoint-only", "body_model": body, "overrides": TINY_NET}

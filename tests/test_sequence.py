@@ -24,11 +24,11 @@ from synth.bvh.reader import read_bvh
 from synth.bvh.skeletons import detect
 from synth.geometry import CANONICAL, canonical_transform
 from train.data.keypoint_files import KeypointFileError, read_keypoint_file, select_persons
-from train.motion_export import amass_arrays, matrix_to_euler_zyx, write_amass, write_bvh
-from train.sequence import sequence_frames
-from train.smoothing import OneEuroConfig, one_euro, smooth_rotations
-from train.track_motion import TrackConfig, fill_gaps, pelvis_in_camera, track_motions
-from train.tracking import TrackerConfig, box_iou, link_by_overlap, tracks_from_ids
+from train.predict.motion_export import amass_arrays, matrix_to_euler_zyx, write_amass, write_bvh
+from train.predict.sequence import sequence_frames
+from train.predict.smoothing import OneEuroConfig, one_euro, smooth_rotations
+from train.predict.track_motion import TrackConfig, fill_gaps, pelvis_in_camera, track_motions
+from train.predict.tracking import TrackerConfig, box_iou, link_by_overlap, tracks_from_ids
 
 sys.path.insert(0, str(Path(__file__).parent))
 from sequence_helpers import (
@@ -426,7 +426,7 @@ def test_overlays_show_both_keypoint_sets_and_a_side_view(video, scratch):  # no
     import cv2
     import trimesh
 
-    from train.overlay_drawing import INPUT_COLOR, MODEL_COLOR
+    from train.predict.overlay_drawing import INPUT_COLOR, MODEL_COLOR
 
     folder = write_openpose_folder(video, scratch / "video_overlay")
     images = scratch / "video_images"

@@ -104,10 +104,10 @@ def test_sample_input_3d_and_image(tmp_path, persons):
 
 def test_as_a_training_source_and_masked_losses(tmp_path, body, persons, capsys):
     from tools.cli import main
-    from train.build import build_task
     from train.data.collate import collate
-    from train.evaluate import per_sample_metrics
-    from train.metrics import mpjpe
+    from train.evaluation.evaluate import per_sample_metrics
+    from train.evaluation.metrics import mpjpe
+    from train.tasks.spec import build_task
 
     f = write_spin_npz(tmp_path / "h36m.npz", persons)
     assert detect_kind(str(f)) == "spin"

@@ -126,9 +126,9 @@ def test_a_section_for_another_kind_of_model_fails():
 
 def test_network_and_loss_round_trip_through_a_checkpoint(tmp_path):
     """Config -> spec -> checkpoint file -> task: the same network and loss, rebuilt in one step."""
-    from train.build import build_task, spec_from_config
-    from train.checkpoint import load_checkpoint, model_spec, save_checkpoint
     from train.config import config_to_dict
+    from train.engine.checkpoint import load_checkpoint, model_spec, save_checkpoint
+    from train.tasks.spec import build_task, spec_from_config
 
     cfg = load_config(str(CONFIGS / "keypoint_mocap.yaml"),
                       ["model.xformer.d_model=16", "model.xformer.num_heads=2", "model.xformer.gcn_hidden=8",
@@ -147,8 +147,8 @@ def test_older_specs_with_a_preset_and_overrides_still_build():
     """Checkpoints written before the network's config was stored whole: preset name + changed fields."""
     from dataclasses import replace
 
-    from train.build import build_task, upgrade_spec
     from train.model import get_config
+    from train.tasks.spec import build_task, upgrade_spec
 
     small = {"d_model": 16, "num_heads": 2, "gcn_hidden": 8, "gcn_blocks": 1, "mesh_sizes": [100, 30]}
     old = {"kind": "xformer", "config": "keypoint-only", "overrides": small, "loss_weights": {"joints": 3.0}}

@@ -6,7 +6,7 @@ import torch
 import torch.multiprocessing as mp
 from train_stubs import StubTask, memory_dataset, stub_config
 
-from train.trainer import Trainer
+from train.engine.trainer import Trainer
 
 
 def _free_port():

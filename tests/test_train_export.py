@@ -3,8 +3,8 @@ import pytest
 import torch
 from model_writers import random_model, write_npz
 
-from train.build import build_task
-from train.checkpoint import save_checkpoint
+from train.engine.checkpoint import save_checkpoint
+from train.tasks.spec import build_task
 
 torch.set_num_threads(1)
 

@@ -12,8 +12,8 @@ import torch
 from train.config import load_config
 from train.data.build import detect_kind
 from train.data.shard_source import ImageShardSource
-from train.run import prepare
-from train.trainer import Trainer
+from train.engine.launch import prepare
+from train.engine.trainer import Trainer
 
 ROOT = Path(__file__).resolve().parent.parent
 torch.set_num_threads(1)

@@ -4,8 +4,8 @@ import csv
 import torch
 from train_stubs import StubTask, memory_dataset, stub_config
 
-from train.checkpoint import load_checkpoint
-from train.trainer import Trainer
+from train.engine.checkpoint import load_checkpoint
+from train.engine.trainer import Trainer
 
 torch.set_num_threads(1)
 

@@ -9,7 +9,7 @@ from model_writers import random_model, write_npz
 from train.data.collate import collate
 from train.data.sample import make_sample
 from train.model import get_config
-from train.xformer_task import XFormerTask
+from train.tasks.xformer_task import XFormerTask
 from typed_config import to_dict
 
 torch.set_num_threads(1)

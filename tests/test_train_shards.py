@@ -6,11 +6,11 @@ import pytest
 import torch
 from synth_helpers import cli
 
-from train.checkpoint import save_checkpoint
 from train.config import AugmentConfig
 from train.data.augment import COCO17_FLIP, SMPL24_FLIP, FlipMaps
 from train.data.sample import camera_normalized_to_pixels
 from train.data.shard_source import MocapSource
+from train.engine.checkpoint import save_checkpoint
 
 torch.set_num_threads(1)
 
@@ -66,7 +66,7 @@ def test_eval_of_a_ground_truth_checkpoint_is_zero(shards, tmp_path):
     from tools.cli import main
 
     spec = {"kind": "python", "factory": "train_stubs:oracle_task", "args": {"path": str(shards)}}
-    from train.build import build_task
+    from train.tasks.spec import build_task
 
     task = build_task(spec)
     ck = save_checkpoint(tmp_path / "oracle.pt", {"model": task.model.state_dict(), "model_spec": spec, "step": 0})

@@ -23,7 +23,7 @@ def test_graph_capture_check_without_torch_compiler_is_exporting(monkeypatch):
 
 
 def test_grad_scaler_without_torch_amp_grad_scaler(monkeypatch):
-    from train.trainer import _grad_scaler
+    from train.engine.trainer import _grad_scaler
 
     assert isinstance(_grad_scaler(False), torch.amp.GradScaler)
     monkeypatch.delattr(torch.amp, "GradScaler")              # torch < 2.3
@@ -33,7 +33,7 @@ def test_grad_scaler_without_torch_amp_grad_scaler(monkeypatch):
 
 
 def test_checkpoint_load_without_mmap(monkeypatch, tmp_path):
-    import train.checkpoint as ck
+    import train.engine.checkpoint as ck
 
     path = ck.save_checkpoint(tmp_path / "c.pt", {"step": 3, "model": {"w": torch.ones(2)}})
     monkeypatch.setattr(ck, "_LOAD_HAS_MMAP", False)        # torch < 2.1: no mmap argument

@@ -5,7 +5,7 @@ from torch import nn
 from train.config import config_from_dict
 from train.data.memory import MemorySource, synthetic_keypoint_samples
 from train.data.mixing import MixedDataset
-from train.task import Task
+from train.tasks.task import Task
 
 
 class StubNet(nn.Module):

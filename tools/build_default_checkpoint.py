@@ -14,7 +14,7 @@ exactly what ran:
 2. the keypoint branch (``keypoint_mocap``) and the MLP peer (``lifter_mocap``), each for the
    same process-CPU minutes on one thread (``train.clock=cpu``);
 3. ``xformer eval`` of both last checkpoints on every held-out set;
-4. the keypoint branch's weights-only file with the card facts (``python -m train.weights``).
+4. the keypoint branch's weights-only file with the card facts (``python -m train.tasks.weights``).
 """
 from __future__ import annotations
 
@@ -99,7 +99,7 @@ def main(argv=None) -> int:
 
     dst = Path(a.weights) if a.weights else out / "default.pt"
     last = out / "runs" / "keypoint_mocap" / "checkpoints" / "last.pt"
-    commands.append(f"python -m train.weights {last} {dst} --card {out / 'card.json'}")
+    commands.append(f"python -m train.tasks.weights {last} {dst} --card {out / 'card.json'}")
     # the card ships inside the weights: the work folder is OUT there, not this machine's path
     commands = [c.replace(str(out), "OUT") for c in commands]
     card = {
@@ -116,7 +116,7 @@ def main(argv=None) -> int:
         "built_in_s": round(time.time() - t0),
     }
     (out / "card.json").write_text(json.dumps(card, indent=1))
-    from train.weights import export_weights
+    from train.tasks.weights import export_weights
 
     export_weights(last, dst, card)
     print(json.dumps(results, indent=1))

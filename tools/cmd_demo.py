@@ -96,7 +96,7 @@ def comparison_table(results):
 
 def trained_run(run_dir):
     """Parameters (without BatchNorm statistics), samples seen and training seconds of a run's last.pt."""
-    from train.checkpoint import load_checkpoint
+    from train.engine.checkpoint import load_checkpoint
 
     ck = load_checkpoint(Path(run_dir) / "checkpoints" / "last.pt", map_location="cpu")
     params = sum(v.numel() for k, v in ck["model"].items()

@@ -46,9 +46,9 @@ def add_arguments(p):
 
 
 def _resolve_checkpoint(path):
-    """A run folder -> its best.pt, else last.pt (train.weights.resolve_checkpoint); else the path."""
-    from train.checkpoint import CheckpointError
-    from train.weights import resolve_checkpoint
+    """A run folder -> its best.pt, else last.pt (train.tasks.weights.resolve_checkpoint); else the path."""
+    from train.engine.checkpoint import CheckpointError
+    from train.tasks.weights import resolve_checkpoint
 
     try:
         return resolve_checkpoint(path)
@@ -80,8 +80,8 @@ def _format(result):
 
 def _default_checkpoint(args):
     """`xformer eval DATA`: the shipped checkpoint."""
-    from train.checkpoint import CheckpointError
-    from train.weights import resolve_checkpoint
+    from train.engine.checkpoint import CheckpointError
+    from train.tasks.weights import resolve_checkpoint
 
     if not args.data:
         args.checkpoint, args.data = "default", [args.checkpoint]
@@ -117,17 +117,17 @@ def run(args):
         return run_protocols(args)
     import torch
 
-    from train.build import build_task
-    from train.checkpoint import CheckpointError, load_checkpoint, load_model_state, model_spec
     from train.config import ConfigError
     from train.data.build import build_source
     from train.data.config import DataConfig, SourceConfig
     from train.data.integrity import DataChecks, DataReadError, read_error_message
     from train.data.mixing import MixedDataset
-    from train.devices import DeviceError, resolve_device
-    from train.evaluate import evaluate
+    from train.engine.checkpoint import CheckpointError, load_checkpoint, load_model_state, model_spec
+    from train.engine.devices import DeviceError, resolve_device
+    from train.engine.trainer import make_eval_loader
+    from train.evaluation.evaluate import evaluate
     from train.model import H36M14_FROM_SMPL24
-    from train.trainer import make_eval_loader
+    from train.tasks.spec import build_task
 
     ck_path = _resolve_checkpoint(args.checkpoint)
     try:

@@ -109,9 +109,9 @@ def run(args):
     import torch
 
     from tools.cmd_eval import _resolve_checkpoint
-    from train.build import build_task
-    from train.checkpoint import CheckpointError, load_checkpoint, load_model_state, model_spec
     from train.config import ConfigError
+    from train.engine.checkpoint import CheckpointError, load_checkpoint, load_model_state, model_spec
+    from train.tasks.spec import build_task
     KeypointInference, XFormerInference = _wrappers()
 
     ck_path = _resolve_checkpoint(args.checkpoint)

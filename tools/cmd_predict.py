@@ -4,7 +4,7 @@ Reads COCO / COCO-WholeBody keypoint annotations or results lists, AlphaPose res
 MMPose 1.x inferencer JSON (image or video) or OpenPose per-image JSON (a file or a
 folder; train/data/keypoint_files.py tells them apart), predicts every person with enough
 keypoints and writes ``DIR/predictions.npz`` (``image_id``, ``person``, ``bbox``,
-``joints_3d``, ``vertices``, ``camera``, ``keypoints_2d``; see train/predict.py),
+``joints_3d``, ``vertices``, ``camera``, ``keypoints_2d``; see train/predict/persons.py),
 ``DIR/skipped.json`` (every person not predicted, and why), with ``--meshes`` one
 mesh file per person and with ``--overlays`` one PNG per image (the images of ``--images``,
 else those beside the keypoint file).
@@ -15,7 +15,7 @@ With ``--sequence`` the input is the frames of one video (an OpenPose folder, on
 file per frame in name order, or a COCO results list whose image ids are the frames);
 persons are linked across frames (the file's ``track_id``, else box overlap) and each
 track is written as ``DIR/tracks/<track>_poses.npz`` (AMASS) and, with ``--export
-bvh``, ``DIR/tracks/<track>.bvh`` (see train/track_outputs.py and docs/training.md).
+bvh``, ``DIR/tracks/<track>.bvh`` (see train/predict/track_outputs.py and docs/training.md).
 """
 import json
 import sys
@@ -85,13 +85,13 @@ def _fail(msg):
 def run(args):
     import torch
 
-    from train.checkpoint import CheckpointError
     from train.config import ConfigError
     from train.data.image_folder import IMAGE_SUFFIXES, ImageFolder
     from train.data.keypoint_files import KeypointFileError, read_keypoint_file, select_persons
-    from train.devices import DeviceError, resolve_device
-    from train.predict import PredictConfig, check_predictable, predict_persons
-    from train.weights import load_task
+    from train.engine.checkpoint import CheckpointError
+    from train.engine.devices import DeviceError, resolve_device
+    from train.predict.persons import PredictConfig, check_predictable, predict_persons
+    from train.tasks.weights import load_task
 
     if args.overlays and not args.images:
         # the images may sit beside the keypoint file (the shipped example's does)
@@ -130,12 +130,12 @@ def run(args):
                for r, why in sel.skipped_rows + failed]
     faces = loaded.task.assets.faces.numpy()
     if args.meshes:
-        from train.predict_outputs import write_meshes
+        from train.predict.outputs import write_meshes
 
         write_meshes(preds, faces, out / "meshes", args.meshes, up=args.up)
     overlay_failed = []
     if args.overlays:
-        from train.predict_outputs import write_overlays
+        from train.predict.outputs import write_overlays
 
         _, overlay_failed = write_overlays(preds, persons, faces, images, out / "overlays", cfg.box_scale,
                                            keypoints=args.overlay_keypoints, side_view=args.side_view)
@@ -182,16 +182,16 @@ def _check_sequence_and_view_arguments(args):
 def _sequence_frames(args, persons):
     if not args.sequence:
         return None
-    from train.sequence import sequence_frames
+    from train.predict.sequence import sequence_frames
 
     return sequence_frames(args.keypoints, persons)
 
 
 def _write_tracks(args, task, preds, persons, frames, box_scale, out):
-    from train.smoothing import OneEuroConfig
-    from train.track_motion import TrackConfig
-    from train.track_outputs import SequenceConfig, write_tracks
-    from train.tracking import TrackerConfig
+    from train.predict.smoothing import OneEuroConfig
+    from train.predict.track_motion import TrackConfig
+    from train.predict.track_outputs import SequenceConfig, write_tracks
+    from train.predict.tracking import TrackerConfig
 
     body = task.body  # the body model the poses and betas are of
     smooth = OneEuroConfig(args.smooth_min_cutoff, args.smooth_beta) if args.smooth else None

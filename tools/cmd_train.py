@@ -92,9 +92,9 @@ def run(args):
     if args.print_config:
         print(dump_config(cfg), end="")
         return 0
-    from train.checkpoint import CheckpointError
     from train.data.integrity import DataChecks, DataReadError
-    from train.run import run_training
+    from train.engine.checkpoint import CheckpointError
+    from train.engine.launch import run_training
 
     try:
         result = run_training(cfg, resume=args.resume, checks=DataChecks(args.skip_bad, args.sha256),

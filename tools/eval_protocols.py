@@ -1,7 +1,7 @@
 """`xformer eval CHECKPOINT NAME=FILE.npz --protocol P`: the field's protocols on its npz files.
 
 The part of ``xformer eval`` for the preprocessed dataset files of SPIN / PARE /
-CLIFF (train/data/spin_npz.py) under a standard protocol (train/protocols.py):
+CLIFF (train/data/spin_npz.py) under a standard protocol (train/evaluation/protocols.py):
 prints a table (overall and per action / sequence) and, with ``--json PATH``, writes the JSON.
 """
 import json
@@ -13,7 +13,7 @@ PROTOCOL_HELP = ("h36m-p1 (all cameras) | h36m-p2 (frontal camera) | 3dpw (+ PVE
 
 
 def add_protocol_arguments(p):
-    from train.protocols import H36M_FRONTAL_CAMERA, PROTOCOLS
+    from train.evaluation.protocols import H36M_FRONTAL_CAMERA, PROTOCOLS
 
     p.add_argument("--protocol", choices=PROTOCOLS, default=None, help=PROTOCOL_HELP)
     p.add_argument("--image-root", metavar="DIR", help=".npz data: the folder its imgname paths start from "
@@ -77,12 +77,12 @@ def _format(results):
 def run_protocols(args) -> int:
     import numpy as np
 
-    from train.checkpoint import CheckpointError
     from train.config import ConfigError
     from train.data.spin_npz import SpinFileError, SpinNpzSource
-    from train.devices import DeviceError, resolve_device
-    from train.protocol_eval import ProtocolError, ProtocolOptions, evaluate_protocol
-    from train.weights import load_task
+    from train.engine.checkpoint import CheckpointError
+    from train.engine.devices import DeviceError, resolve_device
+    from train.evaluation.protocol_eval import ProtocolError, ProtocolOptions, evaluate_protocol
+    from train.tasks.weights import load_task
 
     protocol = args.protocol or "none"
     try:

@@ -19,7 +19,7 @@ The network and the loss are typed too: ``model.xformer`` is a full
 :class:`train.model.XFormerConfig` (the preset ``model.name`` with the given fields on
 top, e.g. ``model.xformer.d_model=64``), ``model.lifter`` a
 :class:`train.model.lifter.LifterConfig`, ``loss.weights`` a
-:class:`train.losses.LossWeights`.  The checkpoint stores them as they are, and
+:class:`train.model.losses.LossWeights`.  The checkpoint stores them as they are, and
 ``xformer eval`` / ``export`` rebuild the network from them in one step.
 """
 from __future__ import annotations
@@ -30,12 +30,11 @@ from typing import Any, Dict, List, Optional, Tuple
 
 import yaml
 
+from train.data.config import SOURCE_KINDS, AugmentConfig, DataConfig, SourceConfig, validate_data
+from train.model.config import CONFIG_NAMES, XFormerConfig, get_config
+from train.model.lifter import LifterConfig
+from train.model.losses import LossWeights
 from typed_config import ConfigError, from_dict, to_dict, yaml_error
-
-from .data.config import SOURCE_KINDS, AugmentConfig, DataConfig, SourceConfig, validate_data
-from .losses import LossWeights
-from .model.config import CONFIG_NAMES, XFormerConfig, get_config
-from .model.lifter import LifterConfig
 
 __all__ = [
     "ConfigError",
@@ -60,7 +59,7 @@ __all__ = [
     "LossWeights",
 ]
 
-#: model.name values of the MLP lifter peer (train/lifter_task.py)
+#: model.name values of the MLP lifter peer (train/tasks/lifter_task.py)
 LIFTER_NAMES = ("mlp-lifter",)
 
 @dataclass
@@ -73,7 +72,7 @@ class ModelConfig:
     xformer: Optional[XFormerConfig] = None
     #: the MLP lifter (name mlp-lifter)
     lifter: Optional[LifterConfig] = None
-    #: name python: ``package.module:function`` returning a :class:`train.task.Task`, and its arguments
+    #: name python: ``package.module:function`` returning a :class:`train.tasks.task.Task`, and its arguments
     factory: str = ""
     args: Dict[str, Any] = field(default_factory=dict)
     init_from: str = ""               # checkpoint whose (matching) weights initialise the model
@@ -84,7 +83,7 @@ class ModelConfig:
 
 @dataclass
 class LossConfig:
-    """Weights of the loss terms (see train/losses.py); left-out terms keep their defaults."""
+    """Weights of the loss terms (see train/model/losses.py); left-out terms keep their defaults."""
 
     #: ``vertex_levels`` takes a list (one weight per mesh level, finest first)
     weights: LossWeights = field(default_factory=LossWeights)

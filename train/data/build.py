@@ -9,9 +9,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Dict, List, Optional
 
+from train.tasks.task import Task
 from typed_config import ConfigError
 
-from ..task import Task
 from .augment import is_identity
 from .config import DataConfig, SourceConfig
 from .integrity import DataChecks

@@ -326,7 +326,7 @@ class SpinNpzSource:
                  keypoint_names: Optional[Sequence[str]] = None, joint_names: Optional[Sequence[str]] = None,
                  root_index: int = 0, image_root: str = "", image_size: int = 224, max_samples: int = 0,
                  joint_order: str = "auto"):
-        from ..model import COCO17_NAMES
+        from train.model import COCO17_NAMES
 
         self.arrays = path if isinstance(path, SpinArrays) else read_spin_npz(path, joint_order)
         self.name, self.augment, self.flip_maps = name, augment, flip_maps

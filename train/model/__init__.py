@@ -29,7 +29,7 @@ __all__ = [
 
 
 def hierarchy_for(cfg: XFormerConfig, assets: BodyAssets) -> MeshHierarchy:
-    """The mesh hierarchy ``cfg`` asks for, computed in memory (``train.hierarchy_cache`` keeps it on disk)."""
+    """The mesh hierarchy ``cfg`` asks for, computed in memory (``train.tasks.hierarchy_cache`` keeps it on disk)."""
     hcfg = HierarchyConfig(counts=cfg.mesh_sizes) if cfg.mesh_sizes else None
     return compute_mesh_hierarchy(assets.template_vertices, assets.faces, hcfg)
 

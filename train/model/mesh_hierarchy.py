@@ -30,7 +30,7 @@ body model, a test icosphere):
 
 The result depends only on (faces, template vertices, build parameters); its
 :func:`hierarchy_key` is a SHA-256 of those inputs.  This module only computes and
-converts arrays (the network gets tensors, never files): ``train.hierarchy_cache``
+converts arrays (the network gets tensors, never files): ``train.tasks.hierarchy_cache``
 keeps built hierarchies on disk under that key.
 """
 from __future__ import annotations
@@ -175,7 +175,7 @@ class MeshHierarchy:
         P = P.toarray()
         return P - P.sum(axis=1, keepdims=True) / n_c + 1.0 / n_c
 
-    # --- arrays (the cache in train.hierarchy_cache stores these) -------------
+    # --- arrays (the cache in train.tasks.hierarchy_cache stores these) -------------
     def to_arrays(self) -> Dict[str, np.ndarray]:
         """Plain arrays (``np.savez`` keywords) that :meth:`from_arrays` reads back."""
         arrays = {"sizes": np.asarray(self.sizes, dtype=np.int64)}

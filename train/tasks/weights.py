@@ -6,7 +6,7 @@
 * A *weights file* is what ships: a ``torch.save`` dict of tensors, plain values and
   JSON strings only (``model`` state dict, ``model_spec``, ``config_json``,
   ``card_json``, ``step``), loadable with ``torch.load(weights_only=True)``, with no
-  optimiser or RNG state.  ``export_weights`` (``python -m train.weights RUN OUT``)
+  optimiser or RNG state.  ``export_weights`` (``python -m train.tasks.weights RUN OUT``)
   writes one from a training checkpoint; every command that reads checkpoints reads
   both kinds.
 * ``load_task(path)`` rebuilds the network of a checkpoint with its weights.
@@ -22,13 +22,13 @@ from typing import Dict, Optional
 
 __all__ = ["DEFAULT_CHECKPOINT", "LoadedCheckpoint", "resolve_checkpoint", "export_weights", "load_task"]
 
-DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "default.pt"
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "default.pt"
 WEIGHTS_FORMAT = "xformer-weights/1"
 
 
 @dataclass
 class LoadedCheckpoint:
-    task: object                  # train.task.Task with the checkpoint's weights, in eval mode
+    task: object                  # train.tasks.task.Task with the checkpoint's weights, in eval mode
     path: Path
     step: int = -1
     image_size: int = 224         # the crop resolution of the image branch
@@ -37,7 +37,7 @@ class LoadedCheckpoint:
 
 def resolve_checkpoint(arg: Optional[str]) -> Path:
     """The checkpoint file ``arg`` stands for (see the module docstring)."""
-    from .checkpoint import CheckpointError
+    from train.engine.checkpoint import CheckpointError
 
     if arg is None or arg == "default":
         if not DEFAULT_CHECKPOINT.exists():
@@ -59,8 +59,8 @@ def export_weights(src, dst, card: Optional[Dict] = None) -> Path:
     """Training checkpoint ``src`` -> weights file ``dst`` (atomic); ``card``: facts for the model card."""
     import torch
 
-    from .atomic_io import atomic_open
-    from .checkpoint import load_checkpoint, model_spec
+    from train.atomic_io import atomic_open
+    from train.engine.checkpoint import load_checkpoint, model_spec
 
     src = resolve_checkpoint(str(src))
     ck = load_checkpoint(src)
@@ -85,8 +85,8 @@ def _config_of(ck: Dict) -> Dict:
 
 def load_task(arg: Optional[str], trust: bool = False) -> LoadedCheckpoint:
     """Resolve ``arg``, read it (weights only unless ``trust``), build its task, load the weights."""
-    from .build import build_task
-    from .checkpoint import CheckpointError, load_checkpoint, model_spec
+    from train.engine.checkpoint import CheckpointError, load_checkpoint, model_spec
+    from train.tasks.spec import build_task
 
     path = resolve_checkpoint(arg)
     ck = load_checkpoint(path, trust=trust)
@@ -103,19 +103,19 @@ def load_task(arg: Optional[str], trust: bool = False) -> LoadedCheckpoint:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m train.weights",
+    p = argparse.ArgumentParser(prog="python -m train.tasks.weights",
                                 description="write the weights-only file of a training checkpoint")
     p.add_argument("checkpoint", help="checkpoint file or run folder")
     p.add_argument("out", help="weights file to write (e.g. train/checkpoints/default.pt)")
     p.add_argument("--card", help="JSON file of model-card facts to store with the weights")
     a = p.parse_args(argv)
-    from .checkpoint import CheckpointError
+    from train.engine.checkpoint import CheckpointError
 
     try:
         card = json.loads(Path(a.card).read_text()) if a.card else None
         out = export_weights(a.checkpoint, a.out, card)
     except (CheckpointError, OSError, ValueError) as e:
-        print(f"train.weights: {e}", file=sys.stderr)
+        print(f"train.tasks.weights: {e}", file=sys.stderr)
         return 2
     print(f"written {out} ({out.stat().st_size / 1e6:.1f} MB)")
     return 0

@@ -1,4 +1,4 @@
-"""Run a checkpoint over one of the field's npz files under a protocol (:mod:`train.protocols`).
+"""Run a checkpoint over one of the field's npz files under a protocol (:mod:`train.evaluation.protocols`).
 
 The network's input is the file's 2D (``part`` on the network's keypoints, in the
 file's crop) and, with an image root, the image crop (``decoded`` feeds the keypoint
@@ -18,9 +18,9 @@ from typing import Callable, Dict, List, Optional
 import numpy as np
 import torch
 
-from .data.collate import collate, move_to
-from .data.spin_npz import J17_FROM_SPIN24, LSP14_FROM_SPIN24, PELVIS, SpinNpzSource, group_rows, name_mapping
-from .protocols import (
+from train.data.collate import collate, move_to
+from train.data.spin_npz import J17_FROM_SPIN24, LSP14_FROM_SPIN24, PELVIS, SpinNpzSource, group_rows, name_mapping
+from train.evaluation.protocols import (
     H36M_FRONTAL_CAMERA,
     LSP14_NAMES,
     PROTOCOLS,
@@ -129,7 +129,7 @@ def _joint_order_notes(a, want17: bool) -> List[str]:
     held = (a.S[:, sel, 3] > 0).any(0)
     note = f"{_ORDER_NAMES[a.joint_order]} 17-joint order: {int(held.sum())} of the {len(sel)} evaluation joints"
     if not held.all():
-        from .data.spin_npz import SPIN24_NAMES
+        from train.data.spin_npz import SPIN24_NAMES
 
         note += f" (no {', '.join(SPIN24_NAMES[j] for j, h in zip(sel, held) if not h)})"
     return [note]

@@ -1,4 +1,4 @@
-"""A track's motion (:class:`train.track_motion.TrackMotion`) written as motion files that mocap tools read.
+"""A track's motion (:class:`train.predict.track_motion.TrackMotion`) written as motion files that mocap tools read.
 
 * **AMASS** ``<track>_poses.npz`` (the SMPL+H release's layout and names): ``poses``
   (T, 156) axis-angle, root 0:3 and body 3:66 as predicted, SMPL's hand joints (22, 23)
@@ -29,8 +29,7 @@ import numpy as np
 from smpl_layer.keypoints import SMPL_JOINTS, SMPL_PARENTS
 from smpl_layer.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from synth.geometry import Z_UP_TO_Y_UP
-
-from .atomic_io import write_atomic
+from train.atomic_io import write_atomic
 
 __all__ = ["amass_arrays", "write_amass", "matrix_to_euler_zyx", "bvh_text", "write_bvh",
            "SMPLH_LEFT_INDEX1", "SMPLH_RIGHT_INDEX1", "BVH_UNITS"]

@@ -1,7 +1,7 @@
 """Evaluation: MPJPE, PA-MPJPE, PVE (mm) and the surface metrics (% faces turned, % edges
 stretched) per branch, overall, per source and per sequence.
 
-Per-sample values come from :mod:`train.metrics` (root-aligned MPJPE, Procrustes
+Per-sample values come from :mod:`train.evaluation.metrics` (root-aligned MPJPE, Procrustes
 PA-MPJPE, root-relative PVE) for every branch the task predicts (``kp``,
 ``img`` - only on samples with an image -, ``fused``), on samples that carry
 3D joints (``has_3d``) and, for PVE, a mesh (``has_vertices``).  Under DDP each
@@ -16,8 +16,8 @@ from typing import Dict, Optional, Sequence
 import numpy as np
 import torch
 
-from .data.collate import move_to
-from .distributed import all_reduce_sum
+from train.data.collate import move_to
+from train.engine.distributed import all_reduce_sum
 
 __all__ = ["evaluate", "per_sample_metrics"]
 
@@ -27,7 +27,7 @@ METRICS = ("mpjpe", "pa_mpjpe", "pve", "faces_turned", "edges_stretched")
 def per_sample_metrics(pred: Dict, batch: Dict, root: int = 0,
                        joint_subset: Optional[Sequence[int]] = None) -> Dict[str, torch.Tensor]:
     """{metric: (B,) values (NaN where the sample lacks the label)} for one branch."""
-    from train.metrics import edges_stretched, faces_turned, mpjpe, pa_mpjpe, pve
+    from train.evaluation.metrics import edges_stretched, faces_turned, mpjpe, pa_mpjpe, pve
 
     gt_j = batch["joints_3d"].float()
     labelled = torch.isfinite(gt_j).all(-1)  # NaN rows: joints without a label (the field's npz files)

@@ -1,9 +1,9 @@
 """``predict --sequence``: the predictions of a video's frames linked into tracks and written as motion files.
 
-For every prediction row: its frame (:mod:`train.sequence`) and track (the file's
-tracker ids, else :func:`train.tracking.link_by_overlap`); per track a motion
-(:mod:`train.track_motion`, optionally smoothed) written as ``tracks/<track>_poses.npz``
-(AMASS) and, when asked, ``tracks/<track>.bvh`` (:mod:`train.motion_export`);
+For every prediction row: its frame (:mod:`train.predict.sequence`) and track (the file's
+tracker ids, else :func:`train.predict.tracking.link_by_overlap`); per track a motion
+(:mod:`train.predict.track_motion`, optionally smoothed) written as ``tracks/<track>_poses.npz``
+(AMASS) and, when asked, ``tracks/<track>.bvh`` (:mod:`train.predict.motion_export`);
 ``tracks/tracks.json`` lists every track's frames and prediction rows.
 """
 from __future__ import annotations
@@ -15,12 +15,12 @@ from typing import List, Tuple
 
 import numpy as np
 
-from .atomic_io import write_atomic
-from .motion_export import write_amass, write_bvh
-from .predict_outputs import file_label, persons_rows
-from .sequence import SequenceFrames
-from .track_motion import TrackConfig, TrackMotion, track_motions
-from .tracking import TrackerConfig, link_by_overlap, tracks_from_ids
+from train.atomic_io import write_atomic
+from train.predict.motion_export import write_amass, write_bvh
+from train.predict.outputs import file_label, persons_rows
+from train.predict.sequence import SequenceFrames
+from train.predict.track_motion import TrackConfig, TrackMotion, track_motions
+from train.predict.tracking import TrackerConfig, link_by_overlap, tracks_from_ids
 
 __all__ = ["SequenceConfig", "prediction_frames", "prediction_tracks", "write_tracks"]
 

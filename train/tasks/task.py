@@ -7,10 +7,10 @@ The trainer and the evaluator only talk to a :class:`Task`:
 * ``task.loss(outputs, batch)`` - ``(total, {term: tensor})``;
 * ``task.predictions(outputs)`` - ``{branch: {"joints": (B,J,3), "vertices": (B,V,3) or None}}``
   in metres, root-relative (the evaluator computes MPJPE / PA-MPJPE / PVE on them);
-* ``task.spec`` - a plain dict that :func:`train.build.build_task` turns back into
+* ``task.spec`` - a plain dict that :func:`train.tasks.spec.build_task` turns back into
   the same task (stored in checkpoints, read by ``xformer eval`` / ``export``).
 
-:class:`train.xformer_task.XFormerTask` binds the XFormer network, :class:`train.lifter_task.LifterTask`
+:class:`train.tasks.xformer_task.XFormerTask` binds the XFormer network, :class:`train.tasks.lifter_task.LifterTask`
 the MLP lifter peer; tests bind tiny stand-ins.  The class attributes below are what the
 data pipeline (train/data/build.py) reads of a task; a task sets those that apply to it.
 """

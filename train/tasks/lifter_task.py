@@ -1,7 +1,7 @@
 """The MLP lifter (:mod:`train.model.lifter`) as a trainer task: the peer of the keypoint branch.
 
 It is trained by the same trainer, on the same batches, with the joint term of
-:class:`train.losses.XFormerLoss` (L1 on root-aligned 3D joints, weight
+:class:`train.model.losses.XFormerLoss` (L1 on root-aligned 3D joints, weight
 ``loss.weights.joints``), checkpointed and evaluated like every task.  It has no
 mesh and no camera: ``predictions`` give joints only (no PVE).
 """
@@ -11,13 +11,12 @@ from typing import Dict
 
 import torch
 
+from train.config import LIFTER_NAMES
+from train.model.lifter import LifterConfig, MLPLifter
+from train.model.losses import LossWeights, masked_l1, root_align
+from train.tasks.task import Task
+from train.tasks.task_assets import body_and_assets, flip_maps_for
 from typed_config import from_dict
-
-from .config import LIFTER_NAMES
-from .losses import LossWeights, masked_l1, root_align
-from .model.lifter import LifterConfig, MLPLifter
-from .task import Task
-from .task_assets import body_and_assets, flip_maps_for
 
 __all__ = ["LifterTask", "LIFTER_NAMES"]
 

@@ -8,7 +8,7 @@
 * overlays: every person's mesh rendered into the image by the project's renderer
   (``synth.render``, orthographic, so the camera of the crop becomes a camera of the
   image: ``SquareCrop.camera_to_pixels``) and blended over it, the input and the
-  re-projected 2D keypoints drawn over it with a legend (:mod:`train.overlay_drawing`),
+  re-projected 2D keypoints drawn over it with a legend (:mod:`train.predict.overlay_drawing`),
   and with ``side_view`` a second panel of the meshes turned by 90 degrees about the
   vertical axis, ``overlays/<image>.png``; persons with the larger scale (nearer) are
   drawn last.
@@ -24,8 +24,8 @@ from typing import Dict, List, Tuple
 
 import numpy as np
 
-from .atomic_io import write_atomic
-from .data.crop import crop_from_box
+from train.atomic_io import write_atomic
+from train.data.crop import crop_from_box
 
 __all__ = ["file_label", "persons_rows", "write_meshes", "write_overlays", "overlay_image", "overlay_keypoints",
            "MESH_FRAMES"]
@@ -82,7 +82,7 @@ def overlay_image(image: np.ndarray, vertices: np.ndarray, faces: np.ndarray, ca
 
 def overlay_keypoints(image: np.ndarray, inputs: np.ndarray, model: np.ndarray) -> np.ndarray:
     """(H, W, 3) uint8, (P, K, 3) input keypoints (x, y, confidence), (P, K, 2) re-projected -> a copy drawn on."""
-    from .overlay_drawing import INPUT_COLOR, MODEL_COLOR, draw_keypoints, draw_legend
+    from train.predict.overlay_drawing import INPUT_COLOR, MODEL_COLOR, draw_keypoints, draw_legend
 
     out = image
     for p in range(len(inputs)):
@@ -97,7 +97,7 @@ def write_overlays(preds, persons, faces: np.ndarray, images, out_dir, box_scale
     """One PNG per image with predicted persons; returns (written, [(image label, reason)])."""
     import cv2
 
-    from .data.images import read_image
+    from train.data.images import read_image
 
     out_dir = Path(out_dir)
     files = {}
@@ -126,7 +126,7 @@ def write_overlays(preds, persons, faces: np.ndarray, images, out_dir, box_scale
         if keypoints:
             rgb = overlay_keypoints(rgb, inputs[rows], preds.keypoints_2d[rows])
         if side_view:
-            from .overlay_drawing import side_panel
+            from train.predict.overlay_drawing import side_panel
 
             rgb = np.concatenate([rgb, side_panel(preds.vertices[rows], faces, cams[rows], img.shape[:2])], axis=1)
         ok, buf = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))

@@ -21,7 +21,7 @@ from typing import List, Optional
 
 import numpy as np
 
-from .data.keypoint_files import KeypointFileError, Persons, _openpose_image_id
+from train.data.keypoint_files import KeypointFileError, Persons, _openpose_image_id
 
 __all__ = ["SequenceFrames", "sequence_frames", "given_track_ids"]
 

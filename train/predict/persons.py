@@ -9,7 +9,7 @@ image branch (fused output).  Results per person (:class:`Predictions`):
 
 * ``pose`` (N, 3J) axis-angle (SMPL joint order, the root orientation in the camera frame) and
   ``betas`` (N, S): the body model's parameters, fitted to the network's joints and coarse mesh
-  (:mod:`train.body_params`);
+  (:mod:`train.predict.body_params`);
 * ``joints_3d`` (N, J, 3) and ``vertices`` (N, V, 3): the body model's joints and mesh for that
   pose and those betas, metres, camera frame, pelvis (joint 0) at the origin;
 * ``camera`` (N, 3): the weak perspective ``x_n = s (X + tx)``, ``y_n = s (Y + ty)``
@@ -28,11 +28,11 @@ from typing import List, Optional, Tuple
 import numpy as np
 import torch
 
-from .atomic_io import atomic_open
-from .body_params import BodyFitter, coarse_root_weights
-from .data.crop import BOX_SCALE, SquareCrop, crop_from_box
-from .data.keypoint_files import NUM_COCO, Persons, Selection, image_id_array
-from .model import COCO17_NAMES
+from train.atomic_io import atomic_open
+from train.data.crop import BOX_SCALE, SquareCrop, crop_from_box
+from train.data.keypoint_files import NUM_COCO, Persons, Selection, image_id_array
+from train.model import COCO17_NAMES
+from train.predict.body_params import BodyFitter, coarse_root_weights
 
 __all__ = ["PredictConfig", "Predictions", "network_input", "recenter", "project_keypoints",
            "predict_persons", "PREDICTION_KEYS", "check_predictable", "body_fitter", "fused_level"]
@@ -138,14 +138,14 @@ class _CropReader:
         self._last: Tuple[Optional[str], Optional[np.ndarray]] = (None, None)
 
     def image(self, path) -> np.ndarray:
-        from .data.images import read_image
+        from train.data.images import read_image
 
         if self._last[0] != str(path):
             self._last = (str(path), read_image(path))
         return self._last[1]
 
     def crop(self, path, crop: SquareCrop) -> np.ndarray:
-        from .data.images import crop_square, to_network
+        from train.data.images import crop_square, to_network
 
         img = crop_square(self.image(path), float(crop.cx), float(crop.cy), float(crop.side), self.size)
         return to_network(img)
@@ -247,7 +247,7 @@ def predict_persons(task, persons: Persons, sel: Selection, cfg: PredictConfig =
 
 
 def body_fitter(task) -> BodyFitter:
-    """The task's :class:`train.body_params.BodyFitter`, built once: it fits the coarsest level, the
+    """The task's :class:`train.predict.body_params.BodyFitter`, built once: it fits the coarsest level, the
     network's own vertex tokens (the finer coarse levels are fixed up-samplings of it; measured in
     docs/performance.md, the coarsest gave the better and the faster fit)."""
     fitter = getattr(task, "_body_fitter", None)

@@ -14,9 +14,8 @@ from pathlib import Path
 import torch
 
 from synth.folder_lock import FolderBusy, FolderLock
-
-from .config import ConfigError
-from .distributed import all_reduce_sum
+from train.config import ConfigError
+from train.engine.distributed import all_reduce_sum
 
 __all__ = ["LOCK_NAME", "take_run_lock"]
 

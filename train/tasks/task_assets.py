@@ -7,8 +7,8 @@ from __future__ import annotations
 import functools
 from typing import Dict
 
-from .config import ConfigError
-from .data.augment import COCO17_FLIP, SMPL24_FLIP, FlipMaps, flip_permutation_from_names, vertex_mirror_map
+from train.config import ConfigError
+from train.data.augment import COCO17_FLIP, SMPL24_FLIP, FlipMaps, flip_permutation_from_names, vertex_mirror_map
 
 __all__ = ["load_body", "body_and_assets", "flip_maps_for", "hierarchy_bodies", "body_hierarchy", "split_frames",
            "shipped_motion_set"]
@@ -87,8 +87,8 @@ def hierarchy_bodies(body, num: int = HIERARCHY_POSES, seed: int = 1):
 def body_hierarchy(body, assets, mesh_sizes):
     """The mesh hierarchy of a task's body: up-sampling within the body's parts, fitted on posed
     bodies (:func:`train.model.mesh_hierarchy.body_hierarchy_config`), cached on disk."""
-    from .hierarchy_cache import build_mesh_hierarchy
-    from .model.mesh_hierarchy import body_hierarchy_config
+    from train.model.mesh_hierarchy import body_hierarchy_config
+    from train.tasks.hierarchy_cache import build_mesh_hierarchy
 
     return build_mesh_hierarchy(assets.template_vertices, assets.faces, body_hierarchy_config(mesh_sizes or ()),
                                 skin_weights=body.weights, posed=hierarchy_bodies(body))

@@ -15,8 +15,8 @@ from typing import Optional, Union
 
 import numpy as np
 
-from .atomic_io import atomic_open
-from .model.mesh_hierarchy import (
+from train.atomic_io import atomic_open
+from train.model.mesh_hierarchy import (
     HierarchyConfig,
     MeshHierarchy,
     check_mesh,

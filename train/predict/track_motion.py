@@ -29,9 +29,8 @@ import numpy as np
 
 from smpl_layer.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from synth.geometry import CANONICAL, quat_to_axis_angle
-
-from .data.crop import BOX_SCALE, crop_from_box
-from .smoothing import OneEuroConfig, axis_angle_to_quaternion, continuous_quaternions, smooth_track
+from train.data.crop import BOX_SCALE, crop_from_box
+from train.predict.smoothing import OneEuroConfig, axis_angle_to_quaternion, continuous_quaternions, smooth_track
 
 __all__ = ["TrackConfig", "TrackMotion", "pelvis_in_camera", "principal_point", "camera_to_world",
            "fill_gaps", "track_motions"]
@@ -111,7 +110,7 @@ def track_motions(preds, frame: np.ndarray, track: np.ndarray, labels: List[str]
                   cfg: TrackConfig = TrackConfig()) -> List[TrackMotion]:
     """One TrackMotion per track, in track order.
 
-    preds: :class:`train.predict.Predictions` with ``pose`` and ``betas``; frame (N,) and
+    preds: :class:`train.predict.persons.Predictions` with ``pose`` and ``betas``; frame (N,) and
     track (N,) int64 per prediction row; labels: a file label per track id.
     """
     if len(track) == 0:

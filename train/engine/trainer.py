@@ -1,6 +1,6 @@
 """The training loop: device-agnostic, DDP under ``torchrun``, exact resume, validation.
 
-:class:`Trainer` runs a :class:`train.task.Task` on a :class:`train.data.mixing.MixedDataset`.
+:class:`Trainer` runs a :class:`train.tasks.task.Task` on a :class:`train.data.mixing.MixedDataset`.
 
 * Optimiser Adam/AdamW, LR schedule per step, global-norm gradient clipping,
   AMP (autocast + GradScaler) only on CUDA, never ``.cuda()``: everything goes
@@ -9,10 +9,10 @@
   data stream gives rank r the positions ``p % world == r`` of one global
   stream, so the global batch does not depend on the number of processes.
 * Checkpoints (atomic) every ``ckpt_every`` steps, at the end, at the time
-  limit and on SIGTERM / SIGINT / SIGUSR1 (:mod:`train.preemption`: at the
+  limit and on SIGTERM / SIGINT / SIGUSR1 (:mod:`train.engine.preemption`: at the
   current step, exit code 128 + signal): model, optimiser, scheduler,
   scaler, step, stream position, RNG states, config.  ``resume=`` continues
-  bit-for-bit on CPU.  One training per run folder (:mod:`train.run_folder`).
+  bit-for-bit on CPU.  One training per run folder (:mod:`train.engine.run_lock`).
 * Validation every ``val_every`` steps on the *validation* sources only; the
   best checkpoint (``best.pt``) is chosen on ``train.best_metric``.
 * Logs: tqdm bar (loss, samples/s), ``train.csv`` / ``val.csv``, TensorBoard
@@ -31,16 +31,16 @@ from typing import Callable, Dict, Optional
 import torch
 from torch.utils.data import DataLoader
 
-from . import checkpoint as ckpt_io
-from .checkpoint import load_resume_state
-from .config import RunConfig, config_to_dict, dump_config
-from .data.collate import collate, move_to
-from .data.integrity import DataReadError, read_error_message
-from .data.mixing import MixedDataset, MixturePlan, MixtureSampler, SequentialSampler
-from .distributed import DistInfo, barrier, init_distributed, resolve_device
-from .logs import RunLogger
-from .optim import build_optimizer, build_scheduler
-from .preemption import (
+from train.config import RunConfig, config_to_dict, dump_config
+from train.data.collate import collate, move_to
+from train.data.integrity import DataReadError, read_error_message
+from train.data.mixing import MixedDataset, MixturePlan, MixtureSampler, SequentialSampler
+from train.engine import checkpoint as ckpt_io
+from train.engine.checkpoint import load_resume_state
+from train.engine.distributed import DistInfo, barrier, init_distributed, resolve_device
+from train.engine.logs import RunLogger
+from train.engine.optim import build_optimizer, build_scheduler
+from train.engine.preemption import (
     EXIT_CODES,
     Preempted,
     StopSignals,
@@ -50,8 +50,8 @@ from .preemption import (
     interruptible,
     signal_name,
 )
-from .run_folder import take_run_lock
-from .task import Task
+from train.engine.run_lock import take_run_lock
+from train.tasks.task import Task
 
 __all__ = ["Trainer", "make_train_loader", "make_eval_loader"]
 

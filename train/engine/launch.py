@@ -13,13 +13,13 @@ from typing import Dict, Optional
 import numpy as np
 import torch
 
-from .build import build_task, init_from_checkpoint, spec_from_config
-from .checkpoint import newest_checkpoint
-from .config import ConfigError, RunConfig, check_paths
-from .data.build import build_dataset
-from .data.integrity import DataChecks
-from .evaluate import evaluate
-from .trainer import Trainer
+from train.config import ConfigError, RunConfig, check_paths
+from train.data.build import build_dataset
+from train.data.integrity import DataChecks
+from train.engine.checkpoint import newest_checkpoint
+from train.engine.trainer import Trainer
+from train.evaluation.evaluate import evaluate
+from train.tasks.spec import build_task, init_from_checkpoint, spec_from_config
 
 __all__ = ["prepare", "run_training", "seed_everything"]
 
@@ -52,7 +52,7 @@ def prepare(cfg: RunConfig, resume: Optional[str] = None, checks: Optional[DataC
 
 
 def _visualize(task, model, dataset, device, path, n):
-    from .visualize import plot_predictions
+    from train.evaluation.visualize import plot_predictions
 
     plot_predictions(task, model, dataset, device, path, n)
 
@@ -79,7 +79,7 @@ def run_training(cfg: RunConfig, resume: Optional[str] = None, checks: Optional[
     try:
         return trainer.fit()
     finally:
-        from .distributed import cleanup
+        from train.engine.distributed import cleanup
 
         cleanup(trainer.dist)
 

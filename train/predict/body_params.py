@@ -42,8 +42,7 @@ def motion_twist_limits(body, motion_path: Optional[str] = None, split: str = "t
     CMU set's training clips), its ``quantiles`` widened by ``margin_deg``; (-180, 180) for joints
     without a twist axis.  A sample of ``max_frames`` frames, always the same."""
     from synth.motion_file import read_motion_set
-
-    from .task_assets import shipped_motion_set, split_frames
+    from train.tasks.task_assets import shipped_motion_set, split_frames
 
     ms = read_motion_set(motion_path) if motion_path else shipped_motion_set()
     rows = split_frames(ms, split)

@@ -14,9 +14,8 @@ import numpy as np
 import torch
 
 from smpl_layer.keypoints import SMPL_PARENTS
-
-from .data.collate import collate, move_to
-from .figures import pyplot, save_figure
+from train.data.collate import collate, move_to
+from train.evaluation.figures import pyplot, save_figure
 
 __all__ = ["plot_predictions"]
 

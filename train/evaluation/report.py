@@ -1,7 +1,7 @@
 """Plots for reports: validation metrics against training time, loss terms against steps.
 
-    python -m train.report curves RUN [RUN ...] --out curves.png [--labels a b]
-    python -m train.report losses RUN --out losses.png [--terms kp/joints cons ...]
+    python -m train.evaluation.report curves RUN [RUN ...] --out curves.png [--labels a b]
+    python -m train.evaluation.report losses RUN --out losses.png [--terms kp/joints cons ...]
 
 Reads the runs' ``val.csv`` / ``train.csv`` (written by the trainer).
 """
@@ -12,7 +12,7 @@ import csv
 from pathlib import Path
 from typing import List, Optional, Sequence
 
-from .figures import pyplot, save_figure
+from train.evaluation.figures import pyplot, save_figure
 
 __all__ = ["read_csv", "plot_curves", "plot_losses"]
 
@@ -84,7 +84,7 @@ def plot_losses(run: str, out, terms: Optional[Sequence[str]] = None) -> Path:
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(prog="python -m train.report")
+    p = argparse.ArgumentParser(prog="python -m train.evaluation.report")
     sub = p.add_subparsers(dest="cmd", required=True)
     c = sub.add_parser("curves")
     c.add_argument("runs", nargs="+")

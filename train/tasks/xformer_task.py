@@ -1,8 +1,8 @@
 """The XFormer network (train/model) bound to the trainer: its inputs, its losses, its predictions.
 
-Built from a model spec (:mod:`train.build`): ``spec["xformer"]`` is the full
+Built from a model spec (:mod:`train.tasks.spec`): ``spec["xformer"]`` is the full
 :class:`train.model.XFormerConfig` and ``spec["loss_weights"]`` the
-:class:`train.losses.LossWeights`, both as stored in the checkpoint.
+:class:`train.model.losses.LossWeights`, both as stored in the checkpoint.
 """
 from __future__ import annotations
 
@@ -11,12 +11,11 @@ from typing import Dict, Optional
 import numpy as np
 import torch
 
+from train.model import XFormer, XFormerConfig
+from train.model.losses import LossWeights, Targets, XFormerLoss
+from train.tasks.task import Task
+from train.tasks.task_assets import body_and_assets, body_hierarchy, flip_maps_for
 from typed_config import from_dict
-
-from .losses import LossWeights, Targets, XFormerLoss
-from .model import XFormer, XFormerConfig
-from .task import Task
-from .task_assets import body_and_assets, body_hierarchy, flip_maps_for
 
 __all__ = ["XFormerTask"]
 
@@ -39,7 +38,7 @@ class XFormerTask(Task):
         self.ddp_find_unused = bool(xcfg.use_image)
         self.decoded_input_prob = float(spec.get("decoded_input_prob", 0.0))
         self.eval_decoded_input = False
-        self.body = body  # the body model the network was trained on: predict poses it (train.body_params)
+        self.body = body  # the body model the network was trained on: predict poses it (train.predict.body_params)
         self.body_name = getattr(body, "name", "")
         self.body_sha256 = getattr(body, "sha256", "")
         self.num_vertices = assets.num_vertices
@@ -113,19 +112,19 @@ class XFormerTask(Task):
         return preds
 
     def _surface(self, device):
-        """The mesh's faces and edges, for the surface metrics of :mod:`train.evaluate`."""
+        """The mesh's faces and edges, for the surface metrics of :mod:`train.evaluation.evaluate`."""
         if getattr(self, "_edges", None) is None:
-            from .metrics import mesh_edges
+            from train.evaluation.metrics import mesh_edges
 
             self._edges = mesh_edges(self.assets.faces)
         return {"faces": self.assets.faces.to(device), "edges": self._edges.to(device)}
 
     def body_predictions(self, out):
         """{"joints", "vertices"} of the body model fitted to the fused joints and coarse mesh
-        (:mod:`train.body_params`; what ``xformer predict`` writes), pelvis at the origin; None
+        (:mod:`train.predict.body_params`; what ``xformer predict`` writes), pelvis at the origin; None
         without a body model or without that coarse level in ``out``."""
-        from .body_params import coarse_root_weights
-        from .predict import body_fitter, fused_level, recenter
+        from train.predict.body_params import coarse_root_weights
+        from train.predict.persons import body_fitter, fused_level, recenter
 
         fitter = body_fitter(self) if self.body is not None else None
         if fitter is None or out.kp.vertices[fitter.level] is None:

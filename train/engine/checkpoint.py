@@ -4,7 +4,7 @@ A checkpoint is one ``torch.save`` dict: ``model`` (unwrapped state dict),
 ``optimizer``, ``scheduler``, ``scaler``, ``step``, ``samples_seen`` (the
 data-stream position), ``rng`` (torch CPU/CUDA, numpy, python states),
 ``config`` (the run's config as a plain dict), ``model_spec`` (what
-:func:`train.build.build_task` needs to rebuild the network), ``best`` and
+:func:`train.tasks.spec.build_task` needs to rebuild the network), ``best`` and
 ``metrics``.  Writes go to a temporary file in the same folder, are fsynced and
 renamed over the target, so a killed run leaves the previous checkpoint intact.
 
@@ -28,7 +28,7 @@ from typing import Any, Dict, Optional
 import numpy as np
 import torch
 
-from .atomic_io import atomic_open
+from train.atomic_io import atomic_open
 
 __all__ = ["save_checkpoint", "load_checkpoint", "rng_state", "set_rng_state", "CheckpointError",
            "model_spec", "newest_checkpoint", "load_model_state", "load_resume_state",

@@ -26,8 +26,8 @@ from typing import Iterable, List, Optional, Sequence
 
 import torch
 
-from .data.integrity import DataReadError, read_error_message
-from .distributed import all_reduce_sum
+from train.data.integrity import DataReadError, read_error_message
+from train.engine.distributed import all_reduce_sum
 
 __all__ = ["STOP_SIGNALS", "EXIT_CODES", "Preempted", "StopSignals", "agree", "interruptible",
            "ignore_stop_signals"]

@@ -11,7 +11,7 @@ PARE, CLIFF and their successors reuse):
 * **MPJPE**: both skeletons minus their own pelvis (the H36M pelvis: SPIN joint 14,
   regressor row 0), mean joint distance;
 * **PA-MPJPE**: after a per-sample similarity Procrustes fit (no reflections,
-  :func:`train.metrics.procrustes_align`);
+  :func:`train.evaluation.metrics.procrustes_align`);
 * **PVE**: meshes minus their own pelvis, mean vertex distance (same topology only);
 * **PCK / AUC** (MPI-INF-3DHP): share of joints within 150 mm after pelvis
   alignment; AUC = mean PCK over the thresholds 0, 5, ..., 150 mm;
@@ -27,7 +27,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 import torch
 
-from .metrics import MM, procrustes_align
+from train.evaluation.metrics import MM, procrustes_align
 
 __all__ = ["PROTOCOLS", "H36M_FRONTAL_CAMERA", "PCK_THRESHOLD_MM", "AUC_THRESHOLDS_MM", "LSP14_NAMES",
            "joint_errors", "per_sample_metrics", "pck_counts", "auc_counts", "frontal_rows",

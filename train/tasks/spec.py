@@ -5,10 +5,10 @@ A spec is a plain dict, stored in every checkpoint so that ``xformer eval`` /
 
 * ``{"kind": "xformer", "xformer": {...}, "body_model": "open", "keypoint_set": "coco17",
   "loss_weights": {...}, "decoded_input_prob": 0.0}`` - the XFormer network (every field of
-  :class:`train.model.XFormerConfig`) and its losses (:class:`train.losses.LossWeights`);
+  :class:`train.model.XFormerConfig`) and its losses (:class:`train.model.losses.LossWeights`);
 * ``{"kind": "lifter", "lifter": {...}, ...}`` - the MLP lifter peer (:class:`train.model.lifter.LifterConfig`);
 * ``{"kind": "python", "factory": "package.module:function", "args": {...}}``
-  - any callable returning a :class:`train.task.Task` (custom networks, tests).
+  - any callable returning a :class:`train.tasks.task.Task` (custom networks, tests).
 
 Checkpoints written before the network's config was stored whole hold a preset name and
 its changed fields (``"config"`` and ``"overrides"``); :func:`upgrade_spec` turns them into
@@ -20,10 +20,9 @@ from __future__ import annotations
 import importlib
 from typing import Dict
 
+from train.config import LIFTER_NAMES, ConfigError, RunConfig
+from train.tasks.task import Task
 from typed_config import to_dict
-
-from .config import LIFTER_NAMES, ConfigError, RunConfig
-from .task import Task
 
 __all__ = ["build_task", "spec_from_config", "upgrade_spec", "init_from_checkpoint"]
 
@@ -43,7 +42,7 @@ def upgrade_spec(spec: Dict) -> Dict:
     spec = dict(spec)
     kind = spec.get("kind", "xformer")
     if kind == "xformer" and "xformer" not in spec:
-        from .model import get_config
+        from train.model import get_config
 
         overrides = dict(spec.pop("overrides", None) or {})
         try:
@@ -61,11 +60,11 @@ def build_task(spec: Dict, body=None) -> Task:
     spec = upgrade_spec(spec)
     kind = spec["kind"]
     if kind == "xformer":
-        from .xformer_task import XFormerTask
+        from train.tasks.xformer_task import XFormerTask
 
         return XFormerTask(spec, body)
     if kind == "lifter":
-        from .lifter_task import LifterTask
+        from train.tasks.lifter_task import LifterTask
 
         return LifterTask(spec, body)
     if kind == "python":
@@ -83,7 +82,7 @@ def build_task(spec: Dict, body=None) -> Task:
 
 def init_from_checkpoint(task: Task, path: str) -> list:
     """Initialise from a checkpoint: the full state when it fits, else the keypoint side only."""
-    from .checkpoint import load_checkpoint
+    from train.engine.checkpoint import load_checkpoint
 
     state = load_checkpoint(path)["model"]
     own = task.model.state_dict()

@@ -1,0 +1,1 @@
+"""The training engine: the loop, its launch from a config, checkpoints, logs, devices, DDP, preemption."""
