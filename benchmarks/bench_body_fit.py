@@ -98,23 +98,19 @@ def main(argv=None):
     import torch
 
     from smpl_layer.body_fit import FitConfig, FitPlan, fit_body
-    from train.engine.checkpoint import load_checkpoint, load_model_state, model_spec
     from train.evaluation.metrics import mesh_edges
     from train.predict.body_params import coarse_root_weights, motion_twist_limits
-    from train.tasks.spec import build_task
-    from train.tasks.weights import DEFAULT_CHECKPOINT
+    from train.tasks.weights import load_task
 
     torch.set_num_threads(1)
-    ck_path = a.checkpoint or DEFAULT_CHECKPOINT
-    ck = load_checkpoint(ck_path)
-    task = build_task(model_spec(ck, ck_path, False))
-    load_model_state(ck_path, task.model, ck["model"])
+    loaded = load_task(a.checkpoint)
+    task = loaded.task
     body, h = task.body, task.hierarchy
     z, levels = network_outputs(task, a.shards)
     root_row = np.asarray(body.J_regressor[task.root_index], np.float64)
     faces = torch.as_tensor(np.asarray(body.faces, np.int64))
     edges = mesh_edges(faces)
-    print(f"{len(z['joints'])} samples of {a.shards}, {ck_path}, load average {os.getloadavg()[0]:.1f}")
+    print(f"{len(z['joints'])} samples of {a.shards}, {loaded.path}, load average {os.getloadavg()[0]:.1f}")
     print(f"{'':36s}{'PVE':>7s}{'p99':>7s}{'max':>7s}{'PA-PVE':>8s}{'MPJPE':>7s}{'PA-MPJ':>7s}{'turned%':>8s}"
           f"{'edge99':>8s}{'ms/body':>8s}")
     surface_row("network: up-sampled mesh", z["full"], z["joints"], z["gt_v"], z["gt_j"], root_row, faces, edges)

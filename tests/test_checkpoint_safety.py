@@ -13,13 +13,16 @@ import torch
 from synth_helpers import scratch, tmp_path  # noqa: F401 - folders pytest's pruning cannot remove mid-run
 
 from train.engine.checkpoint import (
+    DEFAULT_CHECKPOINT,
     CheckpointError,
     load_checkpoint,
     model_spec,
+    resolve_checkpoint,
     rng_state,
     save_checkpoint,
     set_rng_state,
 )
+from train.tasks.weights import load_task
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -86,6 +89,25 @@ def test_old_format_needs_trust(tmp_path):
     with pytest.raises(CheckpointError, match=r"old\.pt: refused: .*numpy.*--trust-checkpoint"):
         load_checkpoint(old)
     set_rng_state(load_checkpoint(old, trust=True)["rng"])  # format 1's tuples still restore
+
+
+def test_a_run_folder_means_one_checkpoint_to_every_reader(tmp_path):
+    """load_checkpoint(RUN) and load_task(RUN) (eval, export, predict) open the same file: best.pt, else last.pt."""
+    shipped = torch.load(DEFAULT_CHECKPOINT, map_location="cpu", weights_only=True)
+    run = tmp_path / "run"
+    best = save_checkpoint(run / "checkpoints" / "best.pt", dict(shipped, step=5))
+    last = save_checkpoint(run / "checkpoints" / "last.pt", dict(shipped, step=9))
+    loaded = load_task(str(run))
+    assert resolve_checkpoint(run) == loaded.path == best
+    assert load_checkpoint(run)["step"] == loaded.step == 5
+    best.unlink()  # a run without validation has no best.pt
+    loaded = load_task(str(run))
+    assert resolve_checkpoint(run) == loaded.path == last
+    assert load_checkpoint(run)["step"] == loaded.step == 9
+    assert resolve_checkpoint("default") == resolve_checkpoint(None) == DEFAULT_CHECKPOINT
+    last.unlink()
+    with pytest.raises(CheckpointError, match="a folder without checkpoints/best.pt"):
+        load_checkpoint(run)
 
 
 def test_python_factory_spec_needs_trust(tmp_path):

@@ -116,4 +116,4 @@ def test_second_training_on_a_run_folder_is_refused(tmp_path):
     finally:
         first.send_signal(signal.SIGTERM)
         first.communicate(timeout=120)
-    assert first.returncode == 143 and load_checkpoint(out)["step"] >= 5
+    assert first.returncode == 143 and load_checkpoint(out / "checkpoints" / "last.pt")["step"] >= 5

@@ -158,7 +158,7 @@ def test_train_names_every_bad_file_in_one_message(dataset, tmp_path):
     r = _train(train, out, "train.max_steps=2", "--skip-bad", val=val)
     assert r.returncode == 0, r.stderr
     assert "--skip-bad: dropped 2 bad data file(s), 32 samples" in r.stderr
-    assert load_checkpoint(out)["step"] == 2
+    assert load_checkpoint(out / "checkpoints" / "last.pt")["step"] == 2
 
 
 def test_inspect_and_stats(dataset, tmp_path):
@@ -216,7 +216,7 @@ def test_shard_breaking_during_training_is_named_at_validation(dataset, tmp_path
     assert rc == 2, err
     assert "Traceback" not in err
     assert f"{val / 'shard-00001.h5'}: sample " in err and "NaN or inf in vertices" in err
-    assert "checkpoint at step 20" in err and load_checkpoint(out)["step"] == 20
+    assert "checkpoint at step 20" in err and load_checkpoint(out / "checkpoints" / "last.pt")["step"] == 20
 
 
 def test_image_breaking_during_training_stops_with_a_checkpoint(tmp_path):
@@ -233,5 +233,5 @@ def test_image_breaking_during_training_stops_with_a_checkpoint(tmp_path):
     assert rc == 2, err
     assert "Traceback" not in err
     assert str(coco / "val2017") in err and "of source 'coco' cannot be read" in err
-    step = load_checkpoint(out)["step"]
+    step = load_checkpoint(out / "checkpoints" / "last.pt")["step"]
     assert step >= 3 and f"checkpoint at step {step}" in err

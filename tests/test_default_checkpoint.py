@@ -7,7 +7,8 @@ import pytest
 import torch
 from synth_helpers import cli
 
-from train.tasks.weights import DEFAULT_CHECKPOINT, WEIGHTS_FORMAT
+from train.engine.checkpoint import DEFAULT_CHECKPOINT
+from train.tasks.weights import WEIGHTS_FORMAT
 
 
 @pytest.fixture(scope="module")

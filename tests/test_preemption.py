@@ -73,7 +73,7 @@ def reference(scratch):  # noqa: F811
     out.parent.mkdir(parents=True, exist_ok=True)
     rc, _, err = _run(_base(out), out.parent)
     assert rc == 0, err
-    return load_checkpoint(out)
+    return load_checkpoint(out / "checkpoints" / "last.pt")
 
 
 def _same_state(a, b):
@@ -93,13 +93,13 @@ def test_sigterm_at_a_random_step_then_resume_auto_is_bit_for_bit(tmp_path, refe
                                     signal.SIGTERM)
     assert rc == 143, err
     assert "Traceback" not in err and "SIGTERM received" in err and "--resume auto" in stdout
-    ck = load_checkpoint(out)
+    ck = load_checkpoint(out / "checkpoints" / "last.pt")
     assert at <= ck["step"] < STEPS and ck["samples_seen"] == 8 * ck["step"]
     assert not list((out / "checkpoints").glob("*.tmp")) and not (out / ".train.lock").exists()
     rc, stdout, err = _run(_base(out, workers=workers) + ["--resume", "auto"], tmp_path)
     assert rc == 0, err
     assert f"stopped at step {STEPS}" in stdout
-    _same_state(reference, load_checkpoint(out))
+    _same_state(reference, load_checkpoint(out / "checkpoints" / "last.pt"))
     steps = [int(r.split(",")[0]) for r in (out / "train.csv").read_text().strip().splitlines()[1:]]
     assert steps == list(range(1, STEPS + 1))  # rows after the checkpoint were dropped, none repeated
 
@@ -110,7 +110,7 @@ def test_sigint_and_sigusr1_codes(tmp_path, sig, code):
     rc, _, err = _signal_after(_base(out, delay=0.03, workers=2), tmp_path, out / "train.csv", 5, sig)
     assert rc == code, err
     assert "Traceback" not in err
-    assert load_checkpoint(out)["step"] >= 5
+    assert load_checkpoint(out / "checkpoints" / "last.pt")["step"] >= 5
 
 
 def test_sigterm_during_validation_stops_it(tmp_path):
@@ -119,7 +119,7 @@ def test_sigterm_during_validation_stops_it(tmp_path):
     rc, _, err = _signal_after(_base(out, delay=0.01, val_delay=0.05, workers=2, val=True), tmp_path,
                                out / "train.csv", 10, signal.SIGTERM)
     assert rc == 143, err
-    assert load_checkpoint(out)["step"] == 10
+    assert load_checkpoint(out / "checkpoints" / "last.pt")["step"] == 10
     assert _rows(out / "val.csv") == 0  # the validation was cut short, not finished
 
 
@@ -185,7 +185,7 @@ def test_ddp_every_rank_stops_at_the_same_step(tmp_path):
         os.environ.pop(k, None)
     r0, r1 = (torch.load(tmp_path / f"r{r}.pt") for r in (0, 1))
     assert r0 == r1 == {"step": 4, "stopped": "SIGTERM", "exit_code": 143}
-    assert load_checkpoint(out)["step"] == 4  # written by rank 0, which never got the signal
+    assert load_checkpoint(out / "checkpoints" / "last.pt")["step"] == 4  # written by rank 0, never signalled
 
 
 @pytest.mark.parametrize("clock", ["wall", "cpu"])

@@ -10,10 +10,11 @@ from synth_helpers import cli, scratch, tmp_path  # noqa: F401  (fixtures)
 
 from tools.cmd_train import resolve_config_path
 from train.config import load_config
+from train.engine.checkpoint import DEFAULT_CHECKPOINT
 from train.model import keypoint_state_dict
 from train.model.transfer import is_image_key
 from train.tasks.spec import build_task, init_from_checkpoint, spec_from_config
-from train.tasks.weights import DEFAULT_CHECKPOINT, load_task
+from train.tasks.weights import load_task
 
 torch.set_num_threads(1)
 

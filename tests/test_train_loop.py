@@ -40,7 +40,7 @@ def test_loss_decreases_and_logs(tmp_path):
 def test_resume_is_bit_for_bit(tmp_path):
     full, _ = _run(tmp_path / "a", 10)
     _run(tmp_path / "b", 10, stop_at=5)  # "killed" right after the step-5 checkpoint
-    ck = load_checkpoint(tmp_path / "b")
+    ck = load_checkpoint(tmp_path / "b" / "checkpoints" / "last.pt")
     assert ck["step"] == 5 and ck["samples_seen"] == 40
     resumed, out = _run(tmp_path / "b", 10, resume=str(tmp_path / "b" / "checkpoints" / "last.pt"))
     assert out["step"] == 10

@@ -45,17 +45,6 @@ def add_arguments(p):
                    help="full unpickling of the checkpoint (only for files you wrote yourself: a pickle can run code)")
 
 
-def _resolve_checkpoint(path):
-    """A run folder -> its best.pt, else last.pt (train.tasks.weights.resolve_checkpoint); else the path."""
-    from train.engine.checkpoint import CheckpointError
-    from train.tasks.weights import resolve_checkpoint
-
-    try:
-        return resolve_checkpoint(path)
-    except CheckpointError:
-        return Path(path)  # loading it names the problem
-
-
 def _format(result):
     """The branches' table; ``body``: the body model fitted to the network's outputs (what predict
     writes), ``kp`` / ``img`` / ``fused``: the network's own joints and up-sampled mesh."""
@@ -80,8 +69,7 @@ def _format(result):
 
 def _default_checkpoint(args):
     """`xformer eval DATA`: the shipped checkpoint."""
-    from train.engine.checkpoint import CheckpointError
-    from train.tasks.weights import resolve_checkpoint
+    from train.engine.checkpoint import CheckpointError, resolve_checkpoint
 
     if not args.data:
         args.checkpoint, args.data = "default", [args.checkpoint]
@@ -122,19 +110,17 @@ def run(args):
     from train.data.config import DataConfig, SourceConfig
     from train.data.integrity import DataChecks, DataReadError, read_error_message
     from train.data.mixing import MixedDataset
-    from train.engine.checkpoint import CheckpointError, load_checkpoint, load_model_state, model_spec
+    from train.engine.checkpoint import CheckpointError
     from train.engine.devices import DeviceError, resolve_device
     from train.engine.trainer import make_eval_loader
     from train.evaluation.evaluate import evaluate
     from train.model import H36M14_FROM_SMPL24
-    from train.tasks.spec import build_task
+    from train.tasks.weights import load_task
 
-    ck_path = _resolve_checkpoint(args.checkpoint)
     try:
         device = resolve_device(args.device)
-        ck = load_checkpoint(ck_path, trust=args.trust_checkpoint)
-        task = build_task(model_spec(ck, ck_path, args.trust_checkpoint))
-        load_model_state(ck_path, task.model, ck["model"])
+        loaded = load_task(args.checkpoint, trust=args.trust_checkpoint)
+        task = loaded.task
         data = DataConfig()
         checks = DataChecks(args.skip_bad, args.sha256)
         names, sources = [], []
@@ -166,13 +152,13 @@ def run(args):
         gc.collect()  # the error's traceback holds the loader: stop its workers now, not at exit
         print(f"xformer eval: {read_error_message(e)}; nothing written", file=sys.stderr)
         return 2
-    result["checkpoint"] = str(ck_path)
-    result["step"] = int(ck.get("step", -1))
+    result["checkpoint"] = str(loaded.path)
+    result["step"] = loaded.step
     result["data"] = list(args.data)
     result["clean_input"] = bool(args.clean_input)
     result["decoded_keypoints"] = bool(args.decoded_keypoints)
     result["joints"] = args.joints
-    print(f"{ck_path} (step {result['step']}), {len(dataset)} samples, mm")
+    print(f"{loaded.path} (step {result['step']}), {len(dataset)} samples, mm")
     print(_format(result))
     if args.json:
         from train.atomic_io import write_atomic

@@ -108,21 +108,16 @@ def run(args):
     import numpy as np
     import torch
 
-    from tools.cmd_eval import _resolve_checkpoint
     from train.config import ConfigError
-    from train.engine.checkpoint import CheckpointError, load_checkpoint, load_model_state, model_spec
-    from train.tasks.spec import build_task
+    from train.engine.checkpoint import CheckpointError
+    from train.tasks.weights import load_task
     KeypointInference, XFormerInference = _wrappers()
 
-    ck_path = _resolve_checkpoint(args.checkpoint)
     try:
-        ck = load_checkpoint(ck_path, trust=args.trust_checkpoint)
-        task = build_task(model_spec(ck, ck_path, args.trust_checkpoint))
-        load_model_state(ck_path, task.model, ck["model"])
+        model = load_task(args.checkpoint, trust=args.trust_checkpoint).task.model
     except (ConfigError, CheckpointError) as e:
         print(f"xformer export: {e}", file=sys.stderr)
         return 2
-    model = task.model.eval()
     keypoint_only = args.keypoint_only or not model.cfg.use_image
     g = torch.Generator().manual_seed(0)
     k = model.num_keypoints

@@ -30,10 +30,11 @@ import torch
 
 from train.atomic_io import atomic_open
 
-__all__ = ["save_checkpoint", "load_checkpoint", "rng_state", "set_rng_state", "CheckpointError",
-           "model_spec", "newest_checkpoint", "load_model_state", "load_resume_state",
-           "RESUME_KEYS"]
+__all__ = ["save_checkpoint", "load_checkpoint", "resolve_checkpoint", "DEFAULT_CHECKPOINT", "rng_state",
+           "set_rng_state", "CheckpointError", "model_spec", "newest_checkpoint", "load_model_state",
+           "load_resume_state", "RESUME_KEYS"]
 
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "default.pt"
 FORMAT_VERSION = 2
 RESUME_KEYS = ("model", "optimizer", "scheduler", "step", "samples_seen", "rng")
 TRUST_HINT = "if you wrote this file yourself (e.g. with an older version), pass --trust-checkpoint"
@@ -70,6 +71,36 @@ def set_rng_state(st: Dict[str, Any]) -> None:
         torch.cuda.set_rng_state_all(st["cuda"])
 
 
+def resolve_checkpoint(arg) -> Path:
+    """The checkpoint file a user's checkpoint argument stands for: the one rule of every command.
+
+    * ``None`` / ``"default"``: the checkpoint shipped in the package (``train/checkpoints/default.pt``);
+    * a run folder of ``xformer train``: its best checkpoint, ``checkpoints/best.pt`` (the lowest
+      ``train.best_metric`` on validation), else ``checkpoints/last.pt`` (a run without validation);
+      the same names directly in the folder are read too;
+    * anything else: that file.
+
+    ``xformer eval`` / ``export`` / ``predict``, :func:`load_checkpoint` and ``model.init_from``
+    all go through here, so a run folder means the same file to each.  Resuming is the one
+    exception, and says so: it continues a run's latest state, so it names that file itself
+    (``checkpoints/last.pt``, or ``--resume auto``: the newest complete one).
+    """
+    if arg is None or str(arg) == "default":
+        if not DEFAULT_CHECKPOINT.exists():
+            raise CheckpointError(
+                f"no default checkpoint in this installation (expected {DEFAULT_CHECKPOINT}); "
+                "pass a checkpoint file or a run folder of `xformer train`")
+        return DEFAULT_CHECKPOINT
+    p = Path(arg)
+    if p.is_dir():
+        for name in ("best.pt", "last.pt"):
+            for cand in (p / "checkpoints" / name, p / name):
+                if cand.exists():
+                    return cand
+        raise CheckpointError(f"{p}: a folder without checkpoints/best.pt or checkpoints/last.pt")
+    return p
+
+
 def save_checkpoint(path, state: Dict[str, Any]) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -96,15 +127,12 @@ _LOAD_HAS_MMAP = "mmap" in inspect.signature(torch.load).parameters
 
 
 def load_checkpoint(path, map_location="cpu", trust: bool = False, mmap: bool = False) -> Dict[str, Any]:
-    """Read a checkpoint (a file, or a run folder: its ``checkpoints/last.pt``).
+    """Read a checkpoint: a file, or what :func:`resolve_checkpoint` makes of a run folder or ``"default"``.
 
     ``trust`` False (the default) loads weights only; a file that asks for anything else is
     refused with a :class:`CheckpointError` naming it and what it asked for.
     """
-    path = Path(path)
-    if path.is_dir():
-        cand = path / "checkpoints" / "last.pt"
-        path = cand if cand.exists() else path / "last.pt"
+    path = resolve_checkpoint(path)
     if not path.exists():
         raise CheckpointError(f"checkpoint {str(path)!r} does not exist")
     try:

@@ -1,15 +1,15 @@
-"""Which checkpoint a command means, the shipped ``default`` one, and weights-only files.
+"""From a checkpoint to a ready task, and weights-only files.
 
-* ``resolve_checkpoint(arg)``: ``None`` / ``"default"`` -> the checkpoint shipped in
-  the package (``train/checkpoints/default.pt``); a run folder -> its
-  ``checkpoints/best.pt``, else ``last.pt``; anything else is a file path.
+* ``load_task(arg)``: the one way from a checkpoint argument (a file, a run folder or
+  ``"default"``, resolved by :func:`train.engine.checkpoint.resolve_checkpoint`) to its
+  task with the checkpoint's weights, in eval mode; ``xformer eval`` / ``export`` /
+  ``predict`` and the protocol evaluation use it.
 * A *weights file* is what ships: a ``torch.save`` dict of tensors, plain values and
   JSON strings only (``model`` state dict, ``model_spec``, ``config_json``,
   ``card_json``, ``step``), loadable with ``torch.load(weights_only=True)``, with no
   optimiser or RNG state.  ``export_weights`` (``python -m train.tasks.weights RUN OUT``)
   writes one from a training checkpoint; every command that reads checkpoints reads
   both kinds.
-* ``load_task(path)`` rebuilds the network of a checkpoint with its weights.
 """
 from __future__ import annotations
 
@@ -20,9 +20,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Dict, Optional
 
-__all__ = ["DEFAULT_CHECKPOINT", "LoadedCheckpoint", "resolve_checkpoint", "export_weights", "load_task"]
+__all__ = ["LoadedCheckpoint", "export_weights", "load_task", "WEIGHTS_FORMAT"]
 
-DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "default.pt"
 WEIGHTS_FORMAT = "xformer-weights/1"
 
 
@@ -35,34 +34,14 @@ class LoadedCheckpoint:
     config: Dict = field(default_factory=dict)
 
 
-def resolve_checkpoint(arg: Optional[str]) -> Path:
-    """The checkpoint file ``arg`` stands for (see the module docstring)."""
-    from train.engine.checkpoint import CheckpointError
-
-    if arg is None or arg == "default":
-        if not DEFAULT_CHECKPOINT.exists():
-            raise CheckpointError(
-                f"no default checkpoint in this installation (expected {DEFAULT_CHECKPOINT}); "
-                "pass a checkpoint file or a run folder of `xformer train`")
-        return DEFAULT_CHECKPOINT
-    p = Path(arg)
-    if p.is_dir():
-        for name in ("best.pt", "last.pt"):
-            for cand in (p / "checkpoints" / name, p / name):
-                if cand.exists():
-                    return cand
-        raise CheckpointError(f"{p}: a folder without checkpoints/best.pt or checkpoints/last.pt")
-    return p
-
-
 def export_weights(src, dst, card: Optional[Dict] = None) -> Path:
     """Training checkpoint ``src`` -> weights file ``dst`` (atomic); ``card``: facts for the model card."""
     import torch
 
     from train.atomic_io import atomic_open
-    from train.engine.checkpoint import load_checkpoint, model_spec
+    from train.engine.checkpoint import load_checkpoint, model_spec, resolve_checkpoint
 
-    src = resolve_checkpoint(str(src))
+    src = resolve_checkpoint(src)
     ck = load_checkpoint(src)
     state = {
         "format": WEIGHTS_FORMAT,
@@ -84,18 +63,18 @@ def _config_of(ck: Dict) -> Dict:
 
 
 def load_task(arg: Optional[str], trust: bool = False) -> LoadedCheckpoint:
-    """Resolve ``arg``, read it (weights only unless ``trust``), build its task, load the weights."""
-    from train.engine.checkpoint import CheckpointError, load_checkpoint, model_spec
+    """Resolve ``arg``, read it (weights only unless ``trust``), build its task, load the weights.
+
+    Raises :class:`train.engine.checkpoint.CheckpointError` (unreadable, refused, weights of another
+    network) or :class:`train.config.ConfigError` (a model spec this version cannot build).
+    """
+    from train.engine.checkpoint import load_checkpoint, load_model_state, model_spec, resolve_checkpoint
     from train.tasks.spec import build_task
 
     path = resolve_checkpoint(arg)
     ck = load_checkpoint(path, trust=trust)
     task = build_task(model_spec(ck, path, trust))
-    try:
-        task.model.load_state_dict(ck["model"])
-    except RuntimeError as e:
-        raise CheckpointError(f"{path}: its weights do not fit the network its model_spec describes "
-                              f"({str(e).splitlines()[0][:200]})") from None
+    load_model_state(path, task.model, ck["model"])
     task.model.eval()
     cfg = _config_of(ck)
     size = int((cfg.get("data") or {}).get("image_size") or 224)
