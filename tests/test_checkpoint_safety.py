@@ -16,6 +16,7 @@ from train.engine.checkpoint import (
     DEFAULT_CHECKPOINT,
     CheckpointError,
     load_checkpoint,
+    load_resume_state,
     model_spec,
     resolve_checkpoint,
     rng_state,
@@ -88,7 +89,9 @@ def test_old_format_needs_trust(tmp_path):
                                      "python": random.getstate()}, "format_version": 1}, old)
     with pytest.raises(CheckpointError, match=r"old\.pt: refused: .*numpy.*--trust-checkpoint"):
         load_checkpoint(old)
-    set_rng_state(load_checkpoint(old, trust=True)["rng"])  # format 1's tuples still restore
+    ck = dict(load_checkpoint(old, trust=True), optimizer={}, scheduler={}, step=1, samples_seen=8)
+    with pytest.raises(CheckpointError, match=r"cannot resume from it: written in checkpoint format 1.*init_from"):
+        load_resume_state(old, ck, None, None, None, None)
 
 
 def test_a_run_folder_means_one_checkpoint_to_every_reader(tmp_path):

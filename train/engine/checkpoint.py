@@ -12,9 +12,10 @@ Loading is safe by default: ``torch.load(weights_only=True)``, which rebuilds on
 tensors and plain containers and refuses any other global the pickle names (a
 pickle can otherwise run code while it loads).  Every value in a checkpoint is
 therefore a tensor, number, string, list or dict: the numpy and python RNG
-states are stored as a tensor and lists (format 2).  Files of format 1 (numpy
-RNG tuples) and anything else need ``trust=True`` (``--trust-checkpoint``),
-meant for files the user wrote.  A ``python`` model spec (a factory called by
+states are stored as a tensor and lists (``format_version`` 2).  A file that asks
+for anything else needs ``trust=True`` (``--trust-checkpoint``), meant for files
+the user wrote; a run resumes only from a file of this format (its weights still
+start a run through ``model.init_from``).  A ``python`` model spec (a factory called by
 name) is likewise only followed from a trusted file (:func:`model_spec`).
 """
 from __future__ import annotations
@@ -60,13 +61,9 @@ def rng_state() -> Dict[str, Any]:
 def set_rng_state(st: Dict[str, Any]) -> None:
     torch.set_rng_state(st["torch"])
     n, p = st["numpy"], st["python"]
-    if isinstance(n, dict):
-        n = (n["bit_generator"], np.asarray(n["keys"]).astype(np.uint32), n["pos"], n["has_gauss"],
-             n["cached_gaussian"])
-    np.random.set_state(n)  # format 1 stored numpy's own tuple
-    if isinstance(p, dict):
-        p = (p["version"], tuple(p["state"]), p["gauss_next"])
-    random.setstate(p)
+    np.random.set_state((n["bit_generator"], np.asarray(n["keys"]).astype(np.uint32), n["pos"], n["has_gauss"],
+                         n["cached_gaussian"]))
+    random.setstate((p["version"], tuple(p["state"]), p["gauss_next"]))
     if "cuda" in st and torch.cuda.is_available():
         torch.cuda.set_rng_state_all(st["cuda"])
 
@@ -225,6 +222,10 @@ def load_resume_state(path, ck: Dict[str, Any], model, optimizer, scheduler, sca
     if missing:
         raise CheckpointError(f"{path}: cannot resume from it: no {', '.join(missing)} (a weights-only file? "
                               f"use model.init_from to start from its weights)")
+    if ck.get("format_version") != FORMAT_VERSION:
+        raise CheckpointError(f"{path}: cannot resume from it: written in checkpoint format "
+                              f"{ck.get('format_version')}, this version resumes format {FORMAT_VERSION} "
+                              f"(use model.init_from to start from its weights)")
     load_model_state(path, model, ck["model"])
     try:
         optimizer.load_state_dict(ck["optimizer"])
@@ -234,12 +235,3 @@ def load_resume_state(path, ck: Dict[str, Any], model, optimizer, scheduler, sca
     except (ValueError, KeyError, RuntimeError, TypeError) as e:
         raise CheckpointError(f"{path}: its optimiser / scheduler state does not fit this run "
                               f"({type(e).__name__}: {str(e)[:160]})") from None
-
-
-def unwrap(model: torch.nn.Module) -> torch.nn.Module:
-    return model.module if hasattr(model, "module") else model
-
-
-def find_checkpoint(out_dir, which: str = "last") -> Optional[Path]:
-    p = Path(out_dir) / "checkpoints" / f"{which}.pt"
-    return p if p.exists() else None
