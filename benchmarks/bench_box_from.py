@@ -108,10 +108,10 @@ def predict(checkpoint: str, keypoints: Path, out: Path, box_from: str, threads:
 
 
 def errors(pred: np.ndarray, gt: np.ndarray):
-    from train.evaluation.protocols import per_sample_metrics
+    from train.evaluation.protocols import protocol_metrics
 
     mask = np.ones(gt.shape[:2], bool)
-    m = per_sample_metrics(pred, gt, mask, pred[:, 0], gt[:, 0])
+    m = protocol_metrics(pred, gt, mask, pred[:, 0], gt[:, 0])
     return m["mpjpe"], m["pa_mpjpe"]
 
 

@@ -261,7 +261,7 @@ def test_total_is_the_weighted_sum(setup):
 def test_pve_is_aligned_on_each_mesh_own_pelvis():
     """Joints that sit anywhere (the root-aligned joint loss leaves their translation free) do
     not enter PVE when the pelvis regressor is given: an exact mesh scores 0 mm."""
-    from train.evaluation.evaluate import per_sample_metrics
+    from train.evaluation.evaluate import batch_metrics
 
     g = torch.Generator().manual_seed(0)
     gj, gv = torch.randn(3, 24, 3, generator=g), torch.randn(3, 50, 3, generator=g)
@@ -270,9 +270,9 @@ def test_pve_is_aligned_on_each_mesh_own_pelvis():
     batch = {"joints_3d": gj, "vertices": gv, "has_3d": torch.ones(3), "has_vertices": torch.ones(3)}
     off = torch.tensor([0.3, -0.2, 0.5])
     pred = {"joints": gj + off, "vertices": gv.clone()}
-    m = per_sample_metrics(dict(pred, root_weights=w), batch)
+    m = batch_metrics(dict(pred, root_weights=w), batch)
     assert float(m["pve"].abs().max()) < 1e-3 and float(m["mpjpe"].abs().max()) < 1e-3
-    shifted = per_sample_metrics(pred, batch)["pve"]  # aligned on the joints' root instead
+    shifted = batch_metrics(pred, batch)["pve"]  # aligned on the joints' root instead
     torch.testing.assert_close(shifted, torch.full((3,), float(off.norm()) * 1000), rtol=1e-4, atol=1e-3)
 
 

@@ -18,7 +18,8 @@ from train.evaluation.protocols import (
     frontal_rows,
     h36m_regressor_rows,
     pck_counts,
-    per_sample_metrics,
+    protocol_metrics,
+    vertex_errors,
 )
 from train.tasks.task import Task
 
@@ -29,23 +30,52 @@ CAMS = ["54138969", "55011271", "58860488", "60457274"]
 
 
 # --- the math --------------------------------------------------------------------------------------
+def test_numpy_protocol_metrics_equal_the_torch_metrics():
+    """protocols (numpy, the field's files) and metrics / evaluate (torch, the trainer's batches) agree."""
+    from train.evaluation.evaluate import batch_metrics
+    from train.evaluation.metrics import mpjpe, pa_mpjpe, pve
+
+    rng = np.random.default_rng(7)
+    n, j, v = 6, 14, 40
+    gt, gv = rng.normal(0, 0.3, (n, j, 3)), rng.normal(0, 0.3, (n, v, 3))
+    pred, pv = gt + rng.normal(0, 0.05, gt.shape), gv + rng.normal(0, 0.05, gv.shape)
+    mask = rng.random((n, j)) > 0.2
+    mask[:, 0] = True  # the root is labelled
+    ours = protocol_metrics(pred, gt, mask, pred[:, 0], gt[:, 0])
+    t = torch.from_numpy
+    m = t(mask)
+    np.testing.assert_allclose(ours["mpjpe"], mpjpe(t(pred), t(gt), root=0, mask=m, reduction="none").numpy(),
+                               rtol=1e-12)
+    np.testing.assert_allclose(ours["pa_mpjpe"], pa_mpjpe(t(pred), t(gt), mask=m, reduction="none").numpy(),
+                               rtol=1e-9)
+    np.testing.assert_allclose(vertex_errors(pv, gv, pred[:, 0], gt[:, 0]),
+                               pve(t(pv), t(gv), t(pred[:, 0]), t(gt[:, 0]), reduction="none").numpy(), rtol=1e-12)
+    # the evaluator's per-batch form (float32, unlabelled joints as NaN rows)
+    batch = {"joints_3d": t(np.where(mask[..., None], gt, np.nan)), "has_3d": torch.ones(n),
+             "vertices": t(gv), "has_vertices": torch.ones(n)}
+    theirs = batch_metrics({"joints": t(pred), "vertices": t(pv)}, batch, root=0)
+    for key, want in (("mpjpe", ours["mpjpe"]), ("pa_mpjpe", ours["pa_mpjpe"]),
+                      ("pve", vertex_errors(pv, gv, pred[:, 0], gt[:, 0]))):
+        np.testing.assert_allclose(theirs[key].double().numpy(), want, rtol=1e-4, atol=1e-3)
+
+
 def test_pelvis_alignment_procrustes_and_a_moved_joint():
     rng = np.random.default_rng(0)
     gt = rng.normal(0, 0.3, (3, 14, 3))
     root = gt[:, 2:4].mean(1)
     mask = np.ones((3, 14), bool)
     shifted = gt + [0.5, -0.2, 3.0]                      # a translation: nothing after pelvis alignment
-    v = per_sample_metrics(shifted, gt, mask, root + [0.5, -0.2, 3.0], root)
+    v = protocol_metrics(shifted, gt, mask, root + [0.5, -0.2, 3.0], root)
     np.testing.assert_allclose(v["mpjpe"], 0, atol=1e-9)
     np.testing.assert_allclose(v["pa_mpjpe"], 0, atol=1e-6)
     c, s = np.cos(0.7), np.sin(0.7)
     rot = 1.3 * gt @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]).T  # rotation + scale: PA removes it
-    assert per_sample_metrics(rot, gt, mask, root, root)["pa_mpjpe"].max() < 1e-6
+    assert protocol_metrics(rot, gt, mask, root, root)["pa_mpjpe"].max() < 1e-6
     moved = gt.copy()
     moved[:, 0, 0] += 0.030                                # one ankle 30 mm off
-    np.testing.assert_allclose(per_sample_metrics(moved, gt, mask, root, root)["mpjpe"], 30 / 14)
+    np.testing.assert_allclose(protocol_metrics(moved, gt, mask, root, root)["mpjpe"], 30 / 14)
     mask[:, 0] = False                                     # ... unlabelled: left out
-    np.testing.assert_allclose(per_sample_metrics(moved, gt, mask, root, root)["mpjpe"], 0, atol=1e-9)
+    np.testing.assert_allclose(protocol_metrics(moved, gt, mask, root, root)["mpjpe"], 0, atol=1e-9)
 
 
 def test_pck_and_auc_thresholds():

@@ -105,7 +105,7 @@ def test_sample_input_3d_and_image(tmp_path, persons):
 def test_as_a_training_source_and_masked_losses(tmp_path, body, persons, capsys):
     from tools.cli import main
     from train.data.collate import collate
-    from train.evaluation.evaluate import per_sample_metrics
+    from train.evaluation.evaluate import batch_metrics
     from train.evaluation.metrics import mpjpe
     from train.tasks.spec import build_task
 
@@ -124,7 +124,7 @@ def test_as_a_training_source_and_masked_losses(tmp_path, body, persons, capsys)
     pred = out.kp.joints - out.kp.joints[:, :1]
     want = ((pred - torch.nan_to_num(gt)).abs() * lab[..., None]).sum() / (lab.sum() * 3)
     assert torch.allclose(terms["kp/joints"], want, rtol=1e-5)  # L_J over the labelled joints only
-    m = per_sample_metrics({"joints": out.kp.joints.detach()}, batch)["mpjpe"]
+    m = batch_metrics({"joints": out.kp.joints.detach()}, batch)["mpjpe"]
     ref = torch.stack([mpjpe(out.kp.joints.detach()[i:i + 1, lab[i]], gt[i:i + 1, lab[i]]) for i in range(4)])
     torch.testing.assert_close(m, ref)
     # `xformer train --data h36m=FILE.npz --image-root DIR` puts the root on the npz source

@@ -19,14 +19,19 @@ import torch
 from train.data.collate import move_to
 from train.engine.distributed import all_reduce_sum
 
-__all__ = ["evaluate", "per_sample_metrics"]
+__all__ = ["evaluate", "batch_metrics"]
 
 METRICS = ("mpjpe", "pa_mpjpe", "pve", "faces_turned", "edges_stretched")
 
 
-def per_sample_metrics(pred: Dict, batch: Dict, root: int = 0,
-                       joint_subset: Optional[Sequence[int]] = None) -> Dict[str, torch.Tensor]:
-    """{metric: (B,) values (NaN where the sample lacks the label)} for one branch."""
+def batch_metrics(pred: Dict, batch: Dict, root: int = 0,
+                  joint_subset: Optional[Sequence[int]] = None) -> Dict[str, torch.Tensor]:
+    """{metric: (B,) values (NaN where the sample lacks the label)} for one branch on a collated batch.
+
+    The torch metrics of :mod:`train.evaluation.metrics` on the trainer's batches (root joint
+    ``root``, unlabelled joints NaN); :func:`train.evaluation.protocols.protocol_metrics` is the
+    numpy counterpart for the field's files (explicit pelvis roots, PCK), tested equal to these.
+    """
     from train.evaluation.metrics import edges_stretched, faces_turned, mpjpe, pa_mpjpe, pve
 
     gt_j = batch["joints_3d"].float()
@@ -101,7 +106,7 @@ def evaluate(task, model, loader, device, source_names: Optional[Sequence[str]] 
             preds = task.predictions(out)
             src = batch["source"].long().cpu()
             for branch, pred in preds.items():
-                vals = per_sample_metrics(pred, batch, root, joint_subset)
+                vals = batch_metrics(pred, batch, root, joint_subset)
                 for m, v in vals.items():
                     v = v.double().cpu()
                     ok = torch.isfinite(v)

@@ -27,7 +27,7 @@ from train.evaluation.protocols import (
     aggregate,
     frontal_rows,
     h36m_regressor_rows,
-    per_sample_metrics,
+    protocol_metrics,
     vertex_errors,
 )
 
@@ -174,7 +174,7 @@ def evaluate_protocol(task, src: SpinNpzSource, opts: ProtocolOptions, name: str
         branch = pred.get("fused") or pred.get("kp")
         pj, proot = pick(branch["joints"], branch.get("vertices"))
         gt, lab, groot, gt_v = _ground_truth(src, r, opts, want17)
-        vals = per_sample_metrics(pj, gt, lab, proot, groot, pck=pck)
+        vals = protocol_metrics(pj, gt, lab, proot, groot, pck=pck)
         if opts.protocol == "3dpw":
             pv = branch.get("vertices")
             if gt_v is None:

@@ -30,7 +30,7 @@ import torch
 from train.evaluation.metrics import MM, procrustes_align
 
 __all__ = ["PROTOCOLS", "H36M_FRONTAL_CAMERA", "PCK_THRESHOLD_MM", "AUC_THRESHOLDS_MM", "LSP14_NAMES",
-           "joint_errors", "per_sample_metrics", "pck_counts", "auc_counts", "frontal_rows",
+           "joint_errors", "protocol_metrics", "pck_counts", "auc_counts", "frontal_rows",
            "h36m_regressor_rows", "aggregate"]
 
 PROTOCOLS = ("h36m-p1", "h36m-p2", "3dpw", "3dhp", "none")
@@ -85,10 +85,14 @@ def auc_counts(err_mm: np.ndarray, mask: np.ndarray, thresholds: Sequence[float]
     return ok / len(thresholds), mask.astype(bool).sum(1).astype(np.float64)
 
 
-def per_sample_metrics(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray, pred_root: np.ndarray,
-                       gt_root: np.ndarray, pck: bool = False) -> Dict[str, np.ndarray]:
+def protocol_metrics(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray, pred_root: np.ndarray,
+                     gt_root: np.ndarray, pck: bool = False) -> Dict[str, np.ndarray]:
     """Per-sample values: ``mpjpe``, ``pa_mpjpe`` (mm, NaN without labelled joints) and, with ``pck``,
-    the counts ``pck``/``auc`` (correct) and ``pa_pck``/``pa_auc`` with ``joints`` (labelled) for pooling."""
+    the counts ``pck``/``auc`` (correct) and ``pa_pck``/``pa_auc`` with ``joints`` (labelled) for pooling.
+
+    The numpy form of :mod:`train.evaluation.metrics`' MPJPE / PA-MPJPE (the same Procrustes fit)
+    with each skeleton's own root given, as the protocols need; tested equal to the torch metrics.
+    """
     err = joint_errors(pred, gt, pred_root, gt_root)
     pa = pa_joint_errors(pred, gt, mask)
     out = {"mpjpe": _masked_mean(err, mask), "pa_mpjpe": _masked_mean(pa, mask)}
