@@ -22,9 +22,10 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from train.config import config_from_dict  # noqa: E402
 from train.data.sample import pixels_to_normalized  # noqa: E402
 from train.evaluation.metrics import mpjpe, pa_mpjpe  # noqa: E402
-from train.tasks.spec import build_task  # noqa: E402
+from train.tasks.spec import build_task, spec_from_config  # noqa: E402
 
 
 def load(path, vertex_index=None, mirror=None):
@@ -63,9 +64,10 @@ def main(argv=None):
     a = ap.parse_args(argv)
     torch.set_num_threads(a.threads)
     torch.manual_seed(0)
-    kind = "lifter" if a.config == "mlp-lifter" else "xformer"
-    task = build_task({"kind": kind, "config": a.config, "overrides": json.loads(a.overrides), "body_model": "open",
-                       "keypoint_set": "coco17", "loss_weights": json.loads(a.weights)})
+    fields = "lifter" if a.config == "mlp-lifter" else "xformer"
+    cfg = config_from_dict({"model": {"name": a.config, fields: json.loads(a.overrides)},
+                            "loss": {"weights": json.loads(a.weights)}})
+    task = build_task(spec_from_config(cfg))
     fm = task.flip_maps
     tr, va = load(a.train, task.vertex_index, fm.vertices), load(a.val)
     m = task.model

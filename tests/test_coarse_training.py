@@ -6,6 +6,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 import torch
+from train_stubs import model_spec_for
 
 from train.engine.optim import lr_factor
 from train.model import XFormer, get_config, synthetic_body_assets
@@ -99,8 +100,8 @@ def test_time_horizon_schedule_follows_the_clock():
 
 
 def test_task_reads_only_the_vertices_its_loss_needs():
-    spec = {"kind": "xformer", "config": "keypoint-only", "body_model": "open", "keypoint_set": "coco17",
-            "overrides": {"mesh_sizes": [431, 108]}, "loss_weights": {"vertex_levels": [0, 1, 1]}}
+    spec = model_spec_for({"name": "keypoint-only", "xformer": {"mesh_sizes": [431, 108]}},
+                          {"vertex_levels": [0, 1, 1]})
     task = build_task(spec)
     assert task.vertex_index.shape == (431,) and task.model.num_coarse == 108
     full = build_task(dict(spec, loss_weights={}))

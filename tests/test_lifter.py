@@ -5,14 +5,14 @@ import numpy as np
 import pytest
 import torch
 from synth_helpers import cli
+from train_stubs import model_spec_for
 
 from train.engine.checkpoint import save_checkpoint
 from train.model.keypoint_norm import camera_from_normalized, normalize_keypoints
 from train.tasks.spec import build_task
 
 torch.set_num_threads(1)
-SPEC = {"kind": "lifter", "config": "mlp-lifter", "body_model": "open", "keypoint_set": "coco17",
-        "overrides": {"width": 64, "num_blocks": 1}}
+SPEC = model_spec_for({"name": "mlp-lifter", "lifter": {"width": 64, "num_blocks": 1}})
 
 
 def test_normalisation_is_exactly_undone_by_the_camera():
@@ -67,7 +67,7 @@ def test_lifter_shapes_and_root():
     pred = task.predictions(out)["kp"]
     assert pred["vertices"] is None and pred["joints"] is out
     assert task.vertex_index is None and task.flip_maps.joints[1] == 2
-    full = build_task(dict(SPEC, overrides={}))
+    full = build_task(dict(SPEC, lifter={}))
     assert sum(p.numel() for p in full.model.parameters()) == 4_335_688  # Martinez et al.: ~4.3 M
 
 

@@ -20,6 +20,7 @@ from real_data_helpers import (
     write_spin_npz,
 )
 from synth_helpers import cli, scratch, tmp_path  # noqa: F401 (own temp folders: concurrent sessions)
+from train_stubs import model_spec_for
 
 torch.set_num_threads(1)
 N = 6
@@ -221,7 +222,7 @@ def test_bad_input_is_one_line_exit_2(trained, tmp_path, capsys):
 
 
 def test_default_checkpoint(trained, tmp_path, monkeypatch, capsys):
-    import train.tasks.weights as w
+    import train.engine.checkpoint as w
     from tools.cli import main
 
     ann = write_coco_annotations(tmp_path / "ann.json", trained["persons"])
@@ -241,8 +242,8 @@ def test_image_branch_runs_fused(trained, tmp_path, capsys):
     from train.engine.checkpoint import save_checkpoint
     from train.tasks.spec import build_task
 
-    spec = {"kind": "xformer", "config": "small", "body_model": trained["body"],
-            "overrides": dict(TINY_NET, decoder_channels=[16, 16, 16])}
+    spec = model_spec_for({"name": "small", "body_model": trained["body"],
+                           "xformer": dict(TINY_NET, decoder_channels=[16, 16, 16])})
     torch.manual_seed(0)
     task = build_task(spec)
     ck = save_checkpoint(tmp_path / "small.pt", {"model": task.model.state_dict(), "model_spec": spec, "step": 0,

@@ -8,7 +8,7 @@ import pytest
 import torch
 from real_data_helpers import SMPL24, SPIN24, TINY_NET, posed_persons, tiny_body_file, write_spin_npz
 from synth_helpers import cli, scratch, tmp_path  # noqa: F401 (own temp folders: concurrent sessions)
-from train_stubs import OracleNet
+from train_stubs import OracleNet, model_spec_for
 
 from train.data.spin_npz import SpinNpzSource, parse_imgname
 from train.evaluation.protocol_eval import ProtocolError, ProtocolOptions, evaluate_protocol
@@ -235,7 +235,7 @@ def test_eval_cli_tables_and_json(tmp_path, scratch):  # noqa: F811
     from train.tasks.spec import build_task
 
     body = tiny_body_file(scratch / "body.npz")
-    spec = {"kind": "xformer", "config": "keypoint-only", "body_model": body, "overrides": TINY_NET}
+    spec = model_spec_for({"name": "keypoint-only", "body_model": body, "xformer": TINY_NET})
     ck = save_checkpoint(tmp_path / "ck.pt", {"model": build_task(spec).model.state_dict(), "model_spec": spec,
                                               "step": 7})
     f = _h36m_file(tmp_path, posed_persons(body, 8, seed=4))
@@ -293,7 +293,7 @@ def test_eval_cli_on_a_17_joint_file(tmp_path, scratch):  # noqa: F811
     from train.tasks.spec import build_task
 
     body = tiny_body_file(scratch / "body.npz")
-    spec = {"kind": "xformer", "config": "keypoint-only", "body_model": body, "overrides": TINY_NET}
+    spec = model_spec_for({"name": "keypoint-only", "body_model": body, "xformer": TINY_NET})
     ck = save_checkpoint(tmp_path / "ck.pt", {"model": build_task(spec).model.state_dict(), "model_spec": spec,
                                               "step": 7})
     f = write_body3d_npz(tmp_path / "h36m_test.npz", posed_persons(body, 4, seed=6), H36M17)

@@ -5,6 +5,7 @@ import pytest
 import torch
 from real_data_helpers import COCO17, SMPL24, SPIN24, TINY_NET, posed_persons, tiny_body_file, write_spin_npz
 from synth_helpers import scratch, tmp_path  # noqa: F401 (own temp folders: concurrent sessions)
+from train_stubs import model_spec_for
 
 from train.data.augment import COCO17_FLIP, SMPL24_FLIP, FlipMaps
 from train.data.build import build_source, detect_kind
@@ -111,7 +112,7 @@ def test_as_a_training_source_and_masked_losses(tmp_path, body, persons, capsys)
 
     f = write_spin_npz(tmp_path / "h36m.npz", persons)
     assert detect_kind(str(f)) == "spin"
-    task = build_task({"kind": "xformer", "config": "keypoint-only", "body_model": body, "overrides": TINY_NET})
+    task = build_task(model_spec_for({"name": "keypoint-only", "body_model": body, "xformer": TINY_NET}))
     src = build_source("h36m", SourceConfig(path=str(f)), DataConfig(), task, "train")
     assert src.kind == "spin" and len(src) == 4
     batch = collate([src.get(i) for i in range(4)])

@@ -31,7 +31,7 @@ def test_defaults_and_overrides(tmp_path):
     ("optim.name=sgd", ["optim.name", "adam"]),
     ("noequals", ["key.sub=value"]),
     # the typed model and loss sections
-    ("model.overrides={d_model: 32}", ["model.overrides", "model.xformer"]),
+    ("model.overrides={d_model: 32}", ["unknown config key 'model.overrides'", "xformer"]),
     ("model.xformer.d_modle=32", ["model.xformer.d_modle", "did you mean 'model.xformer.d_model'"]),
     ("model.xformer.num_heads=3", ["model.xformer", "divisible"]),
     ("loss.weights.jionts=1", ["loss.weights.jionts", "joints"]),
@@ -141,27 +141,3 @@ def test_network_and_loss_round_trip_through_a_checkpoint(tmp_path):
     again.model.load_state_dict(ck["model"])
     assert again.xcfg == cfg.model.xformer and again.loss_fn.weights == cfg.loss.weights
     assert config_from_dict(ck["config"]) == cfg
-
-
-def test_older_specs_with_a_preset_and_overrides_still_build():
-    """Checkpoints written before the network's config was stored whole: preset name + changed fields."""
-    from dataclasses import replace
-
-    from train.model import get_config
-    from train.tasks.spec import build_task, upgrade_spec
-
-    small = {"d_model": 16, "num_heads": 2, "gcn_hidden": 8, "gcn_blocks": 1, "mesh_sizes": [100, 30]}
-    old = {"kind": "xformer", "config": "keypoint-only", "overrides": small, "loss_weights": {"joints": 3.0}}
-    new = upgrade_spec(old)
-    assert "overrides" not in new and "config" not in new
-    task = build_task(old)
-    assert task.xcfg == replace(get_config("keypoint-only"), **dict(small, mesh_sizes=(100, 30)))
-    assert task.loss_fn.weights.joints == 3.0
-    lifter = build_task({"kind": "lifter", "config": "mlp-lifter", "overrides": {"width": 32, "num_blocks": 1}})
-    assert (lifter.cfg.width, lifter.cfg.num_blocks) == (32, 1)
-
-
-def test_cli_names_the_renamed_key(tmp_path):
-    r = _cli(["--config", "keypoint_mocap", "model.overrides={d_model: 32}", f"train.out_dir={tmp_path}/r"], tmp_path)
-    assert r.returncode == 2 and "model.overrides" in r.stderr and "model.xformer" in r.stderr
-    assert "Traceback" not in r.stderr

@@ -2,6 +2,7 @@
 import pytest
 import torch
 from model_writers import random_model, write_npz
+from train_stubs import model_spec_for
 
 from train.engine.checkpoint import save_checkpoint
 from train.tasks.spec import build_task
@@ -13,9 +14,9 @@ torch.set_num_threads(1)
 def checkpoint(tmp_path_factory):
     d = tmp_path_factory.mktemp("export")
     body = str(write_npz(d / "body.npz", random_model(num_vertices=300, num_faces=600)))
-    spec = {"kind": "xformer", "config": "small", "body_model": body, "keypoint_set": "smpl24",
-            "overrides": {"d_model": 32, "num_heads": 2, "gcn_hidden": 32, "gcn_blocks": 1,
-                          "decoder_channels": [16, 16, 16]}}
+    spec = model_spec_for({"name": "small", "body_model": body, "keypoint_set": "smpl24",
+                           "xformer": {"d_model": 32, "num_heads": 2, "gcn_hidden": 32, "gcn_blocks": 1,
+                                       "decoder_channels": [16, 16, 16]}})
     task = build_task(spec)
     return save_checkpoint(d / "ck.pt", {"model": task.model.state_dict(), "model_spec": spec, "step": 0})
 

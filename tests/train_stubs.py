@@ -1,4 +1,6 @@
 """Tiny stand-ins for the trainer tests: a keypoint MLP bound as a Task, in-memory data."""
+from typing import Optional
+
 import torch
 from torch import nn
 
@@ -6,6 +8,13 @@ from train.config import config_from_dict
 from train.data.memory import MemorySource, synthetic_keypoint_samples
 from train.data.mixing import MixedDataset
 from train.tasks.task import Task
+
+
+def model_spec_for(model: dict, loss_weights: Optional[dict] = None) -> dict:
+    """The model spec ``xformer train`` stores for a config's ``model`` section (and ``loss.weights``)."""
+    from train.tasks.spec import spec_from_config
+
+    return spec_from_config(config_from_dict({"model": model, "loss": {"weights": dict(loss_weights or {})}}))
 
 
 class StubNet(nn.Module):

@@ -144,17 +144,12 @@ class RunConfig:
 
 
 MODEL_NAMES = tuple(CONFIG_NAMES) + LIFTER_NAMES + ("python",)
-_RENAMED = {"overrides": "model.xformer (XFormer fields), model.lifter (mlp-lifter fields) or "
-                         "model.factory / model.args (name python)"}
 
 
 def resolve_model(model: Optional[dict]) -> dict:
     """The ``model`` section with its network config built: ``xformer`` from the preset ``name``
     (plus the section's fields), ``lifter`` likewise; a section for another kind of model fails."""
     m = dict(model or {})
-    for old, new in _RENAMED.items():
-        if old in m:
-            raise ConfigError(f"model.{old}: this key is gone; the network's fields go under {new}")
     name = m.get("name", ModelConfig.name)
     if not isinstance(name, str) or name not in MODEL_NAMES:
         raise ConfigError(f"model.name: {name!r} is not one of {', '.join(MODEL_NAMES)}")

@@ -10,10 +10,7 @@ A spec is a plain dict, stored in every checkpoint so that ``xformer eval`` /
 * ``{"kind": "python", "factory": "package.module:function", "args": {...}}``
   - any callable returning a :class:`train.tasks.task.Task` (custom networks, tests).
 
-Checkpoints written before the network's config was stored whole hold a preset name and
-its changed fields (``"config"`` and ``"overrides"``); :func:`upgrade_spec` turns them into
-the form above, so they still load.  The body model is read here, once; the network only
-ever gets tensors.
+The body model is read here, once; the network only ever gets tensors.
 """
 from __future__ import annotations
 
@@ -24,7 +21,7 @@ from train.config import LIFTER_NAMES, ConfigError, RunConfig
 from train.tasks.task import Task
 from typed_config import to_dict
 
-__all__ = ["build_task", "spec_from_config", "upgrade_spec", "init_from_checkpoint"]
+__all__ = ["build_task", "spec_from_config", "init_from_checkpoint"]
 
 
 def spec_from_config(cfg: RunConfig) -> Dict:
@@ -37,28 +34,12 @@ def spec_from_config(cfg: RunConfig) -> Dict:
     return {"kind": "xformer", "xformer": to_dict(m.xformer), **common, "decoded_input_prob": m.decoded_input_prob}
 
 
-def upgrade_spec(spec: Dict) -> Dict:
-    """A spec of the older form (preset ``config`` name + ``overrides``) in the current form; others as they are."""
-    spec = dict(spec)
-    kind = spec.get("kind", "xformer")
-    if kind == "xformer" and "xformer" not in spec:
-        from train.model import get_config
-
-        overrides = dict(spec.pop("overrides", None) or {})
-        try:
-            spec["xformer"] = to_dict(get_config(spec.pop("config", "keypoint-only"), **overrides))
-        except (KeyError, TypeError, ValueError) as e:
-            raise ConfigError(f"model spec: {e}") from None
-    elif kind == "lifter" and "lifter" not in spec:
-        spec.pop("config", None)
-        spec["lifter"] = dict(spec.pop("overrides", None) or {})
-    spec["kind"] = kind
-    return spec
-
-
 def build_task(spec: Dict, body=None) -> Task:
-    spec = upgrade_spec(spec)
-    kind = spec["kind"]
+    kind = spec.get("kind")
+    if kind in ("xformer", "lifter") and kind not in spec:
+        # the network's whole config, never a preset to look up: a preset can change between versions
+        raise ConfigError(f"model spec: no {kind!r} section (the network's config); written by an older "
+                          f"version that stored a preset name and its changed fields")
     if kind == "xformer":
         from train.tasks.xformer_task import XFormerTask
 
