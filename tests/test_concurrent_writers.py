@@ -13,7 +13,7 @@ import pytest
 from synth_helpers import scratch, tmp_path  # noqa: F401 - folders pytest's pruning cannot remove mid-run
 
 from synth.folder_lock import FolderBusy, FolderLock
-from train.checkpoint import load_checkpoint
+from train.engine.checkpoint import load_checkpoint
 
 ROOT = Path(__file__).resolve().parent.parent
 ENV = dict(os.environ, PYTHONPATH=f"{ROOT}:{ROOT / 'tests'}", OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
@@ -116,4 +116,4 @@ def test_second_training_on_a_run_folder_is_refused(tmp_path):
     finally:
         first.send_signal(signal.SIGTERM)
         first.communicate(timeout=120)
-    assert first.returncode == 143 and load_checkpoint(out)["step"] >= 5
+    assert first.returncode == 143 and load_checkpoint(out / "checkpoints" / "last.pt")["step"] >= 5

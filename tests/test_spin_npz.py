@@ -5,6 +5,7 @@ import pytest
 import torch
 from real_data_helpers import COCO17, SMPL24, SPIN24, TINY_NET, posed_persons, tiny_body_file, write_spin_npz
 from synth_helpers import scratch, tmp_path  # noqa: F401 (own temp folders: concurrent sessions)
+from train_stubs import model_spec_for
 
 from train.data.augment import COCO17_FLIP, SMPL24_FLIP, FlipMaps
 from train.data.build import build_source, detect_kind
@@ -104,14 +105,14 @@ def test_sample_input_3d_and_image(tmp_path, persons):
 
 def test_as_a_training_source_and_masked_losses(tmp_path, body, persons, capsys):
     from tools.cli import main
-    from train.build import build_task
     from train.data.collate import collate
-    from train.evaluate import per_sample_metrics
-    from train.metrics import mpjpe
+    from train.evaluation.evaluate import batch_metrics
+    from train.evaluation.metrics import mpjpe
+    from train.tasks.spec import build_task
 
     f = write_spin_npz(tmp_path / "h36m.npz", persons)
     assert detect_kind(str(f)) == "spin"
-    task = build_task({"kind": "xformer", "config": "keypoint-only", "body_model": body, "overrides": TINY_NET})
+    task = build_task(model_spec_for({"name": "keypoint-only", "body_model": body, "xformer": TINY_NET}))
     src = build_source("h36m", SourceConfig(path=str(f)), DataConfig(), task, "train")
     assert src.kind == "spin" and len(src) == 4
     batch = collate([src.get(i) for i in range(4)])
@@ -124,7 +125,7 @@ def test_as_a_training_source_and_masked_losses(tmp_path, body, persons, capsys)
     pred = out.kp.joints - out.kp.joints[:, :1]
     want = ((pred - torch.nan_to_num(gt)).abs() * lab[..., None]).sum() / (lab.sum() * 3)
     assert torch.allclose(terms["kp/joints"], want, rtol=1e-5)  # L_J over the labelled joints only
-    m = per_sample_metrics({"joints": out.kp.joints.detach()}, batch)["mpjpe"]
+    m = batch_metrics({"joints": out.kp.joints.detach()}, batch)["mpjpe"]
     ref = torch.stack([mpjpe(out.kp.joints.detach()[i:i + 1, lab[i]], gt[i:i + 1, lab[i]]) for i in range(4)])
     torch.testing.assert_close(m, ref)
     # `xformer train --data h36m=FILE.npz --image-root DIR` puts the root on the npz source

@@ -4,7 +4,7 @@ A checkpoint is one ``torch.save`` dict: ``model`` (unwrapped state dict),
 ``optimizer``, ``scheduler``, ``scaler``, ``step``, ``samples_seen`` (the
 data-stream position), ``rng`` (torch CPU/CUDA, numpy, python states),
 ``config`` (the run's config as a plain dict), ``model_spec`` (what
-:func:`train.build.build_task` needs to rebuild the network), ``best`` and
+:func:`train.tasks.spec.build_task` needs to rebuild the network), ``best`` and
 ``metrics``.  Writes go to a temporary file in the same folder, are fsynced and
 renamed over the target, so a killed run leaves the previous checkpoint intact.
 
@@ -12,9 +12,10 @@ Loading is safe by default: ``torch.load(weights_only=True)``, which rebuilds on
 tensors and plain containers and refuses any other global the pickle names (a
 pickle can otherwise run code while it loads).  Every value in a checkpoint is
 therefore a tensor, number, string, list or dict: the numpy and python RNG
-states are stored as a tensor and lists (format 2).  Files of format 1 (numpy
-RNG tuples) and anything else need ``trust=True`` (``--trust-checkpoint``),
-meant for files the user wrote.  A ``python`` model spec (a factory called by
+states are stored as a tensor and lists (``format_version`` 2).  A file that asks
+for anything else needs ``trust=True`` (``--trust-checkpoint``), meant for files
+the user wrote; a run resumes only from a file of this format (its weights still
+start a run through ``model.init_from``).  A ``python`` model spec (a factory called by
 name) is likewise only followed from a trusted file (:func:`model_spec`).
 """
 from __future__ import annotations
@@ -28,12 +29,13 @@ from typing import Any, Dict, Optional
 import numpy as np
 import torch
 
-from .atomic_io import atomic_open
+from train.atomic_io import atomic_open
 
-__all__ = ["save_checkpoint", "load_checkpoint", "rng_state", "set_rng_state", "CheckpointError",
-           "model_spec", "newest_checkpoint", "load_model_state", "load_resume_state",
-           "RESUME_KEYS"]
+__all__ = ["save_checkpoint", "load_checkpoint", "resolve_checkpoint", "DEFAULT_CHECKPOINT", "rng_state",
+           "set_rng_state", "CheckpointError", "model_spec", "newest_checkpoint", "load_model_state",
+           "load_resume_state", "RESUME_KEYS"]
 
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "default.pt"
 FORMAT_VERSION = 2
 RESUME_KEYS = ("model", "optimizer", "scheduler", "step", "samples_seen", "rng")
 TRUST_HINT = "if you wrote this file yourself (e.g. with an older version), pass --trust-checkpoint"
@@ -59,15 +61,41 @@ def rng_state() -> Dict[str, Any]:
 def set_rng_state(st: Dict[str, Any]) -> None:
     torch.set_rng_state(st["torch"])
     n, p = st["numpy"], st["python"]
-    if isinstance(n, dict):
-        n = (n["bit_generator"], np.asarray(n["keys"]).astype(np.uint32), n["pos"], n["has_gauss"],
-             n["cached_gaussian"])
-    np.random.set_state(n)  # format 1 stored numpy's own tuple
-    if isinstance(p, dict):
-        p = (p["version"], tuple(p["state"]), p["gauss_next"])
-    random.setstate(p)
+    np.random.set_state((n["bit_generator"], np.asarray(n["keys"]).astype(np.uint32), n["pos"], n["has_gauss"],
+                         n["cached_gaussian"]))
+    random.setstate((p["version"], tuple(p["state"]), p["gauss_next"]))
     if "cuda" in st and torch.cuda.is_available():
         torch.cuda.set_rng_state_all(st["cuda"])
+
+
+def resolve_checkpoint(arg) -> Path:
+    """The checkpoint file a user's checkpoint argument stands for: the one rule of every command.
+
+    * ``None`` / ``"default"``: the checkpoint shipped in the package (``train/checkpoints/default.pt``);
+    * a run folder of ``xformer train``: its best checkpoint, ``checkpoints/best.pt`` (the lowest
+      ``train.best_metric`` on validation), else ``checkpoints/last.pt`` (a run without validation);
+      the same names directly in the folder are read too;
+    * anything else: that file.
+
+    ``xformer eval`` / ``export`` / ``predict``, :func:`load_checkpoint` and ``model.init_from``
+    all go through here, so a run folder means the same file to each.  Resuming is the one
+    exception, and says so: it continues a run's latest state, so it names that file itself
+    (``checkpoints/last.pt``, or ``--resume auto``: the newest complete one).
+    """
+    if arg is None or str(arg) == "default":
+        if not DEFAULT_CHECKPOINT.exists():
+            raise CheckpointError(
+                f"no default checkpoint in this installation (expected {DEFAULT_CHECKPOINT}); "
+                "pass a checkpoint file or a run folder of `xformer train`")
+        return DEFAULT_CHECKPOINT
+    p = Path(arg)
+    if p.is_dir():
+        for name in ("best.pt", "last.pt"):
+            for cand in (p / "checkpoints" / name, p / name):
+                if cand.exists():
+                    return cand
+        raise CheckpointError(f"{p}: a folder without checkpoints/best.pt or checkpoints/last.pt")
+    return p
 
 
 def save_checkpoint(path, state: Dict[str, Any]) -> Path:
@@ -96,15 +124,12 @@ _LOAD_HAS_MMAP = "mmap" in inspect.signature(torch.load).parameters
 
 
 def load_checkpoint(path, map_location="cpu", trust: bool = False, mmap: bool = False) -> Dict[str, Any]:
-    """Read a checkpoint (a file, or a run folder: its ``checkpoints/last.pt``).
+    """Read a checkpoint: a file, or what :func:`resolve_checkpoint` makes of a run folder or ``"default"``.
 
     ``trust`` False (the default) loads weights only; a file that asks for anything else is
     refused with a :class:`CheckpointError` naming it and what it asked for.
     """
-    path = Path(path)
-    if path.is_dir():
-        cand = path / "checkpoints" / "last.pt"
-        path = cand if cand.exists() else path / "last.pt"
+    path = resolve_checkpoint(path)
     if not path.exists():
         raise CheckpointError(f"checkpoint {str(path)!r} does not exist")
     try:
@@ -197,6 +222,10 @@ def load_resume_state(path, ck: Dict[str, Any], model, optimizer, scheduler, sca
     if missing:
         raise CheckpointError(f"{path}: cannot resume from it: no {', '.join(missing)} (a weights-only file? "
                               f"use model.init_from to start from its weights)")
+    if ck.get("format_version") != FORMAT_VERSION:
+        raise CheckpointError(f"{path}: cannot resume from it: written in checkpoint format "
+                              f"{ck.get('format_version')}, this version resumes format {FORMAT_VERSION} "
+                              f"(use model.init_from to start from its weights)")
     load_model_state(path, model, ck["model"])
     try:
         optimizer.load_state_dict(ck["optimizer"])
@@ -206,12 +235,3 @@ def load_resume_state(path, ck: Dict[str, Any], model, optimizer, scheduler, sca
     except (ValueError, KeyError, RuntimeError, TypeError) as e:
         raise CheckpointError(f"{path}: its optimiser / scheduler state does not fit this run "
                               f"({type(e).__name__}: {str(e)[:160]})") from None
-
-
-def unwrap(model: torch.nn.Module) -> torch.nn.Module:
-    return model.module if hasattr(model, "module") else model
-
-
-def find_checkpoint(out_dir, which: str = "last") -> Optional[Path]:
-    p = Path(out_dir) / "checkpoints" / f"{which}.pt"
-    return p if p.exists() else None
