@@ -286,7 +286,7 @@ def vertex_file_rows(rounds, samples=1024, vertices=6890):
     default (sec2) driver with raw chunk writes; times include the close, bytes compared."""
     import h5py
 
-    from synth.shards import sha256_file
+    from synth.atomic_io import sha256_file
     h = np.random.default_rng(3).normal(0, 0.5, (samples, vertices, 3)).astype(np.float16)
     d = tempfile.mkdtemp(prefix="bench_cand_")
     path = os.path.join(d, "v.h5")
@@ -329,7 +329,8 @@ def vertex_file_rows(rounds, samples=1024, vertices=6890):
 def writer_rows(rounds):
     import h5py
 
-    from synth.shards import sha256_file, storage_array
+    from synth.atomic_io import sha256_file
+    from synth.shards import storage_array
     rows = []
     v = np.random.default_rng(0).normal(0, 0.5, (256, 13348, 3)).astype(np.float32)
     t_np = best_time(lambda: v.astype(np.float16), rounds)

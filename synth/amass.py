@@ -22,6 +22,7 @@ import numpy as np
 from smpl_layer.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 
 from . import npz_rows
+from .atomic_io import write_atomic
 from .geometry import Z_UP_TO_Y_UP
 from .motion import Motion, MotionSource, SequenceInfo, Skipped
 
@@ -336,8 +337,4 @@ def _read_cache(path):
 def _write_cache(path, cache):
     if not path:
         return
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    tmp = f"{path}.tmp-{os.getpid()}"
-    with open(tmp, "w") as f:
-        json.dump(cache, f)
-    os.replace(tmp, path)
+    write_atomic(path, json.dumps(cache))

@@ -13,7 +13,8 @@ import shutil
 from typing import TYPE_CHECKING, Any, Dict, Iterable, List, Optional, Union
 
 from . import __version__
-from .shards import FORMAT, MANIFEST, SCHEMA_VERSION, fsync_dir, sha256_file
+from .atomic_io import publish, sha256_file, temp_path, write_atomic
+from .shards import FORMAT, MANIFEST, SCHEMA_VERSION
 
 if TYPE_CHECKING:  # the runner imports this module; these are only its arguments' types
     from .bodies import Bodies
@@ -30,15 +31,8 @@ class MergeError(RuntimeError):
 
 
 def write_json_atomic(path: str, data: Any) -> str:
-    """Write ``data`` as JSON to ``path`` via a synced temporary file (readers never see half of one); returns it."""
-    tmp = f"{path}.tmp-{os.getpid()}"
-    with open(tmp, "w") as f:
-        json.dump(data, f, indent=1, sort_keys=True)
-        f.write("\n")
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-    fsync_dir(os.path.dirname(os.path.abspath(path)))
+    """Write ``data`` as a manifest's JSON to ``path`` atomically (readers never see half of one); returns it."""
+    write_atomic(path, json.dumps(data, indent=1, sort_keys=True) + "\n")
     return path
 
 
@@ -145,9 +139,9 @@ def merge(dirs: Iterable[Union[str, os.PathLike]], out: Optional[Union[str, os.P
 
 def _place(src, dst):
     """Hard-link (same file system) or copy a shard into place, atomically."""
-    tmp = f"{dst}.tmp-merge-{os.getpid()}"
+    tmp = temp_path(dst)
     try:
         os.link(src, tmp)
     except OSError:
         shutil.copyfile(src, tmp)
-    os.replace(tmp, dst)
+    publish(tmp, dst)

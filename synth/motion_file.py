@@ -27,6 +27,8 @@ import numpy as np
 
 from smpl_layer import BodyModel
 
+from .atomic_io import atomic_open
+
 FORMAT = "xformer-motion-set"
 VERSION = 1
 SPLITS = ("train", "val", "test")
@@ -87,7 +89,7 @@ class MotionSet:
 
 def write_motion_set(path: Union[str, os.PathLike], clips: Sequence[Clip], metadata: Mapping[str, object],
                      pose_dtype: str = "float16") -> Union[str, os.PathLike]:
-    """Write clips (list of ``Clip``) atomically (tmp + fsync + rename); returns ``path``.
+    """Write clips (list of ``Clip``) atomically (``synth.atomic_io``); returns ``path``.
 
     The arrays are checked by the reader's own rules before anything is written.
     """
@@ -110,17 +112,8 @@ def write_motion_set(path: Union[str, os.PathLike], clips: Sequence[Clip], metad
     }
     check_arrays(str(path), arrays)
     path = str(path)
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    tmp = f"{path}.tmp-{os.getpid()}.npz"
-    try:
-        with open(tmp, "wb") as f:
-            np.savez_compressed(f, **arrays)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+    with atomic_open(path, "wb") as f:
+        np.savez_compressed(f, **arrays)
     return path
 
 

@@ -17,10 +17,10 @@ from typing import Dict, List, Optional, Sequence, Tuple, Union
 import numpy as np
 
 from . import pose_variety as pv
+from .atomic_io import sha256_file
 from .config import PoseVarietyConfig
 from .motion import Motion, MotionSource, SequenceInfo
 from .motion_file import MotionFileError, read_motion_set
-from .shards import sha256_file
 
 RANDOM_PER_SEQUENCE = 100
 MAX_COPIES = 1 << 10  # perturbation key: clip index * MAX_COPIES + copy

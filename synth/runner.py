@@ -24,6 +24,7 @@ from smpl_layer import SMPL_JOINTS
 from . import __version__
 from . import manifest as man
 from . import rng as R
+from .atomic_io import TEMP_RE, publish, sha256_file
 from .bodies import Bodies, load_bodies
 from .config import GenerateConfig
 from .folder_lock import FolderLock
@@ -35,15 +36,12 @@ from .shards import (
     GENDER_CODES,
     SCHEMA_VERSION,
     ShardWriter,
-    publish_shard,
     read_attrs,
-    sha256_file,
     shard_name,
 )
 
 CHUNK = 256  # samples per body forward: large enough for BLAS, small enough for the cache
 _LOG = logging.getLogger(__name__)
-_TMP_RE = re.compile(r"^(shard-\d{5}\.h5)\.tmp-(.+)-(\d+)$")
 JOB_LOCK = ".generate-job-{:05d}-of-{:05d}.lock"
 
 
@@ -353,8 +351,9 @@ def clean_stale(out_dir: str, log: Optional[Callable[[str], None]] = None) -> No
     """Remove temporary shards left by killed runs on this host (another host's are left alone)."""
     host = socket.gethostname()
     for n in os.listdir(out_dir):
-        m = _TMP_RE.match(n)
-        if m and m.group(2) == host and not _pid_alive(int(m.group(3))):
+        m = TEMP_RE.match(n)
+        stale = m and m.group(2) == host and not _pid_alive(int(m.group(3)))
+        if stale and re.fullmatch(r"shard-\d{5}\.h5", m.group(1)):
             os.remove(os.path.join(out_dir, n))
             if log:
                 log(f"removed {n} (left by an interrupted run)")
@@ -469,7 +468,7 @@ def _run_pool(cfg, source, plan, out, todo, workers, progress, res):
                     # published here, by the otherwise idle parent (fsync, sha256 from the page
                     # cache the worker just wrote, rename): the worker goes on to its next shard
                     try:
-                        rec["sha256"] = publish_shard(rec.pop("tmp"), os.path.join(out, rec["file"]))
+                        rec["sha256"] = publish(rec.pop("tmp"), os.path.join(out, rec["file"]), digest=True)
                     except OSError as e:
                         raise GenerateError(f"{rec['file']}: could not be put on the disk: {e}") from None
                     done += 1

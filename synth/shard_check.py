@@ -24,7 +24,8 @@ from typing import Callable, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from .shards import DATASETS, MANIFEST, sha256_file
+from .atomic_io import sha256_file
+from .shards import DATASETS, MANIFEST
 
 __all__ = ["BadFile", "Scan", "scan", "checked_shards", "format_bad", "SHA256_AUTO_BYTES", "SHA256_MODES"]
 

@@ -10,15 +10,14 @@ per sample and dataset to write (it halved joints-only generation here), while a
 reader loads each of them whole, once per shard (``ShardDataset`` does).
 """
 import bisect
-import hashlib
 import json
-import mmap
 import os
-import socket
 import threading
 from typing import Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
+
+from .atomic_io import fsync_file_into, publish, temp_path
 
 #: a file or folder name
 PathLike = Union[str, "os.PathLike[str]"]
@@ -61,16 +60,6 @@ def shard_name(index: int) -> str:
     return SHARD_PATTERN.format(index)
 
 
-def sha256_file(path: PathLike) -> str:
-    """Hex sha256 of a file, hashed from a memory map (no copies of the page cache, ~10% faster)."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        if os.fstat(f.fileno()).st_size:
-            with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as m:
-                h.update(m)
-    return h.hexdigest()
-
-
 def storage_array(arr: np.ndarray, dtype: Union[str, np.dtype], out: Optional[np.ndarray] = None) -> np.ndarray:
     """``arr`` in the stored dtype. float32 -> float16 goes through OpenCV when it is installed:
     the same round-to-nearest-even bits as numpy's cast (which has no vector path), ~7x faster.
@@ -98,23 +87,6 @@ def storage_array(arr: np.ndarray, dtype: Union[str, np.dtype], out: Optional[np
     return arr.astype(dtype, copy=False)
 
 
-def fsync_dir(path: PathLike) -> None:
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
-
-
-def tmp_suffix() -> str:
-    return f".tmp-{socket.gethostname()}-{os.getpid()}"
-
-
 class ShardWriter:
     """Write one shard under a temporary name; ``close`` fsyncs and renames it into place.
 
@@ -127,7 +99,7 @@ class ShardWriter:
                  silhouette: Optional[Tuple[int, int]] = None, images: bool = False) -> None:
         import h5py
         self.path = str(path)
-        self.tmp = self.path + tmp_suffix()
+        self.tmp = temp_path(self.path)
         self.n = int(num_samples)
         self.sha256 = None  # set by close()
         self.buffers = {}  # contiguous datasets are filled in memory and written once, at close
@@ -203,17 +175,17 @@ class ShardWriter:
         disk then works while the next samples are computed, and the fsync at close waits for
         the last part only (large vertex shards are otherwise bound by it)."""
         if self._behind is None or not self._behind.is_alive():
-            self._behind = threading.Thread(target=_fsync_file, args=(self.tmp, self._sync_errors), daemon=True)
+            self._behind = threading.Thread(target=fsync_file_into, args=(self.tmp, self._sync_errors), daemon=True)
             self._behind.start()
 
     def close(self) -> str:
-        """Close, fsync, rename (``publish_shard``). Returns the final path; ``self.sha256`` is then
-        the file's digest."""
-        self.sha256 = publish_shard(self.close_unpublished(), self.path)
+        """Close, fsync, rename (``synth.atomic_io.publish``). Returns the final path; ``self.sha256``
+        is then the file's digest."""
+        self.sha256 = publish(self.close_unpublished(), self.path, digest=True)
         return self.path
 
     def close_unpublished(self) -> str:
-        """Close the file and return its temporary path, to be handed to ``publish_shard``: the
+        """Close the file and return its temporary path, to be handed to ``synth.atomic_io.publish``: the
         generator's workers return here and their parent publishes, so the final fsync's wait
         for the disk and the sha256 (0.05-0.3 ms per 81 kB sample, depending on the CPU's SHA support)
         overlap the worker's next shard. The background fsync of this file is left running
@@ -235,36 +207,6 @@ class ShardWriter:
             self._behind.join()
         if os.path.exists(self.tmp):
             os.remove(self.tmp)
-
-
-def publish_shard(tmp: str, path: str) -> str:
-    """Put a closed shard at its final name: fsync ``tmp`` (with its sha256 computed meanwhile:
-    both release the GIL), rename it to ``path``, fsync the folder. Returns the hex sha256.
-
-    A shard at its final name is therefore always complete on disk."""
-    failed = []
-    sync = threading.Thread(target=_fsync_file, args=(tmp, failed))
-    sync.start()
-    try:
-        digest = sha256_file(tmp)
-    finally:
-        sync.join()
-    if failed:
-        raise failed[0]
-    os.replace(tmp, path)
-    fsync_dir(os.path.dirname(os.path.abspath(path)))
-    return digest
-
-
-def _fsync_file(path, failed):
-    try:
-        fd = os.open(path, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-    except OSError as e:  # re-raised by the closing thread
-        failed.append(e)
 
 
 def read_attrs(path: PathLike) -> Dict[str, object]:

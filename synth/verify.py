@@ -12,9 +12,10 @@ from typing import List, Union
 import numpy as np
 
 from . import rng as R
+from .atomic_io import sha256_file
 from .config import GenerateConfig
 from .recipe import project
-from .shards import DATASETS, FORMAT, MANIFEST, REQUIRED_ATTRS, SCHEMA_VERSION, read_attrs, sha256_file, shard_name
+from .shards import DATASETS, FORMAT, MANIFEST, REQUIRED_ATTRS, SCHEMA_VERSION, read_attrs, shard_name
 
 REPROJECTION_TOL_PX = 1e-3
 MODEL_TOL_M = 1e-4

@@ -375,7 +375,7 @@ def test_trainer_reads_the_scores(noisy):
 def test_verify_recomputes_the_inputs(noisy, tmp_path):
     import shutil
 
-    from synth.shards import sha256_file
+    from synth.atomic_io import sha256_file
     r = cli("verify", noisy)
     assert r.returncode == 0 and "OK" in r.stdout, r.stdout
     bad = tmp_path / "bad"

@@ -7,7 +7,8 @@ import h5py
 import numpy as np
 import pytest
 
-from synth.shards import ShardWriter, sha256_file, storage_array
+from synth.atomic_io import sha256_file
+from synth.shards import ShardWriter, storage_array
 
 
 def _edge_float32(rng):
@@ -70,7 +71,7 @@ def test_file_digest_of_empty_and_small_files(tmp_path):
 def test_an_unpublished_shard_becomes_the_same_file_once_published(tmp_path, rng):
     """The generator's workers close a shard unpublished; the parent's ``publish_shard`` puts it in
     place: the bytes and digest of a plain ``close``, and nothing at the final name before."""
-    from synth.shards import publish_shard
+    from synth.atomic_io import publish
     verts = rng.normal(0, 0.4, (9, 300, 3)).astype(np.float32)
     digest = _write(tmp_path / "closed.h5", verts, "float16", plain=False)
     path = tmp_path / "published.h5"
@@ -80,7 +81,7 @@ def test_an_unpublished_shard_becomes_the_same_file_once_published(tmp_path, rng
         w.write(c0, {"vertices": v, "keypoints_3d": np.full((len(v), 17, 3), c0, np.float32)})
     tmp = w.close_unpublished()
     assert not path.exists() and os.path.exists(tmp)
-    assert publish_shard(tmp, str(path)) == digest
+    assert publish(tmp, str(path), digest=True) == digest
     assert path.read_bytes() == (tmp_path / "closed.h5").read_bytes()
     assert not list(tmp_path.glob("*.tmp-*"))
 

@@ -299,7 +299,7 @@ def test_verify_catches_tampering(tmp_path, reference):
     r = cli("verify", bad)
     assert r.returncode == 1 and "sha256" in r.stdout
     man = json.loads((bad / "manifest.json").read_text())
-    from synth.shards import sha256_file
+    from synth.atomic_io import sha256_file
     man["shards"][3]["sha256"] = sha256_file(bad / "shard-00003.h5")
     (bad / "manifest.json").write_text(json.dumps(man))
     r = cli("verify", bad)

@@ -128,9 +128,9 @@ def parse_args(argv=None):
 def main(argv=None):
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     from synth import __version__
+    from synth.atomic_io import sha256_file
     from synth.bvh.source import find_bvh_files
     from synth.motion_file import FLOAT16_MAX_MM, write_motion_set
-    from synth.shards import sha256_file
 
     args = parse_args(argv)
     log = lambda msg: print(msg, file=sys.stderr)  # noqa: E731

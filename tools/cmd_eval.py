@@ -175,7 +175,7 @@ def run(args):
     print(f"{ck_path} (step {result['step']}), {len(dataset)} samples, mm")
     print(_format(result))
     if args.json:
-        from train.atomic_io import write_atomic
+        from synth.atomic_io import write_atomic
 
         write_atomic(args.json, json.dumps(result, indent=2) + "\n")
         print(f"written {args.json}")

@@ -140,7 +140,7 @@ def run(args):
         _, overlay_failed = write_overlays(preds, persons, faces, images, out / "overlays", cfg.box_scale,
                                            keypoints=args.overlay_keypoints, side_view=args.side_view)
     tracks = _write_tracks(args, loaded.task, preds, persons, frames, cfg.box_scale, out) if args.sequence else None
-    from train.atomic_io import write_atomic
+    from synth.atomic_io import write_atomic
 
     write_atomic(out / "skipped.json", json.dumps({"skipped": skipped, "overlays_not_written": [
         {"image": lbl, "reason": why} for lbl, why in overlay_failed]}, indent=1) + "\n")

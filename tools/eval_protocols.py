@@ -122,7 +122,7 @@ def run_protocols(args) -> int:
     print(f"{loaded.path} (step {loaded.step}), protocol {protocol}, mm (PCK / AUC in %)")
     print(_format(results))
     if args.json:
-        from train.atomic_io import write_atomic
+        from synth.atomic_io import write_atomic
 
         write_atomic(args.json, json.dumps(out, indent=2) + "\n")
         print(f"written {args.json}")

@@ -106,7 +106,7 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     import cv2
 
-    from train.atomic_io import write_atomic
+    from synth.atomic_io import write_atomic
 
     out = Path(a.out)
     data = coco_file(example_persons(Path(a.motion)))

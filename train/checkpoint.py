@@ -28,7 +28,7 @@ from typing import Any, Dict, Optional
 import numpy as np
 import torch
 
-from .atomic_io import atomic_open
+from synth.atomic_io import atomic_open
 
 __all__ = ["save_checkpoint", "load_checkpoint", "rng_state", "set_rng_state", "CheckpointError",
            "model_spec", "newest_checkpoint", "load_model_state", "load_resume_state",
@@ -72,7 +72,6 @@ def set_rng_state(st: Dict[str, Any]) -> None:
 
 def save_checkpoint(path, state: Dict[str, Any]) -> Path:
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     state = dict(state, format_version=FORMAT_VERSION)
     with atomic_open(path, "wb") as f:
         torch.save(state, f)

@@ -15,7 +15,8 @@ from typing import Optional, Union
 
 import numpy as np
 
-from .atomic_io import atomic_open
+from synth.atomic_io import atomic_open
+
 from .model.mesh_hierarchy import (
     HierarchyConfig,
     MeshHierarchy,

@@ -28,9 +28,8 @@ import numpy as np
 
 from smpl_layer.keypoints import SMPL_JOINTS, SMPL_PARENTS
 from smpl_layer.rotations import axis_angle_to_matrix, matrix_to_axis_angle
+from synth.atomic_io import write_atomic
 from synth.geometry import Z_UP_TO_Y_UP
-
-from .atomic_io import write_atomic
 
 __all__ = ["amass_arrays", "write_amass", "matrix_to_euler_zyx", "bvh_text", "write_bvh",
            "SMPLH_LEFT_INDEX1", "SMPLH_RIGHT_INDEX1", "BVH_UNITS"]

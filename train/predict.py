@@ -28,7 +28,8 @@ from typing import List, Optional, Tuple
 import numpy as np
 import torch
 
-from .atomic_io import atomic_open
+from synth.atomic_io import atomic_open
+
 from .body_params import BodyFitter, coarse_root_weights
 from .data.crop import BOX_SCALE, SquareCrop, crop_from_box
 from .data.keypoint_files import NUM_COCO, Persons, Selection, image_id_array

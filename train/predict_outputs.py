@@ -24,7 +24,8 @@ from typing import Dict, List, Tuple
 
 import numpy as np
 
-from .atomic_io import write_atomic
+from synth.atomic_io import write_atomic
+
 from .data.crop import crop_from_box
 
 __all__ = ["file_label", "persons_rows", "write_meshes", "write_overlays", "overlay_image", "overlay_keypoints",

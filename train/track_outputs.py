@@ -15,7 +15,8 @@ from typing import List, Tuple
 
 import numpy as np
 
-from .atomic_io import write_atomic
+from synth.atomic_io import write_atomic
+
 from .motion_export import write_amass, write_bvh
 from .predict_outputs import file_label, persons_rows
 from .sequence import SequenceFrames

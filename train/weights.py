@@ -59,7 +59,8 @@ def export_weights(src, dst, card: Optional[Dict] = None) -> Path:
     """Training checkpoint ``src`` -> weights file ``dst`` (atomic); ``card``: facts for the model card."""
     import torch
 
-    from .atomic_io import atomic_open
+    from synth.atomic_io import atomic_open
+
     from .checkpoint import load_checkpoint, model_spec
 
     src = resolve_checkpoint(str(src))

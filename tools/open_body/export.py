@@ -2,10 +2,11 @@
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
+
+from synth.atomic_io import atomic_open
 
 LICENCE = (
     "Derived from the anny package (NAVER Corp.): code Apache-2.0, MakeHuman assets CC0 1.0. "
@@ -32,12 +33,9 @@ def to_file_arrays(arrays: dict, metadata: dict) -> dict:
 
 
 def write_npz(path: Path, arrays: dict, metadata: dict) -> None:
-    """Atomic compressed write (tmp file, then rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez_compressed(tmp, **to_file_arrays(arrays, metadata))
-    os.replace(tmp, path)
+    """Atomic compressed write (``synth.atomic_io``)."""
+    with atomic_open(path, "wb") as f:
+        np.savez_compressed(f, **to_file_arrays(arrays, metadata))
 
 
 def read_metadata(path: Path) -> dict:
