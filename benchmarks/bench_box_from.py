@@ -41,7 +41,7 @@ def persons(every: int, seed: int):
     """Keypoints (N, 17, 2) px, mesh boxes (N, 4) xywh px, joints (N, 24, 3) root-relative camera frame."""
     from smpl_layer import BodyModel
     from smpl_layer.rotations import axis_angle_to_matrix, matrix_to_axis_angle
-    from synth.motion_file import read_motion_set
+    from synth.motion.motion_file import read_motion_set
 
     ms = read_motion_set(ROOT / "synth" / "data" / "cmu_mb.npz")
     rows = np.concatenate([np.arange(ms.offsets[c], ms.offsets[c + 1], every)

@@ -30,11 +30,11 @@ sys.path.insert(0, str(ROOT / "tests"))
 from bvh_tools import CMU_CLIP, SEGMENT_JOINTS, reference_fk, segment_angles  # noqa: E402
 
 from smpl_layer import SMPL_JOINTS, BodyModel  # noqa: E402
-from synth.bvh import load_bvh_smpl  # noqa: E402
-from synth.bvh.kinematics import chain, local_transforms  # noqa: E402
-from synth.bvh.reader import read_bvh  # noqa: E402
-from synth.bvh.retarget import open_rest_joints  # noqa: E402
-from synth.bvh.skeletons import resolve  # noqa: E402
+from synth.motion.bvh import load_bvh_smpl  # noqa: E402
+from synth.motion.bvh.kinematics import chain, local_transforms  # noqa: E402
+from synth.motion.bvh.reader import read_bvh  # noqa: E402
+from synth.motion.bvh.retarget import open_rest_joints  # noqa: E402
+from synth.motion.bvh.skeletons import resolve  # noqa: E402
 
 
 def files_of(paths):
@@ -90,7 +90,7 @@ def main(argv=None):
             err.setdefault(k, []).append(np.abs(got[k] - want[k]))
     print(f"{len(files)} file(s), {frames} frames retargeted")
     print(f"{'step':34s} {'seconds':>8s} {'frames/s':>10s}")
-    for label, key in (("load_bvh_smpl (all of it)", "total"), ("  parse (synth.bvh.reader)", "parse"),
+    for label, key in (("load_bvh_smpl (all of it)", "total"), ("  parse (synth.motion.bvh.reader)", "parse"),
                        ("  forward kinematics", "fk"), ("peer: np.loadtxt of the frames", "peer")):
         print(f"{label:34s} {t[key]:8.2f} {frames / t[key]:10.0f}")
     print(f"\nsegment angles, every {a.step}th frame: |SMPL - BVH| degrees")

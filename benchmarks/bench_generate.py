@@ -23,7 +23,7 @@ from benchmarks.timing import best_rate  # noqa: E402
 from synth import runner  # noqa: E402
 from synth.bodies import load_bodies  # noqa: E402
 from synth.config import GenerateConfig  # noqa: E402
-from synth.procedural import ProceduralSource  # noqa: E402
+from synth.motion.procedural import ProceduralSource  # noqa: E402
 
 
 def layer_setup(model_spec, chunk):

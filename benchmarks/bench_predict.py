@@ -60,7 +60,7 @@ def write_results(path: Path, n: int, seed: int = 0) -> Path:
 def write_sequence_results(path: Path, n: int) -> Path:
     """A COCO results list of one video: two persons per frame (n / 2 frames) walking by, posed by CMU motion."""
     from smpl_layer import BodyModel
-    from synth.motion_file import SHIPPED, read_motion_set
+    from synth.motion.motion_file import SHIPPED, read_motion_set
 
     body = BodyModel.load("open")
     clips = read_motion_set(SHIPPED["cmu"])

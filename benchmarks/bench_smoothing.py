@@ -31,7 +31,7 @@ import numpy as np  # noqa: E402
 
 from smpl_layer import BodyModel  # noqa: E402
 from smpl_layer.rotations import axis_angle_to_matrix, matrix_to_axis_angle  # noqa: E402
-from synth.motion_file import SHIPPED, read_motion_set  # noqa: E402
+from synth.motion.motion_file import SHIPPED, read_motion_set  # noqa: E402
 from train.smoothing import OneEuroConfig, smooth_track  # noqa: E402
 
 FPS = 30.0

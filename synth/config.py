@@ -21,7 +21,7 @@ from .detector_noise import default_rates
 PRIMITIVES = ("walk", "run", "squat", "reach", "wave", "sit", "kick", "turn")
 KEYPOINT_SETS = ("coco17", "smpl24", "h36m17")
 SPLITS = ("train", "val", "test")
-BVH_SKELETONS = ("auto", "cmu-mb", "cmu-3dsmax", "cmu-daz")  # synth.bvh.skeletons.BUILTIN and auto
+BVH_SKELETONS = ("auto", "cmu-mb", "cmu-3dsmax", "cmu-daz")  # synth.motion.bvh.skeletons.BUILTIN and auto
 
 
 @dataclass
@@ -47,8 +47,8 @@ class SourceConfig:
     procedural_seed: Optional[int] = None     # None: the run's seed
     duration_s: Tuple[float, float] = (2.0, 6.0)
     perturbation_deg: float = 6.0             # std of the smooth per-joint perturbations
-    motion_file: Optional[str] = None         # motion-file: a motion-set .npz (synth.motion_file)
-    bvh_root: Optional[str] = None            # bvh: a folder of *.bvh files (synth.bvh)
+    motion_file: Optional[str] = None         # motion-file: a motion-set .npz (synth.motion.motion_file)
+    bvh_root: Optional[str] = None            # bvh: a folder of *.bvh files (synth.motion.bvh)
     bvh_skeleton: str = "auto"                # bvh: auto | cmu-mb | cmu-3dsmax | cmu-daz | a YAML skeleton map
     pose_variety: PoseVarietyConfig = field(default_factory=PoseVarietyConfig)  # motion-file and cmu only
 

@@ -19,7 +19,7 @@ from .shards import FORMAT, MANIFEST, SCHEMA_VERSION
 if TYPE_CHECKING:  # the runner imports this module; these are only its arguments' types
     from .bodies import Bodies
     from .config import GenerateConfig
-    from .motion import MotionSource
+    from .motion.source import MotionSource
     from .plan import Plan
 
 JOB_PATTERN = "manifest.job-{:05d}-of-{:05d}.json"

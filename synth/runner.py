@@ -28,7 +28,8 @@ from .atomic_io import TEMP_RE, publish, sha256_file
 from .bodies import Bodies, load_bodies
 from .config import GenerateConfig
 from .folder_lock import FolderLock
-from .motion import MotionSource
+from .motion.build import build_source
+from .motion.source import MotionSource
 from .pipeline import NUM_BETAS, make_samples, sequence_betas
 from .plan import Plan
 from .shards import (
@@ -65,37 +66,6 @@ class RunResult:
     wall_seconds: float = 0.0
     manifest: str = ""
     skipped: list = field(default_factory=list)
-
-
-# ---- sources ---------------------------------------------------------------
-
-def build_source(cfg: GenerateConfig, bodies: Bodies, out_dir: Optional[str] = None, workers: int = 1,
-                 log: Optional[Callable[[str], None]] = None) -> MotionSource:
-    """The motion source ``cfg.source`` names (procedural, motion file, BVH or AMASS). An AMASS
-    source gets the neutral body's rest pelvis, so its z-up to y-up turn is exact."""
-    s = cfg.source
-    if s.kind == "procedural":
-        from .procedural import ProceduralSource
-        seed = cfg.seed if s.procedural_seed is None else s.procedural_seed
-        return ProceduralSource(seed, s.procedural_sequences, s.primitives, s.fps, s.duration_s, s.perturbation_deg)
-    split = None if s.split == "all" else s.split
-    if s.kind in ("motion-file", "cmu"):
-        from .motion_file import SHIPPED
-        from .motion_file_source import MotionFileSource
-        path = s.motion_file if s.kind == "motion-file" else SHIPPED[s.kind]
-        return MotionFileSource(path, split, s.pose_variety, cfg.seed, s.fps, kind=s.kind)
-    if s.kind == "bvh":
-        from .bvh.reader import BvhError
-        from .bvh.source import BvhSource
-        cache = os.path.join(out_dir, ".bvh-scan.json") if out_dir else None
-        try:
-            return BvhSource(s.bvh_root, s.bvh_skeleton, cache_path=cache, workers=workers, log=log)
-        except BvhError as e:  # the skeleton map itself is bad: nothing can be read
-            raise InputFilesError(str(e)) from None
-    from .amass import AmassSource
-    cache = os.path.join(out_dir, ".amass-scan.json") if out_dir else None
-    return AmassSource(s.amass_root, split, s.subsets, s.exclude_subsets, cache_path=cache, workers=workers,
-                       rest_pelvis=bodies.neutral.rest_pelvis(), log=log)
 
 
 def betas_mode(cfg: GenerateConfig, bodies: Bodies) -> str:
@@ -405,7 +375,11 @@ def _run_locked(cfg, out, bodies, workers, job_index, job_count, strict, progres
             if n.startswith("shard-") or n.startswith("manifest"):
                 os.remove(os.path.join(out, n))
     clean_stale(out, log)
-    source = build_source(cfg, bodies, out, workers, log)
+    from .motion.bvh.reader import BvhError
+    try:
+        source = build_source(cfg, bodies, out, workers, log)
+    except BvhError as e:  # the skeleton map itself is bad: nothing can be read
+        raise InputFilesError(str(e)) from None
     skipped = [{"path": s.path, "reason": s.reason} for s in source.skipped()]
     root = getattr(source, "root", "")
     for s in skipped:

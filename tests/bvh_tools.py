@@ -1,4 +1,4 @@
-"""Test-side BVH tools, independent of ``synth.bvh``: a writer, a reference reader with forward
+"""Test-side BVH tools, independent of ``synth.motion.bvh``: a writer, a reference reader with forward
 kinematics (Euler angles through scipy), rigs built from the SMPL skeleton and a plausible SMPL motion.
 
 Rigs: ``tpose_rig`` is the SMPL skeleton itself (upright rest pose) under other joint names;

@@ -1,8 +1,8 @@
 """Motion-set files for the tests, written from the procedural source (real format, made-up motion)."""
 import numpy as np
 
-from synth.motion_file import SHIPPED, Clip, write_motion_set
-from synth.procedural import ProceduralSource
+from synth.motion.motion_file import SHIPPED, Clip, write_motion_set
+from synth.motion.procedural import ProceduralSource
 
 CMU_FILE = SHIPPED["cmu"]
 ACKNOWLEDGEMENT = ("The data used in this project was obtained from mocap.cs.cmu.edu.\n"

@@ -15,7 +15,7 @@ import numpy as np
 from smpl_layer import BodyModel
 from smpl_layer.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from synth.geometry import CANONICAL
-from synth.motion_file import SHIPPED, read_motion_set
+from synth.motion.motion_file import SHIPPED, read_motion_set
 from train.data.keypoint_files import BODY25_TO_COCO17
 
 FRAMES = 16

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from smpl_layer.keypoints import COCO17
-from synth.procedural.skeleton import PARENTS, REST_JOINTS
+from synth.motion.procedural.skeleton import PARENTS, REST_JOINTS
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

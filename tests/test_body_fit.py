@@ -13,7 +13,7 @@ from smpl_layer.body_fit import (
     posed_points_affine,
 )
 from smpl_layer.rotations import axis_angle_to_matrix, random_rotation
-from synth.motion_file import SHIPPED, read_motion_set
+from synth.motion.motion_file import SHIPPED, read_motion_set
 
 
 @pytest.fixture(scope="module")

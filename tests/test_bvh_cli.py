@@ -11,8 +11,8 @@ import pytest
 from bvh_tools import CMU_CLIP, RIG_NAMES, smpl_motion, tpose_frames, tpose_rig, write_bvh, yaml_map
 from synth_helpers import cli, expected_count, scratch, tmp_path  # noqa: F401
 
-from synth.bvh import load_bvh_smpl
-from synth.bvh.retarget import open_rest_joints
+from synth.motion.bvh import load_bvh_smpl
+from synth.motion.bvh.retarget import open_rest_joints
 from synth.shards import ShardDataset
 
 GEN = ["--fps", 30, "--samples-per-shard", 25, "--vertices", "none", "--seed", 3, "--quiet"]

@@ -4,10 +4,10 @@ import pytest
 from bvh_tools import CMU_CLIP, reference_fk, smpl_motion, tpose_frames, tpose_rig, write_bvh
 from scipy.spatial.transform import Rotation
 
-from synth.bvh.kinematics import forward_kinematics
-from synth.bvh.load import first_motion_frame, load_bvh_smpl
-from synth.bvh.reader import BvhError, read_bvh
-from synth.bvh.retarget import open_rest_joints
+from synth.motion.bvh.kinematics import forward_kinematics
+from synth.motion.bvh.load import first_motion_frame, load_bvh_smpl
+from synth.motion.bvh.reader import BvhError, read_bvh
+from synth.motion.bvh.retarget import open_rest_joints
 
 Z_UP = Rotation.from_euler("x", 90, degrees=True).as_matrix()
 

@@ -19,9 +19,9 @@ from bvh_tools import (
 from scipy.spatial.transform import Rotation
 
 from smpl_layer import SMPL_JOINTS, BodyModel
-from synth.bvh import BvhError, load_bvh_smpl
-from synth.bvh.retarget import open_rest_joints
-from synth.bvh.skeletons import BUILTIN, CMU_UNIT
+from synth.motion.bvh import BvhError, load_bvh_smpl
+from synth.motion.bvh.retarget import open_rest_joints
+from synth.motion.bvh.skeletons import BUILTIN, CMU_UNIT
 
 pytestmark = pytest.mark.filterwarnings("ignore:Gimbal lock")
 Z_UP = Rotation.from_euler("x", 90, degrees=True).as_matrix()  # y-up world -> z-up world

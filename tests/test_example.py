@@ -18,7 +18,7 @@ def test_the_script_writes_the_shipped_files(tmp_path):
 
 
 def test_the_example_is_held_out_and_well_formed():
-    from synth.motion_file import read_motion_set
+    from synth.motion.motion_file import read_motion_set
     from tools.make_example import CLIP
 
     ms = read_motion_set(Path(REPO) / "synth" / "data" / "cmu_mb.npz")

@@ -6,7 +6,7 @@ import os
 import numpy as np
 from synth_helpers import cli
 
-from synth.motion_file import read_motion_set
+from synth.motion.motion_file import read_motion_set
 from synth.shards import ShardDataset
 from tools import heldout_sets
 

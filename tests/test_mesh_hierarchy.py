@@ -144,7 +144,7 @@ def posed_open_bodies():
     """The open body, 96 posed training bodies (what tasks fit the up-sampling on) and 50 posed
     bodies from held-out clips of the shipped CMU set (what it is tested on)."""
     from smpl_layer import BodyModel
-    from synth.motion_file import SHIPPED, read_motion_set
+    from synth.motion.motion_file import SHIPPED, read_motion_set
     from train.task_assets import hierarchy_bodies, split_frames
 
     body = BodyModel.load("open")

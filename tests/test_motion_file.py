@@ -10,8 +10,8 @@ from synth_helpers import scratch, tmp_path  # noqa: F401
 
 from smpl_layer import BodyModel
 from synth.config import PoseVarietyConfig
-from synth.motion_file import FLOAT16_MAX_MM, MotionFileError, float16_joint_error, read_motion_set
-from synth.motion_file_source import MotionFileSource
+from synth.motion.motion_file import FLOAT16_MAX_MM, MotionFileError, float16_joint_error, read_motion_set
+from synth.motion.motion_file_source import MotionFileSource
 from tools.build_motion_set import held_out_split, resample_rows
 
 
@@ -44,7 +44,7 @@ def test_round_trip(tmp_path):
 
 def test_float16_error_bound(open_model):
     """float16 axis-angle moves the open model's joints by well under a pixel; the measure is of rounding only."""
-    from synth.procedural import ProceduralSource
+    from synth.motion.procedural import ProceduralSource
     src = ProceduralSource(3, 40, fps=30.0, perturbation_deg=30.0)  # wide poses, headings over the full circle
     pose = np.concatenate([m.pose for m in src.load_many([(i, np.arange(s.num_frames))
                                                           for i, s in enumerate(src.sequences())])])
@@ -208,7 +208,7 @@ def test_build_motion_set_from_bvh(tmp_path):
 
     from synth_helpers import REPO
 
-    from synth.bvh import load_bvh_smpl
+    from synth.motion.bvh import load_bvh_smpl
     root = tmp_path / "bvh"
     _bvh_tree(root)
     (tmp_path / "LICENCE.txt").write_text("free to use, not to resell")

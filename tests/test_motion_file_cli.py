@@ -9,7 +9,7 @@ import pytest
 from motion_set_helpers import CMU_FILE, npz_arrays, write_procedural_set
 from synth_helpers import cli, scratch, tmp_path  # noqa: F401
 
-from synth.motion_file import read_motion_set
+from synth.motion.motion_file import read_motion_set
 from tools.cli import main
 
 FAST = ("--vertices", "none", "--quiet")

@@ -6,11 +6,11 @@ from scipy.spatial.transform import Rotation
 from synth_helpers import scratch, tmp_path  # noqa: F401
 
 from smpl_layer import SMPL_JOINTS, SMPL_PARENTS, BodyModel
-from synth import pose_variety as pv
 from synth.config import PoseVarietyConfig
-from synth.motion_file import read_motion_set
-from synth.motion_file_source import MotionFileSource
-from synth.procedural import limits, skeleton
+from synth.motion import pose_variety as pv
+from synth.motion.motion_file import read_motion_set
+from synth.motion.motion_file_source import MotionFileSource
+from synth.motion.procedural import limits, skeleton
 
 M = np.array([-1.0, 1.0, 1.0])  # the sagittal mirror x -> -x (left is +x)
 

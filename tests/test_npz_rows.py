@@ -1,4 +1,4 @@
-"""Rows read from .npz members without the rest of them (synth.npz_rows), and the AMASS loads built on them."""
+"""Rows read from .npz members without the rest of them (synth.motion.npz_rows), and the AMASS loads built on them."""
 import os
 import zipfile
 
@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from synth_helpers import scratch, tmp_path, write_smplh, write_smplx  # noqa: F401
 
-from synth import amass
-from synth.npz_rows import member_rows
+from synth.motion import amass
+from synth.motion.npz_rows import member_rows
 
 ROWS = np.array([0, 3, 3, 7, 12, 299])
 

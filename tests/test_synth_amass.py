@@ -5,8 +5,8 @@ from synth_helpers import scratch, tmp_path, write_corrupt, write_model, write_s
 
 from smpl_layer import BodyModel, rotate_about_pelvis
 from smpl_layer.rotations import axis_angle_to_matrix
-from synth import amass
 from synth.geometry import Z_UP_TO_Y_UP
+from synth.motion import amass
 
 
 @pytest.fixture

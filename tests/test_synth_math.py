@@ -7,7 +7,7 @@ from smpl_layer.rotations import axis_angle_to_matrix
 from synth import geometry, recipe
 from synth import rng as R
 from synth.config import ConfigError, GenerateConfig, load_yaml
-from synth.motion import subsample_count, subsample_frames
+from synth.motion.source import subsample_count, subsample_frames
 
 
 def test_counter_rng_is_a_function_of_key_and_slot():

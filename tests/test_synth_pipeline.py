@@ -76,7 +76,7 @@ def test_zero_rotation_is_upright_and_facing_the_camera(bodies):
 
 def test_keypoint_sets_smpl24_and_user_h36m17(scratch):
     from smpl_layer.keypoints import H36M17
-    from synth.procedural.skeleton import REST_JOINTS
+    from synth.motion.procedural.skeleton import REST_JOINTS
     path = write_model(scratch / "kp_model.npz")
     b24 = load_bodies(path, keypoints="smpl24")
     cfg = GenerateConfig()

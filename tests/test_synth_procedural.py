@@ -5,8 +5,8 @@ import pytest
 from smpl_layer.rotations import axis_angle_to_matrix
 from synth.config import PRIMITIVES
 from synth.geometry import euler_xyz_quat
-from synth.procedural import ProceduralSource, limits, skeleton
-from synth.procedural.source import perturbation
+from synth.motion.procedural import ProceduralSource, limits, skeleton
+from synth.motion.procedural.source import perturbation
 
 
 @pytest.fixture(scope="module")

@@ -1,10 +1,10 @@
-"""Build a motion-set file (``synth.motion_file``) from a folder of BVH files.
+"""Build a motion-set file (``synth.motion.motion_file``) from a folder of BVH files.
 
     python -m tools.build_motion_set BVH_DIR --out FILE [--fps 30] [--skeleton auto]
         [--name NAME] [--licence FILE] [--acknowledgement TEXT] [--description TEXT]
         [--val-every 8 --val-offset 3] [--test-folders 02,08] [--pose-dtype auto|float16|float32] [--strict]
 
-Every ``*.bvh`` under BVH_DIR (sorted) is retargeted to SMPL-24 by ``synth.bvh.load_bvh_smpl``
+Every ``*.bvh`` under BVH_DIR (sorted) is retargeted to SMPL-24 by ``synth.motion.bvh.load_bvh_smpl``
 and resampled by time to ``--fps`` (sample k at k / fps from the first frame takes the nearest
 frame; a file slower than that keeps its own rate). Clip names are the relative paths without
 ``.bvh``. Two held-out sets: whole subjects, the folders named by ``--test-folders`` (split
@@ -54,9 +54,9 @@ def resample_rows(frame_index, native_fps, fps):
     """Rows of a motion with frame numbers ``frame_index`` (n,) kept when resampling by time to ``fps``.
 
     Sample k is at time k / fps after the first frame and takes the nearest frame
-    (``synth.motion.subsample_frames``' rule); where frames are missing, the nearest present one.
+    (``synth.motion.source.subsample_frames``' rule); where frames are missing, the nearest present one.
     """
-    from synth.motion import subsample_count, subsample_frames
+    from synth.motion.source import subsample_count, subsample_frames
 
     fi = np.asarray(frame_index, np.int64)
     span = int(fi[-1] - fi[0]) + 1
@@ -69,8 +69,8 @@ def resample_rows(frame_index, native_fps, fps):
 
 def convert(root, files, fps, skeleton, strict, log):
     """BVH files -> (clips, skipped [{path, reason}], skeletons {rel: name}); clip splits set later."""
-    from synth.bvh import load_bvh_smpl
-    from synth.motion_file import Clip
+    from synth.motion.bvh import load_bvh_smpl
+    from synth.motion.motion_file import Clip
 
     clips, skipped, skeletons = [], [], {}
     for rel in files:
@@ -97,7 +97,7 @@ def convert(root, files, fps, skeleton, strict, log):
 def choose_dtype(pose, requested):
     """('float16' | 'float32', measured float16 error dict) for the stored pose."""
     from smpl_layer import BodyModel
-    from synth.motion_file import FLOAT16_MAX_MM, float16_joint_error
+    from synth.motion.motion_file import FLOAT16_MAX_MM, float16_joint_error
 
     err = float16_joint_error(pose, BodyModel.load("open"))
     if requested == "auto":
@@ -120,7 +120,7 @@ def parse_args(argv=None):
     p.add_argument("--test-folders", default="", metavar="A,B",
                    help="folders (subjects) held out whole as split test (default: none)")
     p.add_argument("--pose-dtype", choices=["auto", "float16", "float32"], default="auto",
-                   help="auto: float16 where its joint error stays under synth.motion_file.FLOAT16_MAX_MM")
+                   help="auto: float16 where its joint error stays under synth.motion.motion_file.FLOAT16_MAX_MM")
     p.add_argument("--strict", action="store_true", help="stop on the first file that cannot be converted")
     return p.parse_args(argv)
 
@@ -129,8 +129,8 @@ def main(argv=None):
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     from synth import __version__
     from synth.atomic_io import sha256_file
-    from synth.bvh.source import find_bvh_files
-    from synth.motion_file import FLOAT16_MAX_MM, write_motion_set
+    from synth.motion.bvh.source import find_bvh_files
+    from synth.motion.motion_file import FLOAT16_MAX_MM, write_motion_set
 
     args = parse_args(argv)
     log = lambda msg: print(msg, file=sys.stderr)  # noqa: E731

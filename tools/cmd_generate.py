@@ -191,7 +191,7 @@ def build_config(args):
 
 
 def run(args):
-    from synth.motion_file import MotionFileError
+    from synth.motion.motion_file import MotionFileError
     from synth.runner import GenerateError, InputFilesError
     from synth.runner import run as run_generate
     prog = "xformer generate"

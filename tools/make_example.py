@@ -52,7 +52,7 @@ def project(points_cam: np.ndarray) -> np.ndarray:
 def example_persons(motion_path: Path) -> np.ndarray:
     """(3, 17, 2) pixel keypoints of the example's persons."""
     from smpl_layer import BodyModel
-    from synth.motion_file import read_motion_set
+    from synth.motion.motion_file import read_motion_set
 
     ms = read_motion_set(motion_path)
     c = ms.names.index(CLIP)

@@ -41,7 +41,7 @@ def motion_twist_limits(body, motion_path: Optional[str] = None, split: str = "t
     """(J, 2) degrees: each joint's twist range in a motion set's ``split`` clips (default: the shipped
     CMU set's training clips), its ``quantiles`` widened by ``margin_deg``; (-180, 180) for joints
     without a twist axis.  A sample of ``max_frames`` frames, always the same."""
-    from synth.motion_file import read_motion_set
+    from synth.motion.motion_file import read_motion_set
 
     from .task_assets import shipped_motion_set, split_frames
 

@@ -14,7 +14,7 @@
   channels (``Xposition Yposition Zposition Zrotation Yrotation Xrotation``), every other
   joint 3 (``Zrotation Yrotation Xrotation``), degrees, ``R = Rz Ry Rx`` (intrinsic);
   End Sites continue the leaves (head up, feet forward, hands along the forearm).
-  ``synth.bvh`` reads it back with its ``smpl`` skeleton map (found by ``auto``).
+  ``synth.motion.bvh`` reads it back with its ``smpl`` skeleton map (found by ``auto``).
 
 Files are written atomically.
 """

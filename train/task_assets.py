@@ -56,14 +56,14 @@ def flip_maps_for(assets, keypoint_set: str) -> FlipMaps:
 
 @functools.lru_cache(maxsize=4)
 def shipped_motion_set(kind: str = "cmu"):
-    """The motion set shipped for ``kind`` (:data:`synth.motion_file.SHIPPED`), read once per process."""
-    from synth.motion_file import SHIPPED, read_motion_set
+    """The motion set shipped for ``kind`` (:data:`synth.motion.motion_file.SHIPPED`), read once per process."""
+    from synth.motion.motion_file import SHIPPED, read_motion_set
 
     return read_motion_set(SHIPPED[kind])
 
 
 def split_frames(motion_set, split: str):
-    """(n,) int64 frame rows of a :class:`synth.motion_file.MotionSet`'s clips of ``split``."""
+    """(n,) int64 frame rows of a :class:`synth.motion.motion_file.MotionSet`'s clips of ``split``."""
     import numpy as np
 
     ms = motion_set

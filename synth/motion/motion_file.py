@@ -27,12 +27,12 @@ import numpy as np
 
 from smpl_layer import BodyModel
 
-from .atomic_io import atomic_open
+from ..atomic_io import atomic_open
 
 FORMAT = "xformer-motion-set"
 VERSION = 1
 SPLITS = ("train", "val", "test")
-DATA_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data")
+DATA_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "data")  # synth/data
 SHIPPED = {"cmu": os.path.join(DATA_DIR, "cmu_mb.npz")}  # source kind -> the motion set shipped for it
 # float16 pose is used where its largest joint error on the open model stays below this: a
 # 1.7 m body filling a 224-pixel crop has ~1 cm per pixel, so 2 mm is a fifth of a pixel

@@ -17,7 +17,7 @@ from typing import Callable, List, Optional, Union
 import numpy as np
 
 from ..amass import _read_cache, _spawn, _stamp, _write_cache
-from ..motion import Motion, MotionSource, SequenceInfo, Skipped
+from ..source import Motion, MotionSource, SequenceInfo, Skipped
 from .load import load_bvh_smpl
 from .reader import BvhError
 from .skeletons import SkeletonMap, skeleton_spec

@@ -21,10 +21,10 @@ import numpy as np
 
 from smpl_layer.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 
+from ..atomic_io import write_atomic
+from ..geometry import Z_UP_TO_Y_UP
 from . import npz_rows
-from .atomic_io import write_atomic
-from .geometry import Z_UP_TO_Y_UP
-from .motion import Motion, MotionSource, SequenceInfo, Skipped
+from .source import Motion, MotionSource, SequenceInfo, Skipped
 
 # pose-vector width -> (layout, start of the left index1 joint, start of the right index1 joint)
 LAYOUTS = {

@@ -1,4 +1,4 @@
-"""MotionFileSource: the clips of a motion-set file (``synth.motion_file``), plus optional pose variety.
+"""MotionFileSource: the clips of a motion-set file (``synth.motion.motion_file``), plus optional pose variety.
 
 Sequences, in this order: the file's clips of the selected split (file order), then with
 pose variety (``synth.config.PoseVarietyConfig``) each selected clip's mirror image
@@ -16,11 +16,11 @@ from typing import Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
+from ..atomic_io import sha256_file
+from ..config import PoseVarietyConfig
 from . import pose_variety as pv
-from .atomic_io import sha256_file
-from .config import PoseVarietyConfig
-from .motion import Motion, MotionSource, SequenceInfo
 from .motion_file import MotionFileError, read_motion_set
+from .source import Motion, MotionSource, SequenceInfo
 
 RANDOM_PER_SEQUENCE = 100
 MAX_COPIES = 1 << 10  # perturbation key: clip index * MAX_COPIES + copy

@@ -1,8 +1,8 @@
 """Pose variety around real clips: mirrored frames, perturbed frames, random poses within joint limits.
 
 All in SMPL-24 axis-angle, y-up world, left at +x (docs/conventions.md). Joint limits and
-the capsule self-intersection check are the procedural source's (``synth.procedural.limits``,
-``synth.procedural.skeleton``): local xyz Euler angles, R = Rx(x) Ry(y) Rz(z). Every random
+the capsule self-intersection check are the procedural source's (``synth.motion.procedural.limits``,
+``synth.motion.procedural.skeleton``): local xyz Euler angles, R = Rx(x) Ry(y) Rz(z). Every random
 number is a function of (seed, sequence, frame), so any frame is reproducible on its own.
 """
 from typing import Sequence
@@ -12,8 +12,8 @@ import numpy as np
 from smpl_layer import SMPL_JOINTS
 from smpl_layer.rotations import axis_angle_to_matrix
 
-from . import rng as R
-from .geometry import euler_xyz, euler_xyz_quat, quat_to_axis_angle
+from .. import rng as R
+from ..geometry import euler_xyz, euler_xyz_quat, quat_to_axis_angle
 from .procedural import limits, skeleton
 
 # joint j of a mirrored body takes joint MIRROR_JOINTS[j] of the original (left <-> right)

@@ -11,7 +11,7 @@ import numpy as np
 
 from smpl_layer import SMPL_PARENTS
 
-from ..geometry import euler_xyz, quat_axis, quat_mul, rot_x, rot_y, rot_z
+from ...geometry import euler_xyz, quat_axis, quat_mul, rot_x, rot_y, rot_z
 
 PARENTS = np.array(SMPL_PARENTS)
 REST_JOINTS = np.array([

@@ -3,7 +3,7 @@
 A source lists its sequences (deterministic order, cheap metadata) and loads the
 frames the sample plan asks for as SMPL body parameters in a y-up world. Adding a
 source (BVH, another dataset) means implementing ``sequences``, ``load`` and
-optionally ``skipped`` — see ``synth.amass`` and ``synth.procedural``.
+optionally ``skipped`` — see ``synth.motion.amass`` and ``synth.motion.procedural``.
 """
 import math
 from dataclasses import dataclass, field

@@ -11,7 +11,7 @@ import numpy as np
 
 from smpl_layer.rotations import quaternion_to_matrix
 
-from ..geometry import quat_axis, quat_mul
+from ...geometry import quat_axis, quat_mul
 from .reader import Bvh
 
 #: per joint: (position columns, position axes, rotation columns, rotation order)

@@ -59,7 +59,7 @@ def load_bvh_smpl(path: Union[str, os.PathLike], skeleton: Union[str, SkeletonMa
     "cmu-3dsmax", "cmu-daz", a YAML skeleton map path, or a ``SkeletonMap``.
     rest: (24, 3) SMPL rest joints to retarget onto (default: the open body's).
     The cgspeed T-pose frame 0 and blank frames after it are dropped when present
-    (``frame_index`` then starts at 1 or later). Raises ``BvhError`` (a ``synth.amass.BadSequence``)
+    (``frame_index`` then starts at 1 or later). Raises ``BvhError`` (a ``synth.motion.amass.BadSequence``)
     naming the file and line.
     """
     bvh = read_bvh(path)
