@@ -152,7 +152,7 @@ def render_rows(path, meshes, faces, root_row, size=256):
     import cv2
 
     from smpl_layer.rotations import axis_angle_to_matrix
-    from synth.render import render_shaded
+    from synth.render.crops import render_shaded
 
     side = axis_angle_to_matrix(np.array([0, np.pi / 2, 0.0])).astype(np.float32)
     cam = np.tile(np.array([[size / 2.56, 1.28, 1.28]], np.float32), (len(meshes[0]), 1))  # pixels, 2.56 m square

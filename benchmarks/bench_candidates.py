@@ -330,7 +330,7 @@ def writer_rows(rounds):
     import h5py
 
     from synth.atomic_io import sha256_file
-    from synth.shards import storage_array
+    from synth.shards.writer import storage_array
     rows = []
     v = np.random.default_rng(0).normal(0, 0.5, (256, 13348, 3)).astype(np.float32)
     t_np = best_time(lambda: v.astype(np.float16), rounds)

@@ -20,9 +20,10 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 from benchmarks.timing import best_rate  # noqa: E402
-from synth import runner  # noqa: E402
 from synth.bodies import load_bodies  # noqa: E402
 from synth.config import GenerateConfig  # noqa: E402
+from synth.generate import run as generate_run  # noqa: E402
+from synth.generate.worker import CHUNK  # noqa: E402
 from synth.motion.procedural import ProceduralSource  # noqa: E402
 
 
@@ -50,7 +51,7 @@ def write_amass(folder, files, frames, fps=120.0):
 def run_once(cfg, workers):
     out = tempfile.mkdtemp(prefix="bench_gen_")
     try:
-        return runner.run(cfg, out, workers=workers, progress=False, log=lambda m: None)
+        return generate_run.run(cfg, out, workers=workers, progress=False, log=lambda m: None)
     finally:
         shutil.rmtree(out, ignore_errors=True)
 
@@ -85,10 +86,10 @@ def main():
     ap.add_argument("--no-amass", action="store_true")
     args = ap.parse_args()
 
-    m, layer = layer_setup(args.model, runner.CHUNK)
+    m, layer = layer_setup(args.model, CHUNK)
     posedirs = "yes" if m.posedirs is not None else "no"
     print(f"model {m.name}: V={m.num_vertices}, betas={m.num_betas}, posedirs={posedirs}; "
-          f"{os.cpu_count()} CPUs; os.getloadavg() at start {os.getloadavg()[0]:.1f}; chunk {runner.CHUNK}")
+          f"{os.cpu_count()} CPUs; os.getloadavg() at start {os.getloadavg()[0]:.1f}; chunk {CHUNK}")
     print()
     print("| source | stored | samples | layer bodies/s (1 thread) | per-worker samples/s | % of layer "
           "| wall samples/s | MB/s per worker | MB/s wall | bytes/sample |")

@@ -37,8 +37,9 @@ def main(argv=None):
     ap.add_argument("--rounds", type=int, default=3)
     args = ap.parse_args(argv)
     from smpl_layer import BodyModel
-    from synth import render
-    from synth.gl_context import gl_info
+    from synth.render import crops as render
+    from synth.render.gl_context import gl_info
+    from synth.shards.masks import pack_masks
     model = BodyModel.load(args.model)
     v, cam = bodies(model, args.num, args.size)
     f = model.faces
@@ -49,7 +50,7 @@ def main(argv=None):
     render.render_silhouettes(v[:2], f, cam[:2], args.size)  # warm-up (context, shaders)
     render.render_rgb(v[:2], f, cam[:2], args.size, np.arange(2), vertex_labels=labels)
     sil = best_rate(lambda: render.render_silhouettes(v, f, cam, args.size), args.num, args.rounds, min_time=0)
-    packed = best_rate(lambda: render.pack_masks(render.render_silhouettes(v, f, cam, args.size)),
+    packed = best_rate(lambda: pack_masks(render.render_silhouettes(v, f, cam, args.size)),
                        args.num, 1, min_time=0)
     rgb = best_rate(lambda: render.render_rgb(v, f, cam, args.size, np.arange(args.num),
                                               vertex_labels=labels), args.num, args.rounds, min_time=0)

@@ -106,10 +106,13 @@ def run_layer(args):
 
 
 def run_generate(args):
-    from synth import pipeline, runner, shards
+    from synth import samples
     from synth.bodies import load_bodies
     from synth.config import GenerateConfig
-    from synth.plan import Plan
+    from synth.generate import worker
+    from synth.generate.plan import Plan
+    from synth.motion.build import build_source
+    from synth.shards import writer
     cfg = GenerateConfig()
     cfg.body.model, cfg.vertices = args.model, args.vertices
     cfg.num_samples = cfg.samples_per_shard = args.samples
@@ -135,24 +138,24 @@ def run_generate(args):
         setattr(owner, name, wrapper)
 
     try:
-        source = runner.build_source(cfg, load_bodies(cfg.body.model, False, cfg.body.keypoints), out)
+        source = build_source(cfg, load_bodies(cfg.body.model, False, cfg.body.keypoints), out)
         plan = Plan.build(source.sequences(), cfg.source.fps, cfg.num_samples, cfg.samples_per_shard)
-        runner._init_worker(cfg.to_dict(), source, plan, out, None)
-        model_cls = type(runner._STATE["bodies"].neutral)
+        worker.init_worker(cfg.to_dict(), source, plan, out, None)
+        model_cls = type(worker._STATE["bodies"].neutral)
         timed(type(source), "load_many", "motion source")
-        timed(pipeline, "make_samples", "make_samples")
+        timed(samples, "make_samples", "make_samples")
         timed(model_cls, "__call__", "body layer")
         timed(model_cls, "keypoints", "body layer")
-        timed(pipeline, "input_keypoints", "input keypoints")
-        timed(shards, "storage_array", "float16 rounding")
-        timed(shards.ShardWriter, "write", "HDF5 writes")
-        timed(shards.ShardWriter, "close_unpublished", "close (the parent fsyncs, hashes, renames)")
-        runner.make_samples = pipeline.make_samples
+        timed(samples, "input_keypoints", "input keypoints")
+        timed(writer, "storage_array", "float16 rounding")
+        timed(writer.ShardWriter, "write", "HDF5 writes")
+        timed(writer.ShardWriter, "close_unpublished", "close (the parent fsyncs, hashes, renames)")
+        worker.make_samples = samples.make_samples
         best, total = None, float("inf")
         for _ in range(args.rounds):
             spent.clear()
             c = time.perf_counter()
-            rec = runner.generate_shard(0)
+            rec = worker.generate_shard(0)
             wall = time.perf_counter() - c
             # the parent publishes a worker's shard (its own process, not timed here); unlinking it
             # keeps the next round from truncating a file still being written back

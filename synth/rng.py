@@ -85,8 +85,3 @@ def normal(key: np.ndarray, first_slot: int, count: int) -> np.ndarray:
     u = uniform(key, first_slot, 2 * count)
     u1 = 1.0 - u[:, 0::2]  # in (0, 1]: log is finite
     return np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * np.pi * u[:, 1::2])
-
-
-def uniform_range(u: np.ndarray, lo: Union[float, np.ndarray], hi: Union[float, np.ndarray]) -> np.ndarray:
-    """Uniforms u in [0, 1) (any shape) mapped onto [lo, hi)."""
-    return lo + (hi - lo) * u

@@ -14,7 +14,7 @@ _probe = None
 
 
 def _gl_probe():
-    from synth.gl_context import RenderError, gl_info
+    from synth.render.gl_context import RenderError, gl_info
     try:
         return True, "%s | %s" % gl_info()
     except RenderError as e:

@@ -13,7 +13,7 @@ from synth_helpers import cli, expected_count, scratch, tmp_path  # noqa: F401
 
 from synth.motion.bvh import load_bvh_smpl
 from synth.motion.bvh.retarget import open_rest_joints
-from synth.shards import ShardDataset
+from synth.shards.reader import ShardDataset
 
 GEN = ["--fps", 30, "--samples-per-shard", 25, "--vertices", "none", "--seed", 3, "--quiet"]
 BAD = {"bad/empty.bvh": "line 1: empty file", "bad/nan.bvh": "line 194: frame 6 contains NaN",

@@ -17,7 +17,7 @@ import pytest
 from synth_helpers import cli, scratch, tmp_path  # noqa: F401 - folders pytest's pruning cannot remove mid-run
 from test_train_coco import write_coco
 
-from synth.shard_check import scan
+from synth.shards.check import scan
 from train.checkpoint import load_checkpoint
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -38,7 +38,7 @@ def test_demo_trains_both_networks_and_compares_their_evaluations(tmp_path):
                 f"{m[n]['mpjpe']:.1f} mm") in r.stdout
         assert heldout_sets.label(n) in r.stdout
     # training subjects and held-out subjects are disjoint; a noisy copy holds the clean set's samples
-    from synth.shards import ShardDataset
+    from synth.shards.reader import ShardDataset
 
     subject = lambda src: src.split("/")[0]  # noqa: E731
     train = {subject(ShardDataset(out / "data" / "train")[i]["source"]) for i in range(0, 96, 7)}

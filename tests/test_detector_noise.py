@@ -310,12 +310,12 @@ def test_bad_detector_config_is_a_clear_error():
 def test_image_crops_cut_as_the_inputs(tmp_path):
     """RGB crops show nothing beyond the border line; the cut keypoints are not in the crop (code 0)."""
     try:
-        import synth.render  # noqa: F401
+        import synth.render.crops  # noqa: F401
     except Exception as e:  # noqa: BLE001
         pytest.skip(f"synth.render not importable: {e}")
     from scipy.ndimage import binary_dilation
 
-    from synth.image_shards import decode_jpeg
+    from synth.shards.images import decode_jpeg
     out = tmp_path / "img"
     r = cli("generate", "--out", out, "--quiet", "--num-samples", 8, "--procedural-sequences", 2, "--images", "rgb",
             "--vertices", "none", "--detector-noise", "--detector-truncation", 1)

@@ -7,7 +7,7 @@ import numpy as np
 from synth_helpers import cli
 
 from synth.motion.motion_file import read_motion_set
-from synth.shards import ShardDataset
+from synth.shards.reader import ShardDataset
 from tools import heldout_sets
 
 

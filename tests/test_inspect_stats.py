@@ -120,7 +120,7 @@ def _open(dataset, shard=0):
 
 def test_shard_silhouettes_line_up_with_keypoints_and_vertices(dataset):
     from smpl_layer import BodyModel
-    from synth.masks import unpack_masks
+    from synth.shards.masks import unpack_masks
     f, d = _open(dataset)
     with f:
         masks = unpack_masks(f["silhouette"][()], CROP)
@@ -144,7 +144,7 @@ def test_shard_silhouettes_line_up_with_keypoints_and_vertices(dataset):
 
 
 def test_image_shard_labels(dataset):
-    from synth.image_shards import decode_jpeg
+    from synth.shards.images import decode_jpeg
     f, d = _open(dataset, 1)
     with f:
         images = [decode_jpeg(f["images"][i]) for i in range(12)]
@@ -157,7 +157,7 @@ def test_image_shard_labels(dataset):
     assert (vis[outside] == 0).all() and (vis[~outside] > 0).all()
     assert (vis == 2).mean() > 0.7
     # the body differs from its surroundings: images are not blank backgrounds
-    from synth.masks import unpack_masks
+    from synth.shards.masks import unpack_masks
     m = unpack_masks(masks, CROP)
     for im, mk in zip(images, m):
         inner, outer = ndimage.binary_erosion(mk, iterations=2), ~ndimage.binary_dilation(mk, iterations=2)

@@ -99,7 +99,7 @@ def shards(tmp_path_factory):
 
 def test_eval_of_a_checkpoint_that_predicts_the_truth_is_zero(shards, tmp_path):
     """Output weights 0 and bias = the first sample's joints: `xformer eval` on that sample gives 0 mm."""
-    from synth.shards import ShardDataset
+    from synth.shards.reader import ShardDataset
 
     truth = ShardDataset(shards)[0]["joints_3d"].astype(np.float32)
     truth = truth - truth[:1]

@@ -198,7 +198,7 @@ def test_meshes_load_back_and_overlays_line_up(trained, tmp_path, capsys):
     w = cy[:, None] + side[:, None] / 2 * cam[:, None, 0] * (v[..., 1] + cam[:, None, 2])
     assert u.min() - 1 <= xs.min() and xs.max() <= u.max() + 1 and w.min() - 1 <= ys.min() and ys.max() <= w.max() + 1
     # ... exactly where the renderer's silhouettes through those image cameras are
-    from synth.render import render_silhouettes
+    from synth.render.crops import render_silhouettes
 
     s_img = cam[:, 0] * side / 2
     cams = np.stack([s_img, cam[:, 1] + cx / s_img, cam[:, 2] + cy / s_img], 1)

@@ -7,7 +7,7 @@ from raster_reference import project, rasterize
 from render_worker import gl_call
 from scipy import ndimage
 
-from synth import render
+from synth.render import crops as render
 
 # ---- tasks run in the GL process ------------------------------------------------
 
@@ -95,7 +95,7 @@ def test_body_masks_match_independent_rasterisation(size):
 
 
 def _silhouettes_by_winding(v, f, cam, size):
-    from synth.render import _is_closed_and_consistent
+    from synth.render.crops import _is_closed_and_consistent
     return (_is_closed_and_consistent(f), render.render_silhouettes(v, f, cam, size),
             render.render_silhouettes(v, f[:, ::-1].copy(), cam, size),
             render.render_silhouettes(v, np.concatenate([f, f[:7]]), cam, size))  # not closed any more

@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 from raster_reference import project, rasterize
 
-from synth.masks import pack_masks, packed_width, unpack_masks
-from synth.render import crop_to_gl
+from synth.render.crops import crop_to_gl
+from synth.shards.masks import pack_masks, packed_width, unpack_masks
 
 
 @pytest.mark.parametrize("width", [1, 7, 8, 13, 224])
@@ -37,7 +37,7 @@ def test_unpack_rejects_wrong_width_or_dtype():
 @pytest.mark.parametrize("size", [(48, 64), (64, 48), 56])
 def test_crop_to_gl_puts_window_coordinates_on_crop_pixels(rng, size):
     """GL window x must equal u and (H - window y) must equal v, for any (s, tx, ty)."""
-    from synth.gl_context import import_pyrender
+    from synth.render.gl_context import import_pyrender
     pyrender = import_pyrender()  # imports only: no context is created
     h, w = (size, size) if np.isscalar(size) else size
     pts = rng.normal(0, 0.5, (50, 3))
@@ -68,7 +68,7 @@ def test_reference_rasteriser_samples_pixel_centres():
 
 
 def test_keypoint_visibility_codes():
-    from synth.image_shards import NOT_IN_CROP, OCCLUDED, VISIBLE, keypoint_visibility
+    from synth.shards.images import NOT_IN_CROP, OCCLUDED, VISIBLE, keypoint_visibility
     depth = np.full((1, 10, 10), np.inf, np.float32)
     depth[0, :, :5] = 0.0          # a surface at Z = 0 over the left half
     kp3 = np.array([[[0, 0, 0.1], [0, 0, 0.5], [0, 0, 0.5], [0, 0, 0.0]]], np.float32)

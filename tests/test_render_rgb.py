@@ -7,7 +7,8 @@ import pytest
 from render_worker import gl_call
 from scipy import ndimage
 
-from synth import appearance, render
+from synth.render import appearance
+from synth.render import crops as render
 
 SIZE = (72, 56)
 

@@ -6,7 +6,7 @@ import mesh_bodies as mb
 import numpy as np
 from render_worker import gl_call
 
-from synth import render
+from synth.render import crops as render
 
 SIZE = (64, 48)
 
@@ -21,7 +21,7 @@ def _batch(seed=3, n=4):
 
 def _render_part(args):
     v, f, cam = args
-    from synth import gl_context
+    from synth.render import gl_context
     masks = render.render_silhouettes(v, f, cam, SIZE)
     return masks, gl_context.has_renderer()
 

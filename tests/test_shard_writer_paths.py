@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from synth.atomic_io import sha256_file
-from synth.shards import ShardWriter, storage_array
+from synth.shards.writer import ShardWriter, storage_array
 
 
 def _edge_float32(rng):

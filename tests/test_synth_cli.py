@@ -24,7 +24,7 @@ from synth_helpers import (  # noqa: F401
 )
 
 from synth.recipe import fit_camera, project
-from synth.shards import ShardDataset
+from synth.shards.reader import ShardDataset
 
 
 @pytest.fixture(scope="module")
@@ -329,7 +329,7 @@ def test_shard_dataset_in_dataloader_workers(reference):
 def test_render_hooks(tmp_path, model):
     """--silhouettes / --images call synth.render; skipped where it or offscreen GL is unavailable."""
     try:
-        import synth.render  # noqa: F401
+        import synth.render.crops  # noqa: F401
     except Exception as e:  # noqa: BLE001
         pytest.skip(f"synth.render not importable: {e}")
     out = tmp_path / "sil"

@@ -8,8 +8,8 @@ from synth import geometry
 from synth import rng as R
 from synth.bodies import load_bodies
 from synth.config import GenerateConfig
-from synth.pipeline import make_samples
 from synth.recipe import project
+from synth.samples import make_samples
 
 
 @pytest.fixture(scope="module")

@@ -191,9 +191,9 @@ def build_config(args):
 
 
 def run(args):
+    from synth.generate.errors import GenerateError, InputFilesError
+    from synth.generate.run import run as run_generate
     from synth.motion.motion_file import MotionFileError
-    from synth.runner import GenerateError, InputFilesError
-    from synth.runner import run as run_generate
     prog = "xformer generate"
     if args.job_index >= args.job_count:
         print(f"{prog}: error: --job-index must be in [0, --job-count = {args.job_count}), got {args.job_index}",

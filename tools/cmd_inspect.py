@@ -5,7 +5,7 @@ import sys
 
 import numpy as np
 
-from synth.shard_check import SHA256_MODES
+from synth.shards.check import SHA256_MODES
 
 REQUIRED = ("keypoints_2d", "keypoints_2d_target", "keypoints_3d", "camera", "source_id", "frame_index")
 
@@ -84,7 +84,7 @@ def _gif_indices(ds, start, frames):
 
 
 def _sample(ds, i):
-    from synth.image_shards import decode_jpeg
+    from synth.shards.images import decode_jpeg
     s = ds[i]
     out = {k: s.get(k) for k in ("keypoints_2d", "keypoints_2d_target", "keypoints_3d", "camera", "silhouette")}
     v = s.get("vertices")
@@ -105,8 +105,8 @@ def _columns(sample, have_faces):
 
 
 def run(args):
-    from synth.shard_check import checked_shards
-    from synth.shards import ShardDataset
+    from synth.shards.check import checked_shards
+    from synth.shards.reader import ShardDataset
     from tools import contact_sheet
     fmt = args.format or ("gif" if str(args.out).lower().endswith(".gif") else "png")
     if not os.path.exists(args.path):

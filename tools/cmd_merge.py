@@ -1,7 +1,7 @@
 """`xformer merge DIR [DIR ...]`: combine array jobs' manifests into one manifest.json."""
 import sys
 
-from synth.manifest import MergeError, merge
+from synth.shards.manifest import MergeError, merge
 
 
 def add_arguments(p):

@@ -6,7 +6,7 @@ import sys
 
 import numpy as np
 
-from synth.shard_check import SHA256_MODES
+from synth.shards.check import SHA256_MODES
 
 FIELDS = ("global_rotation", "keypoints_2d", "keypoints_2d_target", "camera", "betas", "source_id")
 
@@ -33,7 +33,7 @@ def load(path, max_samples=None, progress=False):
     global source table, and the first shard's attributes."""
     import h5py
 
-    from synth.shards import list_shards, read_attrs
+    from synth.shards.reader import list_shards, read_attrs
     shards = [p for p, _ in list_shards(path)]
     if not shards:
         raise ValueError("no shards found")
@@ -72,7 +72,7 @@ def run(args):
         return _fail(f"{args.path}: no such file or folder")
     if args.max_samples is not None and args.max_samples < 1:
         return _fail("--max-samples must be >= 1")
-    from synth.shard_check import checked_shards
+    from synth.shards.check import checked_shards
     try:
         shards = checked_shards(args.path, FIELDS, args.skip_bad, args.sha256, log=lambda m: print(m, file=sys.stderr))
         arrays, sources, attrs, nshards = load(shards, args.max_samples, progress=not args.quiet)

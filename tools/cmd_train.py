@@ -15,7 +15,7 @@ checkpoint; also a data file that broke during the run, after a checkpoint), 143
 import sys
 from pathlib import Path
 
-from synth.shard_check import SHA256_MODES
+from synth.shards.check import SHA256_MODES
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "train" / "configs"
 

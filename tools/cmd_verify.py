@@ -13,7 +13,7 @@ def add_arguments(p):
 
 
 def run(args):
-    from synth.verify import verify_dir
+    from synth.shards.verify import verify_dir
     if not os.path.exists(args.path):
         print(f"xformer verify: error: {args.path}: no such file or folder", file=sys.stderr)
         return 2

@@ -82,7 +82,7 @@ def side_view(vertices, camera, crop):
 
 def sample_panels(sample, columns, names, keypoint_set, crop, panel, faces=None):
     """One panel (panel, panel, 3) uint8 per requested column."""
-    from synth import render
+    from synth.render import crops as render
     target = np.asarray(sample["keypoints_2d_target"], np.float64)
     out = []
     for col in columns:

@@ -86,7 +86,7 @@ def side_view_vertices(vertices: np.ndarray) -> np.ndarray:
 
 def side_panel(vertices: np.ndarray, faces: np.ndarray, cameras_px: np.ndarray, size: Tuple[int, int]) -> np.ndarray:
     """(P, V, 3), (F, 3), (P, 3) image-pixel cameras, (H, W) -> (H, W, 3) uint8 side view of every mesh."""
-    from synth.render import render_shaded, render_silhouettes
+    from synth.render.crops import render_shaded, render_silhouettes
 
     h, w = size
     out = np.broadcast_to(np.asarray(SIDE_BACKGROUND, np.float32) * 255, (h, w, 3)).copy()

@@ -69,7 +69,7 @@ def write_meshes(preds, faces: np.ndarray, out_dir, fmt: str = "obj", up: str = 
 def overlay_image(image: np.ndarray, vertices: np.ndarray, faces: np.ndarray, cameras_px: np.ndarray,
                   alpha: float = 0.8) -> np.ndarray:
     """(H, W, 3) uint8 RGB, (P, V, 3), (F, 3), (P, 3) image-pixel cameras -> the image with the meshes over it."""
-    from synth.render import render_shaded, render_silhouettes
+    from synth.render.crops import render_shaded, render_silhouettes
 
     h, w = image.shape[:2]
     out = image.astype(np.float32)

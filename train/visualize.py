@@ -4,7 +4,7 @@ One row per sample: the 2D input keypoints over the target 2D and the
 prediction's projection; the 3D skeleton from the front and from the side
 (ground truth green, prediction red); and, when the sample has a mesh, the
 predicted and true meshes rendered through the project's renderer
-(``synth.render.render_shaded``; skipped if offscreen GL is unavailable).
+(``synth.render.crops.render_shaded``; skipped if offscreen GL is unavailable).
 """
 from __future__ import annotations
 
@@ -34,7 +34,7 @@ def _skeleton(ax, j, parents, color, dims):
 
 def _render_pair(task, pred_v, gt_v, size=160):
     try:
-        from synth.render import render_shaded
+        from synth.render.crops import render_shaded
     except Exception:
         return None
     faces = task.assets.faces.numpy() if hasattr(task, "assets") else None

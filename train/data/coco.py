@@ -22,7 +22,7 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
-from synth.shard_check import BadFile, format_bad
+from synth.shards.check import BadFile, format_bad
 
 from .augment import augment_sample
 from .crop import BOX_SCALE, crop_from_box

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from synth.image_shards import decode_jpeg  # one decoder for the shards' JPEG bytes
+from synth.shards.images import decode_jpeg  # one decoder for the shards' JPEG bytes
 
 from .sample import IMAGENET_MEAN, IMAGENET_STD
 

@@ -2,7 +2,7 @@
 
 * :class:`DataChecks` travels through the construction of every source of a
   run: each adds the files that failed its start-up check
-  (:func:`synth.shard_check.scan`, the COCO checks), and :meth:`DataChecks.finish`
+  (:func:`synth.shards.check.scan`, the COCO checks), and :meth:`DataChecks.finish`
   then stops the run with one message naming all of them, or, with
   ``skip_bad``, reports which files and how many samples were dropped.
 * :class:`DataReadError` is what a source raises when a sample cannot be read
@@ -43,7 +43,7 @@ class DataChecks:
     """Start-up checks of a run's data: ``skip_bad`` drops bad files instead of stopping."""
 
     skip_bad: bool = False
-    sha256: str = "auto"              # synth.shard_check.SHA256_MODES
+    sha256: str = "auto"              # synth.shards.check.SHA256_MODES
     bad: List[Tuple[str, object]] = field(default_factory=list)   # (where, BadFile)
     empty: List[str] = field(default_factory=list)                # sources with nothing usable left
     log: object = None

@@ -1,6 +1,6 @@
 """MoCap keypoint shards and image shards (``synth.shards``) as training sources.
 
-Both read ``synth.shards.ShardDataset`` (lazy, per-process HDF5 handles, so
+Both read ``synth.shards.reader.ShardDataset`` (lazy, per-process HDF5 handles, so
 DataLoader workers open their own files) and convert one shard sample into a
 trainer sample (:mod:`train.data.sample`):
 
@@ -14,7 +14,7 @@ trainer sample (:mod:`train.data.sample`):
 * image shards add the decoded JPEG crop and the per-keypoint visibility
   codes (``keypoint_visibility`` 0/1/2: targets count where > 0).
 
-At construction every shard is checked (``synth.shard_check.scan``: size and
+At construction every shard is checked (``synth.shards.check.scan``: size and
 sha256 against the manifest, HDF5 readable, datasets and shapes, finite inputs;
 bad files go to the run's :class:`~train.data.integrity.DataChecks`, or raise
 without one), then the metadata is checked against what the network expects
@@ -46,8 +46,8 @@ class _ShardSource:
     def __init__(self, path, name: str = "mocap", augment=None, flip_maps=None, clean_input: bool = False,
                  max_samples: int = 0, expect: Optional[Dict] = None, image_size: int = 224,
                  checks: Optional[DataChecks] = None, where: str = ""):
-        from synth.shard_check import format_bad, scan
-        from synth.shards import ShardDataset
+        from synth.shards.check import format_bad, scan
+        from synth.shards.reader import ShardDataset
 
         fields = _FIELDS + (["images", "keypoint_visibility"] if self.with_images else [])
         self.path, self.name, self.augment, self.flip_maps = str(path), name, augment, flip_maps

@@ -1,63 +1,25 @@
-"""HDF5 keypoint shards: the schema, an atomic writer and a lazy, fork/spawn-safe reader.
+"""The HDF5 keypoint-shard writer: one shard under a temporary name, published complete.
 
-The schema is documented in docs/shard_format.md (the trainer and the renderer read it).
-Layout choice: arrays of at least ``CHUNK_MIN_BYTES`` per sample (vertices,
-silhouettes, images) are stored one sample per chunk, which keeps random reads
+The schema is ``synth.shards.schema`` (docs/shard_format.md). Layout choice: arrays of at
+least ``CHUNK_MIN_BYTES`` per sample (vertices, silhouettes, images) are stored one
+sample per chunk, which keeps random reads
 fast (measured: 5-6k random reads/s cold, 29k warm; chunks of 8-32 samples were 10-40x
 slower); the small per-sample arrays (keypoints, pose, camera,
 ...) are stored contiguously: chunking them per sample costs ~3.5 us and ~70 bytes
 per sample and dataset to write (it halved joints-only generation here), while a
 reader loads each of them whole, once per shard (``ShardDataset`` does).
 """
-import bisect
-import json
 import os
 import threading
-from typing import Dict, List, Optional, Sequence, Tuple, Union
+from typing import Dict, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from .atomic_io import fsync_file_into, publish, temp_path
+from ..atomic_io import fsync_file_into, publish, temp_path
+from .masks import packed_width
+from .schema import DATASETS, PathLike, expected_shape
 
-#: a file or folder name
-PathLike = Union[str, "os.PathLike[str]"]
-
-SCHEMA_VERSION = 1
-FORMAT = "xformer-mocap/keypoint-shard"
-SHARD_PATTERN = "shard-{:05d}.h5"
 CHUNK_MIN_BYTES = 1024
-MANIFEST = "manifest.json"
-GENDER_CODES = {"neutral": 0, "male": 1, "female": 2}  # the stored ``gender`` int8 codes
-
-# name -> (dtype, shape after N; "K" keypoints, "V" vertices, "H"/"W8" mask rows/bytes)
-DATASETS = {
-    "keypoints_2d": ("float32", ("K", 3)),
-    "keypoints_2d_target": ("float32", ("K", 2)),
-    "keypoints_3d": ("float32", ("K", 3)),
-    "joints_3d": ("float32", (24, 3)),
-    "camera": ("float32", (3,)),
-    "pose": ("float32", (72,)),
-    "betas": ("float32", (10,)),
-    "global_rotation": ("float32", (3,)),
-    "trans": ("float32", (3,)),
-    "source_id": ("int32", ()),
-    "frame_index": ("int32", ()),
-    "seed": ("int64", ()),
-    "gender": ("int8", ()),
-}
-OPTIONAL = {
-    "vertices": ("float16|float32", ("V", 3)),
-    "silhouette": ("uint8", ("H", "W8")),
-    "images": ("vlen uint8", ()),
-    "keypoint_visibility": ("uint8", ("K",)),   # image shards: COCO codes 0/1/2 (docs/image_shards.md)
-}
-REQUIRED_ATTRS = ("schema_version", "format", "package_version", "body_model", "body_model_sha256", "keypoint_set",
-                  "keypoint_names", "joint_names", "crop_size", "config", "config_hash", "plan_hash", "seed",
-                  "shard_index", "num_shards", "first_sample", "num_samples", "total_samples")
-
-
-def shard_name(index: int) -> str:
-    return SHARD_PATTERN.format(index)
 
 
 def storage_array(arr: np.ndarray, dtype: Union[str, np.dtype], out: Optional[np.ndarray] = None) -> np.ndarray:
@@ -111,14 +73,13 @@ class ShardWriter:
         self.f = h5py.File(self.tmp, "w", libver=("v110", "v110"))
         for k, v in attrs.items():
             self.f.attrs[k] = v
-        shapes = {"K": num_keypoints}
-        for name, (dtype, tail) in DATASETS.items():
-            self._create(name, dtype, tuple(shapes.get(t, t) for t in tail))
+        for name, (dtype, _) in DATASETS.items():
+            self._create(name, dtype, expected_shape(name, self.n, num_keypoints)[1:])
         if vertices is not None:  # (dtype, V)
             self._create("vertices", vertices[0], (vertices[1], 3))
         if silhouette is not None:  # (H, W)
             H, W = silhouette
-            self._create("silhouette", "uint8", (H, -(-W // 8)), compression="gzip")
+            self._create("silhouette", "uint8", (H, packed_width(W)), compression="gzip")
         if images:
             self.f.create_dataset("images", (self.n,), dtype=h5py.vlen_dtype(np.uint8), chunks=(1,), track_times=False)
             self._create("keypoint_visibility", "uint8", (num_keypoints,))
@@ -207,155 +168,3 @@ class ShardWriter:
             self._behind.join()
         if os.path.exists(self.tmp):
             os.remove(self.tmp)
-
-
-def read_attrs(path: PathLike) -> Dict[str, object]:
-    """The attributes of a shard as plain Python values (strings decoded, JSON parsed)."""
-    import h5py
-    with h5py.File(path, "r") as f:
-        return _attrs(f)
-
-
-def _attrs(f):
-    out = {}
-    for k, v in f.attrs.items():
-        if isinstance(v, bytes):
-            v = v.decode()
-        elif isinstance(v, np.ndarray):
-            v = [x.decode() if isinstance(x, bytes) else x for x in v.tolist()]
-        elif isinstance(v, np.generic):
-            v = v.item()
-        out[k] = v
-    for k in ("config", "body_models"):
-        if isinstance(out.get(k), str):
-            out[k] = json.loads(out[k])
-    return out
-
-
-def list_shards(path: PathLike) -> List[Tuple[str, Optional[int]]]:
-    """Shard files of a directory (in manifest order when there is one), a single file, or a list."""
-    if isinstance(path, (list, tuple)):
-        out = []
-        for p in path:
-            out += list_shards(p)
-        return out
-    path = str(path)
-    if os.path.isdir(path):
-        man = os.path.join(path, MANIFEST)
-        if os.path.exists(man):
-            with open(man) as f:
-                m = json.load(f)
-            return [(os.path.join(path, s["file"]), int(s["num_samples"])) for s in m["shards"]]
-        names = sorted(n for n in os.listdir(path) if n.startswith("shard-") and n.endswith(".h5"))
-        return [(os.path.join(path, n), None) for n in names]
-    return [(path, None)]
-
-
-def unpack_silhouette(packed: np.ndarray, width: int) -> np.ndarray:
-    """(..., H, ceil(W/8)) uint8 bit-packed along the width -> (..., H, W) bool."""
-    return np.unpackbits(packed, axis=-1, count=width).astype(bool)
-
-
-class ShardDataset:
-    """Samples of one or more shards, as a map-style dataset (torch ``DataLoader`` compatible).
-
-    No torch import, and no HDF5 handle is opened in ``__init__`` beyond reading sample
-    counts: files open lazily in whichever process reads (each DataLoader worker opens
-    its own; handles are dropped when pickled, so spawn/forkserver work). The small
-    per-sample arrays of a shard are read whole on first use and kept in memory.
-
-    ``ds[i]`` is a dict of numpy arrays named as the datasets (one sample), plus
-    ``source`` (the sequence name) and ``index`` (the global sample index);
-    ``silhouette`` is unpacked to (H, W) bool; ``images`` are raw JPEG bytes (uint8).
-    """
-
-    def __init__(self, path: PathLike, fields: Optional[Sequence[str]] = None, max_open: int = 16,
-                 unpack: bool = True) -> None:
-        self.shards = []
-        counts = []
-        for p, n in list_shards(path):
-            if n is None:
-                n = int(read_attrs(p)["num_samples"])
-            self.shards.append(p)
-            counts.append(n)
-        if not self.shards:
-            raise FileNotFoundError(f"{path}: no shards found")
-        self.offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-        self.fields = None if fields is None else list(fields)
-        self.max_open = int(max_open)
-        self.unpack = unpack
-        self._handles = {}
-        self._cache = {}
-        self._pid = None
-        self._meta = None
-
-    def __len__(self):
-        return int(self.offsets[-1])
-
-    def __getstate__(self):
-        state = self.__dict__.copy()
-        state["_handles"], state["_cache"], state["_pid"] = {}, {}, None
-        return state
-
-    @property
-    def attrs(self) -> Dict[str, object]:
-        """Attributes of the first shard (keypoint names, crop size, config, ...)."""
-        if self._meta is None:
-            self._meta = read_attrs(self.shards[0])
-        return self._meta
-
-    @property
-    def keypoint_names(self) -> List[str]:
-        return list(self.attrs["keypoint_names"])
-
-    @property
-    def crop_size(self) -> int:
-        return int(self.attrs["crop_size"])
-
-    def locate(self, index: int) -> Tuple[int, int]:
-        if index < 0:
-            index += len(self)
-        if not 0 <= index < len(self):
-            raise IndexError(f"sample {index} out of range for {len(self)} samples")
-        s = bisect.bisect_right(self.offsets, index) - 1
-        return s, int(index - self.offsets[s])
-
-    def _open(self, s):
-        import h5py
-        if self._pid != os.getpid():  # a forked child must not reuse its parent's handles
-            self._handles, self._cache, self._pid = {}, {}, os.getpid()
-        if s not in self._handles:
-            if len(self._handles) >= self.max_open:
-                old = next(iter(self._handles))
-                self._handles.pop(old).close()
-                self._cache.pop(old, None)
-            f = h5py.File(self.shards[s], "r")
-            self._handles[s] = f
-            names = [k for k in f.keys() if k != "sources"]
-            self._cache[s] = {
-                "fields": [k for k in names if self.fields is None or k in self.fields],
-                "small": {k: f[k][()] for k in names if f[k].chunks is None
-                          and (self.fields is None or k in self.fields)},
-                "sources": f["sources"].asstr()[()],
-                "width": int(f.attrs["crop_size"]),
-            }
-        return self._handles[s], self._cache[s]
-
-    def __getitem__(self, index):
-        s, i = self.locate(int(index))
-        f, c = self._open(s)
-        out = {}
-        for k in c["fields"]:
-            small = c["small"].get(k)
-            out[k] = small[i] if small is not None else f[k][i]
-        if self.unpack and "silhouette" in out:
-            out["silhouette"] = unpack_silhouette(out["silhouette"], c["width"])
-        sid = c["small"]["source_id"][i] if "source_id" in c["small"] else f["source_id"][i]
-        out["source"] = str(c["sources"][sid])
-        out["index"] = int(self.offsets[s] + i)
-        return out
-
-    def close(self) -> None:
-        for f in self._handles.values():
-            f.close()
-        self._handles, self._cache = {}, {}

@@ -1,12 +1,12 @@
-"""Image-shard pieces shared by the writer and readers (docs/image_shards.md).
+"""Image-shard pieces shared by the writer and readers (docs/image_shards.md): the one JPEG codec.
 
 An image shard is a keypoint shard plus ``images`` (JPEG bytes per sample, a
 variable-length uint8 dataset) and ``keypoint_visibility`` (COCO-style 0/1/2 per
 target keypoint, for heatmap targets). No GL here: the images come from
-``synth.render.render_rgb`` and the occlusion test takes a depth map from
-``synth.render.render_depth``.
+``synth.render.crops.render_rgb`` and the occlusion test takes a depth map from
+``synth.render.crops.render_depth``.
 """
-from typing import Sequence, Union
+from typing import Union
 
 import numpy as np
 
@@ -32,18 +32,10 @@ def encode_jpeg(rgb: np.ndarray, quality: int = DEFAULT_QUALITY) -> np.ndarray:
     rgb = np.asarray(rgb)
     if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
         raise ValueError(f"expected an (H, W, 3) uint8 RGB image, got {rgb.dtype} {rgb.shape}")
-    ok, buf = cv2.imencode(".jpg", rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(rgb[..., ::-1]), [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
     if not ok:
         raise ValueError("JPEG encoding failed")
     return buf.reshape(-1)
-
-
-def encode_jpegs(images: Union[np.ndarray, Sequence[np.ndarray]], quality: int = DEFAULT_QUALITY) -> np.ndarray:
-    """(N, H, W, 3) uint8 -> object array (N,) of uint8 JPEG byte arrays (h5py vlen-ready)."""
-    out = np.empty(len(images), dtype=object)
-    for i, img in enumerate(images):
-        out[i] = encode_jpeg(img, quality)
-    return out
 
 
 def decode_jpeg(buf: Union[bytes, bytearray, memoryview, np.ndarray]) -> np.ndarray:

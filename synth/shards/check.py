@@ -10,7 +10,7 @@ order of cost:
    dataset is at most ``SHA256_AUTO_BYTES`` (hashing runs at disk speed, so a large
    vertex dataset would take minutes at every start; ``xformer verify`` hashes always);
 3. opens as HDF5; the attributes a reader needs; ``num_samples`` agrees with the manifest;
-4. the datasets the reader needs exist with the schema's shapes (``synth.shards.DATASETS``;
+4. the datasets the reader needs exist with the schema's shapes (``synth.shards.schema``;
    ``vertices`` (N, V, 3), ``images`` (N,)), K and V and the crop size the same in every shard;
 5. no NaN or inf in the small float inputs (read whole: readers load them whole anyway).
 
@@ -24,8 +24,8 @@ from typing import Callable, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from .atomic_io import sha256_file
-from .shards import DATASETS, MANIFEST
+from ..atomic_io import sha256_file
+from .schema import MANIFEST, expected_shape
 
 __all__ = ["BadFile", "Scan", "scan", "checked_shards", "format_bad", "SHA256_AUTO_BYTES", "SHA256_MODES"]
 
@@ -160,7 +160,8 @@ def _check_content(f, rec, required, optional, finite, ref):
         return f"missing dataset(s) {absent}{hint}", n
     for name in list(required) + [d for d in optional if d in f]:
         ds = f[name]
-        want = _expected_shape(name, n, k, ds, ref)
+        v = ref.get("V") or (ds.shape[1] if ds.ndim == 3 else -1)
+        want = expected_shape(name, n, k, v, crop)
         if want is not None and tuple(ds.shape) != want:
             return f"{name} has shape {tuple(ds.shape)}, expected {want}", n
     for name in finite:
@@ -175,18 +176,6 @@ def _check_content(f, rec, required, optional, finite, ref):
     if "vertices" in f and "V" not in ref:
         ref["V"] = int(f["vertices"].shape[1]) if f["vertices"].ndim == 3 else None
     return None, n
-
-
-def _expected_shape(name, n, k, ds, ref):
-    if name in DATASETS:
-        return (n,) + tuple(k if t == "K" else t for t in DATASETS[name][1])
-    if name == "vertices":
-        return (n, ref.get("V") or (ds.shape[1] if ds.ndim == 3 else -1), 3)
-    if name == "images":
-        return (n,)
-    if name == "keypoint_visibility":
-        return (n, k)
-    return None
 
 
 def checked_shards(path: Union[str, os.PathLike], required: Sequence[str], skip_bad: bool = False,

@@ -5,17 +5,17 @@ and exits 1 when there is any problem.
 """
 import json
 import os
-import re
 from dataclasses import dataclass, field
 from typing import List, Union
 
 import numpy as np
 
-from . import rng as R
-from .atomic_io import sha256_file
-from .config import GenerateConfig
-from .recipe import project
-from .shards import DATASETS, FORMAT, MANIFEST, REQUIRED_ATTRS, SCHEMA_VERSION, read_attrs, shard_name
+from .. import rng as R
+from ..atomic_io import sha256_file
+from ..config import GenerateConfig
+from ..recipe import project
+from .reader import read_attrs
+from .schema import DATASETS, FORMAT, MANIFEST, REQUIRED_ATTRS, SCHEMA_VERSION, SHARD_RE, expected_shape, shard_name
 
 REPROJECTION_TOL_PX = 1e-3
 MODEL_TOL_M = 1e-4
@@ -64,12 +64,12 @@ def verify_dir(path: Union[str, os.PathLike], model: Union[str, bool, None] = No
         rep.problems.append(f"{man_path}: not marked complete")
     listed = {s["file"] for s in man.get("shards", [])}
     for n in sorted(os.listdir(path)):
-        if re.fullmatch(r"shard-\d{5}\.h5", n) and n not in listed:
+        if SHARD_RE.fullmatch(n) and n not in listed:
             rep.problems.append(f"{os.path.join(path, n)}: shard not listed in the manifest")
         elif ".tmp-" in n:
             rep.notes.append(f"{n}: temporary file of an interrupted run (removed by the next generate)")
     expect = 0
-    from .progress import progress_bar
+    from ..progress import progress_bar
 
     for s in progress_bar(sorted(man.get("shards", []), key=lambda s: s["index"]), desc="verify", unit="shard",
                           enabled=progress):
@@ -148,11 +148,11 @@ def _check_attrs(path, a, man, rep):
 
 
 def _check_schema(path, f, a, N, K, rep):
-    for name, (dtype, tail) in DATASETS.items():
+    for name, (dtype, _) in DATASETS.items():
         if name not in f:
             rep.problems.append(f"{path}: dataset {name!r} missing")
             continue
-        shape = (N,) + tuple(K if t == "K" else t for t in tail)
+        shape = expected_shape(name, N, K)
         ds = f[name]
         if ds.shape != shape or ds.dtype != np.dtype(dtype):
             rep.problems.append(f"{path}: {name} is {ds.dtype}{ds.shape}, expected {dtype}{shape}")
@@ -161,15 +161,17 @@ def _check_schema(path, f, a, N, K, rep):
     cfg = a["config"]
     if cfg["vertices"] != "none":
         v = f.get("vertices")
-        if v is None or v.dtype != np.dtype(cfg["vertices"]) or v.shape[0] != N or v.shape[2] != 3:
+        if (v is None or v.dtype != np.dtype(cfg["vertices"]) or v.ndim != 3
+                or v.shape != expected_shape("vertices", N, K, v.shape[1])):
             rep.problems.append(f"{path}: vertices missing or not {cfg['vertices']} (N, V, 3)")
         elif v.chunks != (1,) + v.shape[1:]:
             rep.problems.append(f"{path}: vertices are not stored one sample per chunk ({v.chunks})")
     if cfg["silhouettes"]:
         s = f.get("silhouette")
         size = int(a["crop_size"])
-        if s is None or s.shape != (N, size, -(-size // 8)) or s.dtype != np.uint8:
-            rep.problems.append(f"{path}: silhouette missing or not uint8 (N, {size}, {-(-size // 8)})")
+        want = expected_shape("silhouette", N, K, crop_size=size)
+        if s is None or s.shape != want or s.dtype != np.uint8:
+            rep.problems.append(f"{path}: silhouette missing or not uint8 (N, {want[1]}, {want[2]})")
     if cfg["images"] != "none" and "images" not in f:
         rep.problems.append(f"{path}: images missing")
 
@@ -219,7 +221,7 @@ def _text(x):
 
 def _check_detector_inputs(path, d, a, cfg, sources, rep):
     """Detector-like inputs are a pure function of stored arrays: recompute them and compare."""
-    from .detector_noise import apply
+    from ..detector_noise import apply
     kp = d["keypoints_2d"]
     if (kp[..., 2] < 0).any() or (kp[..., 2] > 1).any():
         rep.problems.append(f"{path}: keypoint confidence outside [0, 1]")
@@ -237,7 +239,7 @@ def _load_checker(attrs, cfg, model):
     """Bodies to recompute samples with, or None (with the reason) when they would not be the same model."""
     from smpl_layer import BodyModelError
 
-    from .bodies import load_bodies
+    from ..bodies import load_bodies
     spec = model or cfg.body.model
     try:
         bodies = load_bodies(spec, cfg.body.gendered, cfg.body.keypoints, cfg.body.keypoint_regressor)

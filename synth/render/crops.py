@@ -7,7 +7,7 @@ int (square) or (H, W). The projection is orthographic along z, so a silhouette 
 (r, c) is on exactly when the mesh covers the point (c + 0.5, r + 0.5) of the crop:
 masks, depth maps and projected keypoints line up pixel for pixel.
 
-GL is created lazily, once per process (``synth.gl_context``); importing this module
+GL is created lazily, once per process (``synth.render.gl_context``); importing this module
 creates nothing, so it is safe to import before forking workers.
 """
 import os
@@ -15,12 +15,10 @@ from typing import Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from synth import appearance
-from synth.gl_context import RenderError, get_renderer, import_pyrender
-from synth.masks import pack_masks, packed_width, unpack_masks  # noqa: F401 (re-exported)
+from . import appearance
+from .gl_context import RenderError, get_renderer, import_pyrender
 
-__all__ = ["render_silhouettes", "render_depth", "render_rgb", "render_shaded",
-           "pack_masks", "unpack_masks", "packed_width", "crop_to_gl", "RenderError"]
+__all__ = ["render_silhouettes", "render_depth", "render_rgb", "render_shaded", "crop_to_gl", "RenderError"]
 
 _Z_MARGIN = 1.0  # metres between the near plane / the nearest vertex and the far plane
 

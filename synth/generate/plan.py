@@ -14,7 +14,7 @@ from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from .motion.source import SequenceInfo, subsample_count, subsample_frames
+from ..motion.source import SequenceInfo, subsample_count, subsample_frames
 
 
 @dataclass

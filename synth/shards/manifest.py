@@ -12,15 +12,15 @@ import re
 import shutil
 from typing import TYPE_CHECKING, Any, Dict, Iterable, List, Optional, Union
 
-from . import __version__
-from .atomic_io import publish, sha256_file, temp_path, write_atomic
-from .shards import FORMAT, MANIFEST, SCHEMA_VERSION
+from .. import __version__
+from ..atomic_io import publish, sha256_file, temp_path, write_atomic
+from .schema import FORMAT, MANIFEST, SCHEMA_VERSION
 
-if TYPE_CHECKING:  # the runner imports this module; these are only its arguments' types
-    from .bodies import Bodies
-    from .config import GenerateConfig
-    from .motion.source import MotionSource
-    from .plan import Plan
+if TYPE_CHECKING:  # the generate run imports this module; these are only its arguments' types
+    from ..bodies import Bodies
+    from ..config import GenerateConfig
+    from ..generate.plan import Plan
+    from ..motion.source import MotionSource
 
 JOB_PATTERN = "manifest.job-{:05d}-of-{:05d}.json"
 _JOB_RE = re.compile(r"manifest\.job-(\d{5})-of-(\d{5})\.json$")
@@ -121,7 +121,7 @@ def merge(dirs: Iterable[Union[str, os.PathLike]], out: Optional[Union[str, os.P
     if covered != first["num_samples"]:
         raise MergeError(f"the shards hold {covered} samples, the plan {first['num_samples']}")
     os.makedirs(out, exist_ok=True)
-    from .progress import progress_bar
+    from ..progress import progress_bar
 
     for idx, (d, s) in progress_bar(sorted(shards.items()), desc="merge", unit="shard", enabled=progress):
         src, dst = os.path.join(d, s["file"]), os.path.join(out, s["file"])
