@@ -69,7 +69,7 @@ def test_file_digest_of_empty_and_small_files(tmp_path):
 
 
 def test_an_unpublished_shard_becomes_the_same_file_once_published(tmp_path, rng):
-    """The generator's workers close a shard unpublished; the parent's ``publish_shard`` puts it in
+    """The generator's workers close a shard unpublished; the parent's ``synth.atomic_io.publish`` puts it in
     place: the bytes and digest of a plain ``close``, and nothing at the final name before."""
     from synth.atomic_io import publish
     verts = rng.normal(0, 0.4, (9, 300, 3)).astype(np.float32)
@@ -96,3 +96,17 @@ def test_float16_rounding_into_a_reused_array(rng):
     assert np.shares_memory(got, out) and got.view(np.uint16).tobytes() == want.view(np.uint16).tobytes()
     with pytest.raises(ValueError, match="C-contiguous"):
         storage_array(x, np.float16, np.empty(x.shape, np.float32))
+
+
+def test_the_writer_creates_the_schema_shapes(tmp_path):
+    """Every dataset the writer creates has the shape the checks expect (one list of fields and shapes)."""
+    from synth.shards.schema import DATASETS, OPTIONAL, expected_shape
+    n, k, v, crop = 5, 17, 300, 20
+    w = ShardWriter(tmp_path / "s.h5", {"x": 1}, n, k, ["seq"], vertices=("float16", v), silhouette=(crop, crop),
+                    images=True)
+    w.close()
+    with h5py.File(tmp_path / "s.h5", "r") as f:
+        shapes = {name: f[name].shape for name in f if name != "sources"}
+    assert set(shapes) == set(DATASETS) | set(OPTIONAL)
+    assert shapes == {name: expected_shape(name, n, k, v, crop) for name in shapes}
+    assert shapes["silhouette"] == (n, crop, 3)  # 20 pixels bit-packed into 3 bytes per row
