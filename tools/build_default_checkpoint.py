@@ -115,7 +115,8 @@ def main(argv=None) -> int:
         "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
         "built_in_s": round(time.time() - t0),
     }
-    (out / "card.json").write_text(json.dumps(card, indent=1))
+    from synth.atomic_io import write_atomic
+    write_atomic(out / "card.json", json.dumps(card, indent=1))
     from train.weights import export_weights
 
     export_weights(last, dst, card)

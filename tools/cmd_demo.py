@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 from smpl_layer import BodyModel, BodyModelError
+from synth.atomic_io import write_atomic
 from tools import heldout_sets
 
 TRAIN_PRIMITIVES = "walk,run,squat,reach,wave"
@@ -166,7 +167,7 @@ def run(args):
     t = _step("held-out sets, last checkpoints")
     if len(results) > 1:
         print("\n".join(comparison_table(results)))
-    (out / "comparison.json").write_text(json.dumps(
+    write_atomic(out / "comparison.json", json.dumps(
         {k: {"params": v["params"], "samples": v["samples"], "sets": v["sets"], "bodies": v["bodies"]}
          for k, v in results.items()},
         indent=1))

@@ -90,7 +90,7 @@ def run(args):
     shard_stats.figure(arrays, stats, crop, names, sources, args.out, title=title, top_sources=args.top_sources)
     print(f"wrote {args.out}")
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(stats, f, indent=1)
+        from synth.atomic_io import write_atomic
+        write_atomic(args.json, json.dumps(stats, indent=1))
         print(f"wrote {args.json}")
     return 0

@@ -151,7 +151,8 @@ class Trainer:
         self.logger = RunLogger(self.out_dir, enabled=self.dist.is_main, resume_step=self.step if resume else None)
         if self.dist.is_main:
             self.out_dir.mkdir(parents=True, exist_ok=True)
-            (self.out_dir / "config.yaml").write_text(dump_config(cfg))
+            from synth.atomic_io import write_atomic
+            write_atomic(self.out_dir / "config.yaml", dump_config(cfg))
 
     # --- checkpoints ----------------------------------------------------------------
     def state(self) -> Dict:
