@@ -7,7 +7,8 @@ import h5py
 import numpy as np
 import pytest
 
-from synth.shards import ShardWriter, sha256_file, storage_array
+from synth.atomic_io import sha256_file
+from synth.shards.writer import ShardWriter, storage_array
 
 
 def _edge_float32(rng):
@@ -68,9 +69,9 @@ def test_file_digest_of_empty_and_small_files(tmp_path):
 
 
 def test_an_unpublished_shard_becomes_the_same_file_once_published(tmp_path, rng):
-    """The generator's workers close a shard unpublished; the parent's ``publish_shard`` puts it in
+    """The generator's workers close a shard unpublished; the parent's ``synth.atomic_io.publish`` puts it in
     place: the bytes and digest of a plain ``close``, and nothing at the final name before."""
-    from synth.shards import publish_shard
+    from synth.atomic_io import publish
     verts = rng.normal(0, 0.4, (9, 300, 3)).astype(np.float32)
     digest = _write(tmp_path / "closed.h5", verts, "float16", plain=False)
     path = tmp_path / "published.h5"
@@ -80,7 +81,7 @@ def test_an_unpublished_shard_becomes_the_same_file_once_published(tmp_path, rng
         w.write(c0, {"vertices": v, "keypoints_3d": np.full((len(v), 17, 3), c0, np.float32)})
     tmp = w.close_unpublished()
     assert not path.exists() and os.path.exists(tmp)
-    assert publish_shard(tmp, str(path)) == digest
+    assert publish(tmp, str(path), digest=True) == digest
     assert path.read_bytes() == (tmp_path / "closed.h5").read_bytes()
     assert not list(tmp_path.glob("*.tmp-*"))
 
@@ -95,3 +96,17 @@ def test_float16_rounding_into_a_reused_array(rng):
     assert np.shares_memory(got, out) and got.view(np.uint16).tobytes() == want.view(np.uint16).tobytes()
     with pytest.raises(ValueError, match="C-contiguous"):
         storage_array(x, np.float16, np.empty(x.shape, np.float32))
+
+
+def test_the_writer_creates_the_schema_shapes(tmp_path):
+    """Every dataset the writer creates has the shape the checks expect (one list of fields and shapes)."""
+    from synth.shards.schema import DATASETS, OPTIONAL, expected_shape
+    n, k, v, crop = 5, 17, 300, 20
+    w = ShardWriter(tmp_path / "s.h5", {"x": 1}, n, k, ["seq"], vertices=("float16", v), silhouette=(crop, crop),
+                    images=True)
+    w.close()
+    with h5py.File(tmp_path / "s.h5", "r") as f:
+        shapes = {name: f[name].shape for name in f if name != "sources"}
+    assert set(shapes) == set(DATASETS) | set(OPTIONAL)
+    assert shapes == {name: expected_shape(name, n, k, v, crop) for name in shapes}
+    assert shapes["silhouette"] == (n, crop, 3)  # 20 pixels bit-packed into 3 bytes per row

@@ -24,7 +24,7 @@ from synth_helpers import (  # noqa: F401
 )
 
 from synth.recipe import fit_camera, project
-from synth.shards import ShardDataset
+from synth.shards.reader import ShardDataset
 
 
 @pytest.fixture(scope="module")
@@ -299,7 +299,7 @@ def test_verify_catches_tampering(tmp_path, reference):
     r = cli("verify", bad)
     assert r.returncode == 1 and "sha256" in r.stdout
     man = json.loads((bad / "manifest.json").read_text())
-    from synth.shards import sha256_file
+    from synth.atomic_io import sha256_file
     man["shards"][3]["sha256"] = sha256_file(bad / "shard-00003.h5")
     (bad / "manifest.json").write_text(json.dumps(man))
     r = cli("verify", bad)
@@ -329,7 +329,7 @@ def test_shard_dataset_in_dataloader_workers(reference):
 def test_render_hooks(tmp_path, model):
     """--silhouettes / --images call synth.render; skipped where it or offscreen GL is unavailable."""
     try:
-        import synth.render  # noqa: F401
+        import synth.render.crops  # noqa: F401
     except Exception as e:  # noqa: BLE001
         pytest.skip(f"synth.render not importable: {e}")
     out = tmp_path / "sil"

@@ -14,7 +14,7 @@
   channels (``Xposition Yposition Zposition Zrotation Yrotation Xrotation``), every other
   joint 3 (``Zrotation Yrotation Xrotation``), degrees, ``R = Rz Ry Rx`` (intrinsic);
   End Sites continue the leaves (head up, feet forward, hands along the forearm).
-  ``synth.bvh`` reads it back with its ``smpl`` skeleton map (found by ``auto``).
+  ``synth.motion.bvh`` reads it back with its ``smpl`` skeleton map (found by ``auto``).
 
 Files are written atomically.
 """
@@ -28,8 +28,8 @@ import numpy as np
 
 from smpl_layer.keypoints import SMPL_JOINTS, SMPL_PARENTS
 from smpl_layer.rotations import axis_angle_to_matrix, matrix_to_axis_angle
+from synth.atomic_io import write_atomic
 from synth.geometry import Z_UP_TO_Y_UP
-from train.atomic_io import write_atomic
 
 __all__ = ["amass_arrays", "write_amass", "matrix_to_euler_zyx", "bvh_text", "write_bvh",
            "SMPLH_LEFT_INDEX1", "SMPLH_RIGHT_INDEX1", "BVH_UNITS"]

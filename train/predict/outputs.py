@@ -24,7 +24,7 @@ from typing import Dict, List, Tuple
 
 import numpy as np
 
-from train.atomic_io import write_atomic
+from synth.atomic_io import write_atomic
 from train.data.crop import crop_from_box
 
 __all__ = ["file_label", "persons_rows", "write_meshes", "write_overlays", "overlay_image", "overlay_keypoints",
@@ -68,7 +68,7 @@ def write_meshes(preds, faces: np.ndarray, out_dir, fmt: str = "obj", up: str = 
 def overlay_image(image: np.ndarray, vertices: np.ndarray, faces: np.ndarray, cameras_px: np.ndarray,
                   alpha: float = 0.8) -> np.ndarray:
     """(H, W, 3) uint8 RGB, (P, V, 3), (F, 3), (P, 3) image-pixel cameras -> the image with the meshes over it."""
-    from synth.render import render_shaded, render_silhouettes
+    from synth.render.crops import render_shaded, render_silhouettes
 
     h, w = image.shape[:2]
     out = image.astype(np.float32)

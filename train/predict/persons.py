@@ -28,7 +28,7 @@ from typing import List, Optional, Tuple
 import numpy as np
 import torch
 
-from train.atomic_io import atomic_open
+from synth.atomic_io import atomic_open
 from train.data.crop import BOX_SCALE, SquareCrop, crop_from_box
 from train.data.keypoint_files import NUM_COCO, Persons, Selection, image_id_array
 from train.model import COCO17_NAMES

@@ -15,7 +15,7 @@ from typing import List, Tuple
 
 import numpy as np
 
-from train.atomic_io import write_atomic
+from synth.atomic_io import write_atomic
 from train.predict.motion_export import write_amass, write_bvh
 from train.predict.outputs import file_label, persons_rows
 from train.predict.sequence import SequenceFrames

@@ -15,7 +15,7 @@ from typing import Optional, Union
 
 import numpy as np
 
-from train.atomic_io import atomic_open
+from synth.atomic_io import atomic_open
 from train.model.mesh_hierarchy import (
     HierarchyConfig,
     MeshHierarchy,

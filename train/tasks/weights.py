@@ -38,7 +38,7 @@ def export_weights(src, dst, card: Optional[Dict] = None) -> Path:
     """Training checkpoint ``src`` -> weights file ``dst`` (atomic); ``card``: facts for the model card."""
     import torch
 
-    from train.atomic_io import atomic_open
+    from synth.atomic_io import atomic_open
     from train.engine.checkpoint import load_checkpoint, model_spec, resolve_checkpoint
 
     src = resolve_checkpoint(src)

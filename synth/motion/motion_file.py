@@ -27,10 +27,12 @@ import numpy as np
 
 from smpl_layer import BodyModel
 
+from ..atomic_io import atomic_open
+
 FORMAT = "xformer-motion-set"
 VERSION = 1
 SPLITS = ("train", "val", "test")
-DATA_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data")
+DATA_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "data")  # synth/data
 SHIPPED = {"cmu": os.path.join(DATA_DIR, "cmu_mb.npz")}  # source kind -> the motion set shipped for it
 # float16 pose is used where its largest joint error on the open model stays below this: a
 # 1.7 m body filling a 224-pixel crop has ~1 cm per pixel, so 2 mm is a fifth of a pixel
@@ -87,7 +89,7 @@ class MotionSet:
 
 def write_motion_set(path: Union[str, os.PathLike], clips: Sequence[Clip], metadata: Mapping[str, object],
                      pose_dtype: str = "float16") -> Union[str, os.PathLike]:
-    """Write clips (list of ``Clip``) atomically (tmp + fsync + rename); returns ``path``.
+    """Write clips (list of ``Clip``) atomically (``synth.atomic_io``); returns ``path``.
 
     The arrays are checked by the reader's own rules before anything is written.
     """
@@ -110,17 +112,8 @@ def write_motion_set(path: Union[str, os.PathLike], clips: Sequence[Clip], metad
     }
     check_arrays(str(path), arrays)
     path = str(path)
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    tmp = f"{path}.tmp-{os.getpid()}.npz"
-    try:
-        with open(tmp, "wb") as f:
-            np.savez_compressed(f, **arrays)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+    with atomic_open(path, "wb") as f:
+        np.savez_compressed(f, **arrays)
     return path
 
 
