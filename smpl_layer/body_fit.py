@@ -28,7 +28,7 @@ from typing import List, Optional, Tuple
 
 import numpy as np
 
-from .rotations import axis_angle_to_matrix, matrix_to_axis_angle
+from .rotations import axis_angle_to_matrix, matrix_to_axis_angle, nearest_rotation
 
 __all__ = ["FitConfig", "FitPlan", "fit_body", "kabsch", "part_covariances", "rotation_from_covariance",
            "part_rotations", "local_rotations", "global_rotations", "posed_points_affine", "solve_betas",
@@ -169,10 +169,7 @@ def kabsch(target: np.ndarray, rest: np.ndarray, weights: np.ndarray, prior: np.
 
 def rotation_from_covariance(H: np.ndarray, prior: np.ndarray, prior_weight: float) -> np.ndarray:
     """(B, m, 3, 3) covariances, priors -> the proper rotations maximising tr(R^T (H + w prior))."""
-    U, _, Vt = np.linalg.svd(H + prior_weight * prior)
-    d = np.sign(np.linalg.det(U @ Vt))
-    U[..., :, 2] *= d[..., None]
-    return U @ Vt
+    return nearest_rotation(H + prior_weight * prior)
 
 
 def part_rotations(plan: FitPlan, target: np.ndarray, rest: np.ndarray) -> np.ndarray:

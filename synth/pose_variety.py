@@ -10,10 +10,15 @@ from typing import Sequence
 import numpy as np
 
 from smpl_layer import SMPL_JOINTS
-from smpl_layer.rotations import axis_angle_to_matrix
+from smpl_layer.rotations import (
+    axis_angle_to_matrix,
+    euler_xyz,
+    euler_xyz_quat,
+    matrix_to_euler_xyz,
+    quat_to_axis_angle,
+)
 
 from . import rng as R
-from .geometry import euler_xyz, euler_xyz_quat, quat_to_axis_angle
 from .procedural import limits, skeleton
 
 # joint j of a mirrored body takes joint MIRROR_JOINTS[j] of the original (left <-> right)
@@ -39,26 +44,6 @@ def mirror_pose(pose: np.ndarray) -> np.ndarray:
 def mirror_trans(trans: np.ndarray) -> np.ndarray:
     """(n, 3) root translation of the mirror image (x -> -x; exact for a pelvis on the midline)."""
     return (np.asarray(trans) * _MIRROR_POINT).astype(np.asarray(trans).dtype)
-
-
-def matrix_to_euler_xyz(rot: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) -> both xyz Euler solutions (2, ..., 3) radians with R = Rx(a) Ry(b) Rz(c).
-
-    Solution 0 has b in [-pi/2, pi/2]; solution 1 is the same rotation as (a + pi, pi - b, c + pi),
-    wrapped to (-pi, pi]. At gimbal lock (cos b = 0) c is set to 0.
-    """
-    rot = np.asarray(rot, np.float64)
-    b = np.arcsin(np.clip(rot[..., 0, 2], -1.0, 1.0))
-    a = np.arctan2(-rot[..., 1, 2], rot[..., 2, 2])
-    c = np.arctan2(-rot[..., 0, 1], rot[..., 0, 0])
-    lock = np.hypot(rot[..., 0, 0], rot[..., 0, 1]) < 1e-9
-    if lock.any():  # R = Rx(a) Ry(+-pi/2) Rz(c) depends on a +- c only: put it all in a
-        a = np.where(lock, np.arctan2(rot[..., 2, 1], rot[..., 1, 1]), a)
-        c = np.where(lock, 0.0, c)
-    first = np.stack([a, b, c], -1)
-    second = np.stack([a + np.pi, np.pi - b, c + np.pi], -1)
-    second = (second + np.pi) % (2 * np.pi) - np.pi
-    return np.stack([first, second])
 
 
 def _outside(e):

@@ -18,13 +18,12 @@ import numpy as np
 import pytest
 
 from smpl_layer import BodyModel
-from smpl_layer.rotations import axis_angle_to_matrix
-from synth.bvh.kinematics import euler_matrices
+from smpl_layer.rotations import axis_angle_to_matrix, euler_to_matrix, matrix_to_euler_zyx
 from synth.bvh.reader import read_bvh
 from synth.bvh.skeletons import detect
 from synth.geometry import CANONICAL, canonical_transform
 from train.data.keypoint_files import KeypointFileError, read_keypoint_file, select_persons
-from train.motion_export import amass_arrays, matrix_to_euler_zyx, write_amass, write_bvh
+from train.motion_export import amass_arrays, write_amass, write_bvh
 from train.sequence import sequence_frames
 from train.smoothing import OneEuroConfig, one_euro, smooth_rotations
 from train.track_motion import TrackConfig, fill_gaps, pelvis_in_camera, track_motions
@@ -190,8 +189,8 @@ def test_gaps_are_filled_between_their_neighbours():
 def test_euler_zyx_round_trip_with_the_bvh_reader():
     rng = np.random.default_rng(2)
     R = axis_angle_to_matrix(rng.normal(0, 1.5, (500, 3)))
-    R[0] = euler_matrices(np.radians([[30.0, 90.0, 10.0]]), "zyx")[0]  # gimbal lock
-    back = euler_matrices(matrix_to_euler_zyx(R), "zyx")
+    R[0] = euler_to_matrix(np.radians([[30.0, 90.0, 10.0]]), "zyx")[0]  # gimbal lock
+    back = euler_to_matrix(matrix_to_euler_zyx(R), "zyx")
     assert np.abs(back - R).max() < 1e-9
 
 

@@ -3,7 +3,15 @@ import numpy as np
 import pytest
 from synth_helpers import expected_count
 
-from smpl_layer.rotations import axis_angle_to_matrix
+from smpl_layer.rotations import (
+    axis_angle_to_matrix,
+    euler_xyz,
+    euler_xyz_quat,
+    quat_to_axis_angle,
+    rot_x,
+    rot_y,
+    rot_z,
+)
 from synth import geometry, recipe
 from synth import rng as R
 from synth.config import ConfigError, GenerateConfig, load_yaml
@@ -29,8 +37,8 @@ def test_camera_rotation_axes():
     assert np.allclose(geometry.camera_rotation(0, a, 0) @ [1, 0, 0], [1, 0, 0])
     assert np.allclose(geometry.camera_rotation(0, 0, a) @ [0, 1, 0], [0, 1, 0])
     e = np.random.default_rng(0).uniform(-1, 1, (20, 3))
-    ref = np.stack([geometry.rot_x(x[0]) @ geometry.rot_y(x[1]) @ geometry.rot_z(x[2]) for x in e])
-    np.testing.assert_allclose(geometry.euler_xyz(e), ref, atol=1e-12)
+    ref = np.stack([rot_x(x[0]) @ rot_y(x[1]) @ rot_z(x[2]) for x in e])
+    np.testing.assert_allclose(euler_xyz(e), ref, atol=1e-12)
 
 
 def test_quaternion_path_matches_matrices():
@@ -38,8 +46,8 @@ def test_quaternion_path_matches_matrices():
     e = rng.uniform(-3, 3, (500, 3))
     e[:3] = 0
     e[3] = [np.pi, 0, 0]
-    a = geometry.quat_to_axis_angle(geometry.euler_xyz_quat(e))
-    np.testing.assert_allclose(axis_angle_to_matrix(a), geometry.euler_xyz(e), atol=1e-12)
+    a = quat_to_axis_angle(euler_xyz_quat(e))
+    np.testing.assert_allclose(axis_angle_to_matrix(a), euler_xyz(e), atol=1e-12)
     assert (np.linalg.norm(a, axis=1) <= np.pi + 1e-12).all()
 
 
@@ -49,8 +57,8 @@ def test_canonical_transform_removes_heading_keeps_lean():
     # a swing: rotation about a horizontal axis (no twist about the vertical)
     swing = np.stack([rng.uniform(-0.5, 0.5, 50), np.zeros(50), rng.uniform(-0.3, 0.3, 50)], 1)
     lean = axis_angle_to_matrix(swing)
-    world = geometry.rot_y(h) @ lean
-    np.testing.assert_allclose(geometry.heading_angle(geometry.rot_y(h)), h, atol=1e-9)
+    world = rot_y(h) @ lean
+    np.testing.assert_allclose(geometry.heading_angle(rot_y(h)), h, atol=1e-9)
     cam = geometry.canonical_transform(world) @ world
     # upright and facing the camera: body up (+y) maps to image up (-y), front (+z) to -z
     up, front = cam[:, :, 1], cam[:, :, 2]

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from synth_helpers import scratch, write_model  # noqa: F401
 
-from smpl_layer.rotations import axis_angle_to_matrix
+from smpl_layer.rotations import axis_angle_to_matrix, rot_x, rot_y
 from synth import geometry
 from synth import rng as R
 from synth.bodies import load_bodies
@@ -22,7 +22,7 @@ def _batch(n=64, seed=0):
     rng = np.random.default_rng(seed)
     pose = rng.normal(0, 0.2, (n, 72)).astype(np.float32)
     # world root: random heading, some lean, y-up
-    world = geometry.rot_y(rng.uniform(-np.pi, np.pi, n)) @ geometry.rot_x(rng.uniform(-0.3, 0.3, n))
+    world = rot_y(rng.uniform(-np.pi, np.pi, n)) @ rot_x(rng.uniform(-0.3, 0.3, n))
     from smpl_layer.rotations import matrix_to_axis_angle
     pose[:, :3] = matrix_to_axis_angle(world)
     trans = rng.normal(0, 1, (n, 3)).astype(np.float32)

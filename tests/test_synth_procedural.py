@@ -2,9 +2,8 @@
 import numpy as np
 import pytest
 
-from smpl_layer.rotations import axis_angle_to_matrix
+from smpl_layer.rotations import axis_angle_to_matrix, euler_xyz_quat
 from synth.config import PRIMITIVES
-from synth.geometry import euler_xyz_quat
 from synth.procedural import ProceduralSource, limits, skeleton
 from synth.procedural.source import perturbation
 

@@ -27,12 +27,12 @@ from typing import Callable
 import numpy as np
 
 from smpl_layer.keypoints import SMPL_JOINTS, SMPL_PARENTS
-from smpl_layer.rotations import axis_angle_to_matrix, matrix_to_axis_angle
+from smpl_layer.rotations import axis_angle_to_matrix, matrix_to_axis_angle, matrix_to_euler_zyx
 from synth.geometry import Z_UP_TO_Y_UP
 
 from .atomic_io import write_atomic
 
-__all__ = ["amass_arrays", "write_amass", "matrix_to_euler_zyx", "bvh_text", "write_bvh",
+__all__ = ["amass_arrays", "write_amass", "bvh_text", "write_bvh",
            "SMPLH_LEFT_INDEX1", "SMPLH_RIGHT_INDEX1", "BVH_UNITS"]
 
 SMPLH_LEFT_INDEX1, SMPLH_RIGHT_INDEX1 = 22, 37  # SMPL-H joints standing for SMPL's hands
@@ -60,17 +60,6 @@ def write_amass(path, motion, rest_pelvis) -> Path:
     buf = io.BytesIO()
     np.savez(buf, **amass_arrays(motion, rest_pelvis))
     return write_atomic(path, buf.getvalue())
-
-
-def matrix_to_euler_zyx(R: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) -> (..., 3) radians (z, y, x) with R = Rz(z) Ry(y) Rx(x); y in [-pi/2, pi/2]."""
-    R = np.asarray(R, np.float64)
-    sy = np.clip(-R[..., 2, 0], -1.0, 1.0)
-    y = np.arcsin(sy)
-    lock = np.abs(sy) > 1 - 1e-12  # y = +-90 deg: only z -+ x is defined; x = 0
-    z = np.where(lock, np.arctan2(-R[..., 0, 1], R[..., 1, 1]), np.arctan2(R[..., 1, 0], R[..., 0, 0]))
-    x = np.where(lock, 0.0, np.arctan2(R[..., 2, 1], R[..., 2, 2]))
-    return np.stack([z, y, x], -1)
 
 
 def _children(j):

@@ -15,10 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from synth.geometry import quat_to_axis_angle
+from smpl_layer.rotations import axis_angle_to_quaternion, quat_to_axis_angle
 
-__all__ = ["OneEuroConfig", "one_euro", "axis_angle_to_quaternion", "continuous_quaternions",
-           "smooth_rotations", "smooth_track"]
+__all__ = ["OneEuroConfig", "one_euro", "continuous_quaternions", "smooth_rotations", "smooth_track"]
 
 
 @dataclass
@@ -49,15 +48,6 @@ def one_euro(x: np.ndarray, fps: float, cfg: OneEuroConfig = OneEuroConfig()) ->
         a = _alpha(cfg.min_cutoff + cfg.beta * np.abs(dx), fps)
         out[t] = out[t - 1] + a * (x[t] - out[t - 1])
     return out
-
-
-def axis_angle_to_quaternion(aa: np.ndarray) -> np.ndarray:
-    """(..., 3) axis-angle -> (..., 4) unit quaternions (w, x, y, z)."""
-    aa = np.asarray(aa, np.float64)
-    angle = np.linalg.norm(aa, axis=-1, keepdims=True)
-    # sin(a/2)/a -> 1/2 as a -> 0
-    k = np.where(angle > 1e-12, np.sin(0.5 * angle) / np.where(angle > 1e-12, angle, 1.0), 0.5)
-    return np.concatenate([np.cos(0.5 * angle), aa * k], axis=-1)
 
 
 def continuous_quaternions(q: np.ndarray) -> np.ndarray:

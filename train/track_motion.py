@@ -27,11 +27,16 @@ from typing import List, Optional
 
 import numpy as np
 
-from smpl_layer.rotations import axis_angle_to_matrix, matrix_to_axis_angle
-from synth.geometry import CANONICAL, quat_to_axis_angle
+from smpl_layer.rotations import (
+    axis_angle_to_matrix,
+    axis_angle_to_quaternion,
+    matrix_to_axis_angle,
+    quat_to_axis_angle,
+)
+from synth.geometry import CANONICAL
 
 from .data.crop import BOX_SCALE, crop_from_box
-from .smoothing import OneEuroConfig, axis_angle_to_quaternion, continuous_quaternions, smooth_track
+from .smoothing import OneEuroConfig, continuous_quaternions, smooth_track
 
 __all__ = ["TrackConfig", "TrackMotion", "pelvis_in_camera", "principal_point", "camera_to_world",
            "fill_gaps", "track_motions"]

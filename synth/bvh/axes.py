@@ -4,9 +4,9 @@ from typing import Dict, Optional, Tuple
 import numpy as np
 
 from smpl_layer import SMPL_JOINTS
+from smpl_layer.rotations import normalize
 
 from .reader import Bvh, BvhError
-from .rotmath import normalize
 from .skeletons import CMU_UNIT
 
 # common units (metres per unit) a measured rig size is snapped to when it is within SNAP of one

@@ -9,9 +9,8 @@ from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from smpl_layer.rotations import quaternion_to_matrix
+from smpl_layer.rotations import euler_to_matrix
 
-from ..geometry import quat_axis, quat_mul
 from .reader import Bvh
 
 #: per joint: (position columns, position axes, rotation columns, rotation order)
@@ -53,20 +52,8 @@ def local_transforms(bvh: Bvh, rows: Optional[np.ndarray] = None) -> Tuple[np.nd
     for order, items in by_order.items():  # one batched Euler conversion per distinct channel order
         joints = [j for j, _ in items]
         cols = np.array([rc for _, rc in items]).T  # (k, len(order))
-        rot[joints] = euler_matrices(np.radians(motion.T[cols].transpose(1, 2, 0)), order)
+        rot[joints] = euler_to_matrix(np.radians(motion.T[cols].transpose(1, 2, 0)), order)
     return trans, rot
-
-
-def euler_matrices(angles: np.ndarray, order: str) -> np.ndarray:
-    """R (..., 3, 3) = R_order[0](a_0) R_order[1](a_1) ... for (..., k) radians and a k-letter order ("zyx").
-
-    Composed as quaternions (elementwise products): several times faster than
-    multiplying batches of 3 x 3 matrices.
-    """
-    q = quat_axis("xyz".index(order[0]), angles[..., 0])
-    for i in range(1, len(order)):
-        q = quat_mul(q, quat_axis("xyz".index(order[i]), angles[..., i]))
-    return quaternion_to_matrix(q)
 
 
 def forward_kinematics(bvh: Bvh, rows: Optional[np.ndarray] = None) -> Tuple[np.ndarray, np.ndarray]:

@@ -28,12 +28,12 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from smpl_layer import SMPL_JOINTS
-from smpl_layer.rotations import matrix_to_axis_angle
+from smpl_layer.rotations import matrix_to_axis_angle, normalize, rotation_about, rotation_between
 
 from .axes import detect_axes, metres_per_unit, world_basis
 from .kinematics import chain, end_site_positions, local_transforms, rest_positions, rest_translations
 from .reader import Bvh
-from .rotmath import angle_about, conjugate, normalize, rotation_about, rotation_between, triad, wahba
+from .rotmath import angle_about, conjugate, triad, wahba
 from .segments import CHILDREN, PARENTS, UP, JointPlan, plan
 from .skeletons import SkeletonMap
 

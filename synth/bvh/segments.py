@@ -14,9 +14,9 @@ from typing import Dict, List
 import numpy as np
 
 from smpl_layer import SMPL_JOINTS, SMPL_PARENTS
+from smpl_layer.rotations import normalize
 
 from .reader import Bvh, BvhError
-from .rotmath import normalize
 
 PARENTS = np.array(SMPL_PARENTS)
 CHILDREN = [[c for c in range(24) if SMPL_PARENTS[c] == j] for j in range(24)]

@@ -10,8 +10,7 @@ from typing import Optional
 import numpy as np
 
 from smpl_layer import SMPL_PARENTS
-
-from ..geometry import euler_xyz, quat_axis, quat_mul, rot_x, rot_y, rot_z
+from smpl_layer.rotations import euler_xyz, quat_axis, quat_mul, rot_x, rot_y, rot_z
 
 PARENTS = np.array(SMPL_PARENTS)
 REST_JOINTS = np.array([
@@ -177,7 +176,7 @@ def intersecting(euler_deg: np.ndarray, quats: np.ndarray) -> np.ndarray:
     for every frame, computed mostly on planes.
 
     euler_deg (T, 24, 3) local angles, root row 0; quats (T, 24, 4) their quaternions
-    (``geometry.euler_xyz_quat`` of the radians), which a caller converting poses has anyway.
+    (``smpl_layer.rotations.euler_xyz_quat`` of the radians), which a caller converting poses has anyway.
     A frame with a pair within ``_DECIDE_MARGIN`` of its threshold, or with near-parallel
     bones, is decided by the exact path.
     """

@@ -14,7 +14,8 @@ from typing import List, Sequence, Tuple
 
 import numpy as np
 
-from ..geometry import euler_xyz_quat, quat_to_axis_angle
+from smpl_layer.rotations import euler_xyz_quat, quat_to_axis_angle
+
 from ..motion import Motion, MotionSource, SequenceInfo
 from . import limits, skeleton
 from .primitives import PRIMITIVES, sample_style
