@@ -1,7 +1,7 @@
 """Named keypoint sets: joint names, vertex regressors and their side check."""
 import warnings
 from dataclasses import dataclass
-from typing import List, Optional
+from typing import List, Optional, Sequence
 
 import numpy as np
 
@@ -27,6 +27,25 @@ H36M17 = [
     "head", "L_shoulder", "L_elbow", "L_wrist", "R_shoulder", "R_elbow", "R_wrist",
 ]
 DEFAULT_NAMES = {"coco17": COCO17, "h36m17": H36M17}
+
+
+def flip_permutation_from_names(names: Sequence[str]) -> List[int]:
+    """Left/right swap from names like ``L_hip``/``R_hip``, ``left_knee``/``right_knee``."""
+    pairs = (("L_", "R_"), ("left_", "right_"), ("Left", "Right"), ("l_", "r_"))
+    index = {n: i for i, n in enumerate(names)}
+    perm = list(range(len(names)))
+    for i, n in enumerate(names):
+        for a, b in pairs:
+            for x, y in ((a, b), (b, a)):
+                if n.startswith(x) and (y + n[len(x):]) in index:
+                    perm[i] = index[y + n[len(x):]]
+    return perm
+
+
+# joint j of a left/right mirrored body (or keypoint j of a flipped image) is joint FLIP[j] of the original
+SMPL24_FLIP = flip_permutation_from_names(SMPL_JOINTS)
+COCO17_FLIP = flip_permutation_from_names(COCO17)
+
 # SMPL's 24 joints inside the larger trees: SMPL's hands are the first index-finger joints.
 SMPL24_IN = {"smpl": list(range(24)), "smplh": list(range(22)) + [22, 37], "smplx": list(range(22)) + [25, 40]}
 

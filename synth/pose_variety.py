@@ -9,7 +9,7 @@ from typing import Sequence
 
 import numpy as np
 
-from smpl_layer import SMPL_JOINTS
+from smpl_layer.keypoints import SMPL24_FLIP
 from smpl_layer.rotations import (
     axis_angle_to_matrix,
     euler_xyz,
@@ -21,9 +21,6 @@ from smpl_layer.rotations import (
 from . import rng as R
 from .procedural import limits, skeleton
 
-# joint j of a mirrored body takes joint MIRROR_JOINTS[j] of the original (left <-> right)
-MIRROR_JOINTS = np.array([SMPL_JOINTS.index(n[:1].translate(str.maketrans("LR", "RL")) + n[1:])
-                          if n[:2] in ("L_", "R_") else j for j, n in enumerate(SMPL_JOINTS)])
 _MIRROR_AXIS_ANGLE = np.array([1.0, -1.0, -1.0])   # M R M with M = diag(-1, 1, 1): (x, y, z) -> (x, -y, -z)
 _MIRROR_POINT = np.array([-1.0, 1.0, 1.0])
 _LO, _HI = np.radians(limits.LIMITS_LO), np.radians(limits.LIMITS_HI)
@@ -38,7 +35,7 @@ def mirror_pose(pose: np.ndarray) -> np.ndarray:
     which maps an axis-angle (x, y, z) to (x, -y, -z), and swaps left and right joints.
     """
     p = np.asarray(pose).reshape(-1, 24, 3)
-    return (p[:, MIRROR_JOINTS] * _MIRROR_AXIS_ANGLE).reshape(-1, 72).astype(np.asarray(pose).dtype)
+    return (p[:, SMPL24_FLIP] * _MIRROR_AXIS_ANGLE).reshape(-1, 72).astype(np.asarray(pose).dtype)
 
 
 def mirror_trans(trans: np.ndarray) -> np.ndarray:

@@ -354,8 +354,9 @@ def test_box_ratio_matches_the_mesh(tmp_path, kset):
 
 def test_trainer_reads_the_scores(noisy):
     """Both training readers keep the stored score as the confidence, and a flip moves it with its keypoint."""
+    from smpl_layer.keypoints import COCO17_FLIP, SMPL24_FLIP
     from train.config import AugmentConfig
-    from train.data.augment import COCO17_FLIP, SMPL24_FLIP, FlipMaps
+    from train.data.augment import FlipMaps
     from train.data.shard_source import MocapSource
     stored = _read(noisy)["keypoints_2d"]
     index = np.array([0, 7, 999, 1000, 2999])

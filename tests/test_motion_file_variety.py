@@ -6,6 +6,7 @@ from scipy.spatial.transform import Rotation
 from synth_helpers import scratch, tmp_path  # noqa: F401
 
 from smpl_layer import SMPL_JOINTS, SMPL_PARENTS, BodyModel
+from smpl_layer.keypoints import SMPL24_FLIP
 from synth import pose_variety as pv
 from synth.config import PoseVarietyConfig
 from synth.motion_file import read_motion_set
@@ -45,7 +46,7 @@ def _within(pose, lo=limits.LIMITS_LO, hi=limits.LIMITS_HI, tol=1e-3):
 
 
 def test_mirror_joint_table():
-    names = [SMPL_JOINTS[j] for j in pv.MIRROR_JOINTS]
+    names = [SMPL_JOINTS[j] for j in SMPL24_FLIP]
     assert names[SMPL_JOINTS.index("L_wrist")] == "R_wrist" and names[SMPL_JOINTS.index("R_hip")] == "L_hip"
     assert names[SMPL_JOINTS.index("spine2")] == "spine2"
 
@@ -57,10 +58,10 @@ def test_mirrored_joints_are_the_mirror_image():
     assert np.abs(pose[:, 3:]).max() > 1.0
     # a left/right-symmetric skeleton, independent kinematics: exact
     rest = skeleton.REST_JOINTS.copy()
-    np.testing.assert_allclose(rest[pv.MIRROR_JOINTS] * M, rest, atol=1e-12)
+    np.testing.assert_allclose(rest[SMPL24_FLIP] * M, rest, atol=1e-12)
     j = _fk(pose, rest) + trans[:, None]
     jm = _fk(pv.mirror_pose(pose), rest) + pv.mirror_trans(trans)[:, None]
-    np.testing.assert_allclose(jm, j[:, pv.MIRROR_JOINTS] * M, atol=1e-9)
+    np.testing.assert_allclose(jm, j[:, SMPL24_FLIP] * M, atol=1e-9)
     np.testing.assert_array_equal(pv.mirror_pose(pv.mirror_pose(pose)), pose)
     # the open model (symmetric to ~0.4 mm at rest): within a millimetre
     m = BodyModel.load("open")
@@ -68,7 +69,7 @@ def test_mirrored_joints_are_the_mirror_image():
     j = m(pose.astype(np.float32), b, trans.astype(np.float32), return_vertices=False).joints
     jm = m(pv.mirror_pose(pose).astype(np.float32), b, pv.mirror_trans(trans).astype(np.float32),
            return_vertices=False).joints
-    err = np.linalg.norm(jm - j[:, pv.MIRROR_JOINTS] * M, axis=-1)
+    err = np.linalg.norm(jm - j[:, SMPL24_FLIP] * M, axis=-1)
     assert err.max() < 1e-3
 
 

@@ -6,7 +6,8 @@ import torch
 from real_data_helpers import COCO17, SMPL24, SPIN24, TINY_NET, posed_persons, tiny_body_file, write_spin_npz
 from synth_helpers import scratch, tmp_path  # noqa: F401 (own temp folders: concurrent sessions)
 
-from train.data.augment import COCO17_FLIP, SMPL24_FLIP, FlipMaps
+from smpl_layer.keypoints import COCO17_FLIP, SMPL24_FLIP
+from train.data.augment import FlipMaps
 from train.data.build import build_source, detect_kind
 from train.data.config import AugmentConfig, DataConfig, SourceConfig
 from train.data.sample import IMAGENET_MEAN, IMAGENET_STD

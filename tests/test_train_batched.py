@@ -5,8 +5,9 @@ import pytest
 import torch
 from synth_helpers import cli
 
+from smpl_layer.keypoints import COCO17_FLIP, SMPL24_FLIP
 from train.config import AugmentConfig
-from train.data.augment import COCO17_FLIP, SMPL24_FLIP, FlipMaps, vertex_mirror_map
+from train.data.augment import FlipMaps, vertex_mirror_map
 from train.data.batched import counter_uniform
 from train.data.collate import collate
 from train.data.mixing import MixedDataset, SampleBatch

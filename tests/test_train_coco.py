@@ -4,7 +4,8 @@ import json
 import cv2
 import numpy as np
 
-from train.data.augment import COCO17_FLIP, FlipMaps
+from smpl_layer.keypoints import COCO17_FLIP
+from train.data.augment import FlipMaps
 from train.data.build import build_source, detect_kind
 from train.data.coco import CocoKeypointSource
 from train.data.config import AugmentConfig, DataConfig, SourceConfig

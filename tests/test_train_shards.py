@@ -6,9 +6,10 @@ import pytest
 import torch
 from synth_helpers import cli
 
+from smpl_layer.keypoints import COCO17_FLIP, SMPL24_FLIP
 from train.checkpoint import save_checkpoint
 from train.config import AugmentConfig
-from train.data.augment import COCO17_FLIP, SMPL24_FLIP, FlipMaps
+from train.data.augment import FlipMaps
 from train.data.sample import camera_normalized_to_pixels
 from train.data.shard_source import MocapSource
 

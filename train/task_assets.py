@@ -7,8 +7,10 @@ from __future__ import annotations
 import functools
 from typing import Dict
 
+from smpl_layer.keypoints import COCO17_FLIP, SMPL24_FLIP, flip_permutation_from_names
+
 from .config import ConfigError
-from .data.augment import COCO17_FLIP, SMPL24_FLIP, FlipMaps, flip_permutation_from_names, vertex_mirror_map
+from .data.augment import FlipMaps, vertex_mirror_map
 
 __all__ = ["load_body", "body_and_assets", "flip_maps_for", "hierarchy_bodies", "body_hierarchy", "split_frames",
            "shipped_motion_set"]

@@ -15,28 +15,11 @@ rotation and jitter recipe).  All operations keep the sample self-consistent:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, Optional, Sequence
 
 import numpy as np
 
-__all__ = ["FlipMaps", "flip_permutation_from_names", "COCO17_FLIP", "SMPL24_FLIP",
-           "vertex_mirror_map", "augment_sample", "is_identity"]
-
-COCO17_FLIP = [0, 2, 1, 4, 3, 6, 5, 8, 7, 10, 9, 12, 11, 14, 13, 16, 15]
-SMPL24_FLIP = [0, 2, 1, 3, 5, 4, 6, 8, 7, 9, 11, 10, 12, 14, 13, 15, 17, 16, 19, 18, 21, 20, 23, 22]
-
-
-def flip_permutation_from_names(names: Sequence[str]) -> List[int]:
-    """Left/right swap from names like ``L_hip``/``R_hip``, ``left_knee``/``right_knee``."""
-    pairs = (("L_", "R_"), ("left_", "right_"), ("Left", "Right"), ("l_", "r_"))
-    index = {n: i for i, n in enumerate(names)}
-    perm = list(range(len(names)))
-    for i, n in enumerate(names):
-        for a, b in pairs:
-            for x, y in ((a, b), (b, a)):
-                if n.startswith(x) and (y + n[len(x):]) in index:
-                    perm[i] = index[y + n[len(x):]]
-    return perm
+__all__ = ["FlipMaps", "vertex_mirror_map", "augment_sample", "is_identity"]
 
 
 def vertex_mirror_map(template: np.ndarray, tol: float = 0.01) -> Optional[np.ndarray]:
