@@ -38,8 +38,3 @@ def write_npz(path: Path, arrays: dict, metadata: dict) -> None:
     tmp = path.with_name(path.name + ".tmp.npz")
     np.savez_compressed(tmp, **to_file_arrays(arrays, metadata))
     os.replace(tmp, path)
-
-
-def read_metadata(path: Path) -> dict:
-    with np.load(path) as z:
-        return json.loads(str(z["metadata"]))

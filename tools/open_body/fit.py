@@ -82,16 +82,6 @@ def fit_point_regressor(meshes: np.ndarray, targets: np.ndarray, candidates: np.
     return w / w.sum()
 
 
-def fit_regressor(meshes: np.ndarray, targets: np.ndarray, **kw) -> np.ndarray:
-    """(P, V) dense sum-to-one regressor for the P target points (N, P, 3)."""
-    mean_mesh = meshes.mean(0)
-    R = np.zeros((targets.shape[1], meshes.shape[1]))
-    for p in range(targets.shape[1]):
-        cand = candidate_vertices(mean_mesh, targets[:, p].mean(0), **kw)
-        R[p, cand] = fit_point_regressor(meshes, targets[:, p], cand)
-    return R
-
-
 def regression_errors(R: np.ndarray, meshes: np.ndarray, targets: np.ndarray) -> np.ndarray:
     """(N, P) distances between regressed points and targets."""
     return np.linalg.norm(np.einsum("pv,nvc->npc", R, meshes) - targets, axis=-1)
