@@ -3,8 +3,8 @@
 
 Prints bodies/s at each batch for the full mesh, joints only and the COCO keypoint
 subset, next to, all measured in the same run: smplx (torch CPU, one thread) on the
-same model, the layer's previous implementation (tests/previous_layer.py), and the
-limit the path is held to. Batch > 1: the compute limit, the single-core sgemm rate
+same model, the layer's plain reference implementation, as it was before its speed-ups
+(tests/reference_layer.py), and the limit the path is held to. Batch > 1: the compute limit, the single-core sgemm rate
 divided by the layer's FLOPs per body. Batch 1, full mesh: the memory limit, the bare
 pose-corrective product ``feature (1, P) @ posedirs (P, 3V)`` (it reads the whole
 matrix once per body; for a model without pose correctives, the shape-blend product
@@ -23,7 +23,7 @@ import tempfile  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
-from previous_layer import PreviousLayer  # noqa: E402
+from reference_layer import ReferenceLayer  # noqa: E402
 
 from benchmarks.timing import best_rates  # noqa: E402
 from smpl_layer import BodyModel  # noqa: E402
@@ -119,7 +119,7 @@ def main():
     n_sub = int(np.count_nonzero(np.any(model.keypoint_set("coco17").regressor != 0, axis=0)))
     sgemm, matvec, products = sgemm_call(), matvec_call(model, P, nb), products_call(model, 1 + P + nb)
     sgemm_flops = 2 * SGEMM_N ** 3
-    prev = PreviousLayer(model)
+    prev = ReferenceLayer(model)
     f_full = flops_full(V, J, 1 + P + nb)
     f_sub = flops_full(n_sub, J, 1 + P + nb) + 2 * 17 * n_sub * 3
     print(f"model: V={V} J={J} posedirs={P} betas={nb}; keypoint subset {n_sub} vertices; "

@@ -1,4 +1,4 @@
-"""Every path of the body layer against its previous (plain) implementation (tests/previous_layer.py).
+"""Every path of the body layer against its plain reference implementation (tests/reference_layer.py).
 
 The layer was rearranged for speed (fewer calls in Rodrigues and forward kinematics,
 reused scratch arrays, contiguous reductions); the arithmetic was not. Generated
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from conftest import random_inputs
 from model_writers import random_model, smplh_parents, write_npz
-from previous_layer import PreviousLayer
-from previous_layer import axis_angle_to_matrix as prev_axis_angle_to_matrix
+from reference_layer import ReferenceLayer
+from reference_layer import axis_angle_to_matrix as ref_axis_angle_to_matrix
 
 from smpl_layer import BodyModel
 from smpl_layer.rotations import axis_angle_to_matrix
@@ -51,33 +51,33 @@ def _inputs(rng, model, B):
 
 @pytest.mark.parametrize("name", ["smpl", "no_posedirs", "smplh"])
 @pytest.mark.parametrize("B", [1, 2, 9, 64, 65, 130])
-def test_every_path_equals_the_previous_implementation(models, name, B, rng):
+def test_every_path_equals_the_reference_implementation(models, name, B, rng):
     m = models[name]
-    prev = PreviousLayer(m)
+    ref = ReferenceLayer(m)
     pose, betas, trans = _inputs(rng, m, B)
-    v_old, j_old = prev(pose, betas, trans)
+    v_ref, j_ref = ref(pose, betas, trans)
     out = m(pose, betas, trans)
-    _same(out.vertices, v_old)
-    _same(out.joints, j_old)
-    _same(m(pose, betas, trans, return_vertices=False).joints, j_old)  # joints only
-    _same(m(pose, betas).vertices, prev(pose, betas)[0])  # no translation
-    rot = prev_axis_angle_to_matrix(pose.reshape(B, m.num_joints, 3)).astype(np.float32)
-    _same(m(rot, betas, trans).vertices, prev(rot, betas, trans)[0])  # rotation-matrix input
+    _same(out.vertices, v_ref)
+    _same(out.joints, j_ref)
+    _same(m(pose, betas, trans, return_vertices=False).joints, j_ref)  # joints only
+    _same(m(pose, betas).vertices, ref(pose, betas)[0])  # no translation
+    rot = ref_axis_angle_to_matrix(pose.reshape(B, m.num_joints, 3)).astype(np.float32)
+    _same(m(rot, betas, trans).vertices, ref(rot, betas, trans)[0])  # rotation-matrix input
     for kset in ("coco17", "smpl24"):  # only the regressor's vertices skinned / the joints themselves
         kp, joints = m.keypoints(pose, betas, trans, kset, return_joints=True)
-        kp_old, j_old2 = prev.keypoints(pose, betas, trans, kset)
-        _same(kp, kp_old)
-        _same(joints, j_old2)
+        kp_ref, j_ref2 = ref.keypoints(pose, betas, trans, kset)
+        _same(kp, kp_ref)
+        _same(joints, j_ref2)
 
 
-def test_rodrigues_equals_the_previous_implementation(rng):
+def test_rodrigues_equals_the_reference_implementation(rng):
     aa = np.concatenate([rng.normal(0, s, (4000, 3)) for s in (1e-5, 0.3, 2.0, 6.0)])
     aa[::5] *= 1e-6  # mixes the series branch into the same call
     aa = np.concatenate([aa, [[0, 0, 0], [-0.0, 0, 0], [np.pi, 0, 0], [0, 0, -np.pi]]])
     for dtype in (np.float64, np.float32):
         for shape in ((-1, 3), (2, -1, 3)):
             x = aa.astype(dtype).reshape(shape)
-            new, old = axis_angle_to_matrix(x), prev_axis_angle_to_matrix(x)
+            new, old = axis_angle_to_matrix(x), ref_axis_angle_to_matrix(x)
             assert new.dtype == old.dtype == dtype
             assert new.tobytes() == old.tobytes()
 
@@ -88,23 +88,23 @@ def test_keypoints_with_the_mesh_in_one_call(models, name, B, rng):
     """``keypoint_set=``: with the mesh, the regressor applied to the returned vertices (what the
     generator stored before: the same bits); without it, the subset path of ``keypoints``."""
     m = models[name]
-    prev = PreviousLayer(m)
+    ref = ReferenceLayer(m)
     pose, betas, trans = _inputs(rng, m, B)
-    v_old, j_old = prev(pose, betas, trans)
+    v_ref, j_ref = ref(pose, betas, trans)
     reg = m.keypoint_set("coco17").regressor
     vids = np.nonzero(np.any(reg != 0, axis=0))[0]
     out = m(pose, betas, trans, keypoint_set="coco17")
-    _same(out.vertices, v_old)
-    _same(out.joints, j_old)
-    _same(out.keypoints, np.matmul(np.ascontiguousarray(reg[:, vids]), v_old[:, vids]))
-    kp_old, _ = prev.keypoints(pose, betas, trans, "coco17")
-    assert np.abs(out.keypoints - kp_old).max() <= TOL
+    _same(out.vertices, v_ref)
+    _same(out.joints, j_ref)
+    _same(out.keypoints, np.matmul(np.ascontiguousarray(reg[:, vids]), v_ref[:, vids]))
+    kp_ref, _ = ref.keypoints(pose, betas, trans, "coco17")
+    assert np.abs(out.keypoints - kp_ref).max() <= TOL
     bare = m(pose, betas, trans, return_vertices=False, keypoint_set="coco17")
     assert bare.vertices is None
-    _same(bare.keypoints, kp_old)
-    _same(bare.joints, j_old)
+    _same(bare.keypoints, kp_ref)
+    _same(bare.joints, j_ref)
     joints_set = m(pose, betas, trans, keypoint_set="smpl24")
-    _same(joints_set.keypoints, j_old[:, m.keypoint_set("smpl24").joint_ids])
+    _same(joints_set.keypoints, j_ref[:, m.keypoint_set("smpl24").joint_ids])
     assert m(pose, betas, trans).keypoints is None
 
 

@@ -1,9 +1,12 @@
-"""The body layer's previous implementation (smpl_layer/lbs.py and rotations.py before they
-were rearranged for speed), kept verbatim as the reference for tests/test_smpl_layer_paths.py
-and as the "before" peer of benchmarks/bench_smpl.py.
+"""A plain reference implementation of the body layer, independent of smpl_layer/lbs.py and
+rotations.py: tests/test_smpl_layer_paths.py checks every path of the layer against it, to the
+bit (generated datasets depend on those bits), and benchmarks/bench_smpl.py times the layer
+against it.
 
-``PreviousLayer(model)`` poses a loaded ``BodyModel``'s arrays the old way, with the same
-per-model precomputation the old ``BodyModel`` did.
+It is the straightforward arithmetic the layer's speed-ups (fewer calls in Rodrigues and forward
+kinematics, reused scratch arrays, contiguous reductions) must reproduce: the layer as it was
+before them, kept verbatim. ``ReferenceLayer(model)`` poses a loaded ``BodyModel``'s arrays this
+way, with its own per-model precomputation.
 """
 import numpy as np
 
@@ -110,8 +113,8 @@ def skin(M, Wt, coef, A_stacked):
     return out
 
 
-class PreviousLayer:
-    """The old forward, joints-only and keypoint paths over a BodyModel's arrays."""
+class ReferenceLayer:
+    """The plain forward, joints-only and keypoint paths over a BodyModel's arrays."""
 
     def __init__(self, model):
         d = model.data
