@@ -32,14 +32,12 @@ NAME = "cmu_05_04"
 
 def face_the_camera(root_aa: np.ndarray) -> np.ndarray:
     """(3,) root axis-angle -> the same rotation without its heading (the turn about the vertical y)."""
-    from smpl_layer.rotations import axis_angle_to_matrix, matrix_to_axis_angle
+    from smpl_layer.rotations import axis_angle_to_matrix, matrix_to_axis_angle, rot_y
 
     R = axis_angle_to_matrix(root_aa[None])[0]
     fwd = R @ np.array([0.0, 0.0, 1.0])           # where the body faces
     yaw = np.arctan2(fwd[0], fwd[2])
-    c, s = np.cos(-yaw), np.sin(-yaw)
-    turn = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-    return matrix_to_axis_angle((turn @ R)[None])[0]
+    return matrix_to_axis_angle((rot_y(-yaw) @ R)[None])[0]
 
 
 def project(points_cam: np.ndarray) -> np.ndarray:

@@ -12,14 +12,13 @@ from pathlib import Path
 
 import numpy as np
 
+from smpl_layer.rotations import rot_y
 from tools.open_body.skeleton import SMPL_PARENTS
 
 
 def view(points: np.ndarray, yaw_deg: float) -> np.ndarray:
     """Rotate about y by yaw so the camera (looking down -z) sees that side."""
-    a = np.radians(yaw_deg)
-    R = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
-    return points @ R.T
+    return points @ rot_y(np.radians(yaw_deg)).T
 
 
 def draw_mesh(ax, verts, faces, color=(0.75, 0.78, 0.85)):
