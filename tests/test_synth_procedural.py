@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from smpl_layer.rotations import axis_angle_to_matrix
+from smpl_layer.rotations import axis_angle_to_matrix, euler_xyz_quat
 from synth.config import PRIMITIVES
-from synth.geometry import euler_xyz_quat
+from smpl_layer.rotations import euler_xyz_quat
 from synth.motion.procedural import ProceduralSource, limits, skeleton
 from synth.motion.procedural.source import perturbation
 

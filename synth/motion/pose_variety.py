@@ -9,16 +9,18 @@ from typing import Sequence
 
 import numpy as np
 
-from smpl_layer import SMPL_JOINTS
-from smpl_layer.rotations import axis_angle_to_matrix
+from smpl_layer.keypoints import SMPL24_FLIP
+from smpl_layer.rotations import (
+    axis_angle_to_matrix,
+    euler_xyz,
+    euler_xyz_quat,
+    matrix_to_euler_xyz,
+    quat_to_axis_angle,
+)
 
 from .. import rng as R
-from ..geometry import euler_xyz, euler_xyz_quat, quat_to_axis_angle
 from .procedural import limits, skeleton
 
-# joint j of a mirrored body takes joint MIRROR_JOINTS[j] of the original (left <-> right)
-MIRROR_JOINTS = np.array([SMPL_JOINTS.index(n[:1].translate(str.maketrans("LR", "RL")) + n[1:])
-                          if n[:2] in ("L_", "R_") else j for j, n in enumerate(SMPL_JOINTS)])
 _MIRROR_AXIS_ANGLE = np.array([1.0, -1.0, -1.0])   # M R M with M = diag(-1, 1, 1): (x, y, z) -> (x, -y, -z)
 _MIRROR_POINT = np.array([-1.0, 1.0, 1.0])
 _LO, _HI = np.radians(limits.LIMITS_LO), np.radians(limits.LIMITS_HI)
@@ -33,32 +35,12 @@ def mirror_pose(pose: np.ndarray) -> np.ndarray:
     which maps an axis-angle (x, y, z) to (x, -y, -z), and swaps left and right joints.
     """
     p = np.asarray(pose).reshape(-1, 24, 3)
-    return (p[:, MIRROR_JOINTS] * _MIRROR_AXIS_ANGLE).reshape(-1, 72).astype(np.asarray(pose).dtype)
+    return (p[:, SMPL24_FLIP] * _MIRROR_AXIS_ANGLE).reshape(-1, 72).astype(np.asarray(pose).dtype)
 
 
 def mirror_trans(trans: np.ndarray) -> np.ndarray:
     """(n, 3) root translation of the mirror image (x -> -x; exact for a pelvis on the midline)."""
     return (np.asarray(trans) * _MIRROR_POINT).astype(np.asarray(trans).dtype)
-
-
-def matrix_to_euler_xyz(rot: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) -> both xyz Euler solutions (2, ..., 3) radians with R = Rx(a) Ry(b) Rz(c).
-
-    Solution 0 has b in [-pi/2, pi/2]; solution 1 is the same rotation as (a + pi, pi - b, c + pi),
-    wrapped to (-pi, pi]. At gimbal lock (cos b = 0) c is set to 0.
-    """
-    rot = np.asarray(rot, np.float64)
-    b = np.arcsin(np.clip(rot[..., 0, 2], -1.0, 1.0))
-    a = np.arctan2(-rot[..., 1, 2], rot[..., 2, 2])
-    c = np.arctan2(-rot[..., 0, 1], rot[..., 0, 0])
-    lock = np.hypot(rot[..., 0, 0], rot[..., 0, 1]) < 1e-9
-    if lock.any():  # R = Rx(a) Ry(+-pi/2) Rz(c) depends on a +- c only: put it all in a
-        a = np.where(lock, np.arctan2(rot[..., 2, 1], rot[..., 1, 1]), a)
-        c = np.where(lock, 0.0, c)
-    first = np.stack([a, b, c], -1)
-    second = np.stack([a + np.pi, np.pi - b, c + np.pi], -1)
-    second = (second + np.pi) % (2 * np.pi) - np.pi
-    return np.stack([first, second])
 
 
 def _outside(e):

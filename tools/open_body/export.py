@@ -36,8 +36,3 @@ def write_npz(path: Path, arrays: dict, metadata: dict) -> None:
     """Atomic compressed write (``synth.atomic_io``)."""
     with atomic_open(path, "wb") as f:
         np.savez_compressed(f, **to_file_arrays(arrays, metadata))
-
-
-def read_metadata(path: Path) -> dict:
-    with np.load(path) as z:
-        return json.loads(str(z["metadata"]))
