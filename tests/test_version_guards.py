@@ -2,23 +2,23 @@
 each guard, with the newer API taken away as older torch lacks it, falls back to what that torch has."""
 import torch
 
-from train.model import eager
+from train.model import graph_capture
 
 
 def test_graph_capture_check_without_torch_compiler_is_exporting(monkeypatch):
     import torch._dynamo  # noqa: F401 (imported now: this torch's dynamo itself needs torch.compiler)
 
     monkeypatch.delattr(torch.compiler, "is_exporting")       # torch < 2.5
-    compiling, exporting = eager._compiler_checks()
+    compiling, exporting = graph_capture._compiler_checks()
     assert exporting() is False and compiling() is False
     monkeypatch.delattr(torch.compiler, "is_compiling")       # torch < 2.3: dynamo's own flag
-    compiling, _ = eager._compiler_checks()
+    compiling, _ = graph_capture._compiler_checks()
     assert compiling is torch._dynamo.is_compiling  # (this torch's calls back into torch.compiler: not called)
     monkeypatch.delattr(torch, "compiler")                    # torch 2.0
-    compiling, exporting = eager._compiler_checks()
+    compiling, exporting = graph_capture._compiler_checks()
     assert compiling is torch._dynamo.is_compiling and exporting() is False
     monkeypatch.delattr(torch._dynamo, "is_compiling")        # nothing to ask: never compiling
-    compiling, _ = eager._compiler_checks()
+    compiling, _ = graph_capture._compiler_checks()
     assert compiling() is False
 
 

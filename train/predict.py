@@ -33,6 +33,7 @@ from .body_params import BodyFitter, coarse_root_weights
 from .data.crop import BOX_SCALE, SquareCrop, crop_from_box
 from .data.keypoint_files import NUM_COCO, Persons, Selection, image_id_array
 from .model import COCO17_NAMES
+from .model.inference import fast_inference
 
 __all__ = ["PredictConfig", "Predictions", "network_input", "recenter", "project_keypoints",
            "predict_persons", "PREDICTION_KEYS", "check_predictable", "body_fitter", "fused_level"]
@@ -151,7 +152,7 @@ class _CropReader:
         return to_network(img)
 
 
-def _forward(task, kp_in: np.ndarray, images: Optional[np.ndarray], level: int):
+def _forward(task, model, kp_in: np.ndarray, images: Optional[np.ndarray], level: int):
     batch = {"keypoints_2d": torch.from_numpy(kp_in),
              "has_image": torch.full((len(kp_in),), float(images is not None))}
     if images is not None:
@@ -159,7 +160,7 @@ def _forward(task, kp_in: np.ndarray, images: Optional[np.ndarray], level: int):
     device = next(task.model.parameters()).device  # where the caller put the network (--device)
     batch = {k: v.to(device) for k, v in batch.items()}
     with torch.no_grad():
-        out = task.forward(task.model, batch, branch_meshes=False, full_mesh=level == 0)
+        out = task.forward(model, batch, branch_meshes=False, full_mesh=level == 0)
     mesh = out.vertices if level == 0 else fused_level(out, level, float(task.xcfg.fusion_lambda))
     return out.joints.float().cpu().numpy(), mesh.float().cpu().numpy(), out.camera.float().cpu().numpy()
 
@@ -184,6 +185,7 @@ def predict_persons(task, persons: Persons, sel: Selection, cfg: PredictConfig =
     check_predictable(task)
     use_image = images is not None and bool(getattr(getattr(task, "xcfg", None), "use_image", False))
     task.model.eval()
+    model = fast_inference(task.model)  # the network's inference form, as its weights are now
     kreg = task.assets.keypoint_regressor.numpy().astype(np.float64)
     root = int(getattr(task, "root_index", 0))
     fitter = body_fitter(task) if cfg.body_model else None
@@ -215,7 +217,7 @@ def predict_persons(task, persons: Persons, sel: Selection, cfg: PredictConfig =
             idx, imgs = _batch_images(reader, images, persons, rows, crops, idx, failed)
             if len(idx) == 0:
                 continue
-        j, v, c = _forward(task, kp_in[idx], imgs, level)
+        j, v, c = _forward(task, model, kp_in[idx], imgs, level)
         j, v, c = recenter(j, v, c, root, root_w)
         got = slice(done, done + len(idx))
         if fitter is not None:

@@ -13,8 +13,6 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from .eager import InferenceCache, apply_layer_norm, eager_inference, tensor_state
-
 __all__ = ["SemGraphConv", "SemGCN", "adjacency_from_edges"]
 
 
@@ -28,7 +26,7 @@ def adjacency_from_edges(num_nodes: int, edges: torch.Tensor) -> torch.Tensor:
     return adj
 
 
-class SemGraphConv(InferenceCache, nn.Module):
+class SemGraphConv(nn.Module):
     def __init__(self, in_features: int, out_features: int, adjacency: torch.Tensor):
         super().__init__()
         k = adjacency.shape[0]
@@ -40,25 +38,11 @@ class SemGraphConv(InferenceCache, nn.Module):
         self.register_buffer("mask", adjacency.clone().bool(), persistent=False)
         self.register_buffer("eye", torch.eye(k), persistent=False)
 
-    def _adjacency(self):
+    def adjacency(self):
         """(self weights (K, 1, 1), neighbour matrix (K, K)) of the softmax-normalised adjacency and
-        the (2 C_in, C_out) weight matrix [W_self; W_nb]; without autograd also the pair of
-        :meth:`forward_single`.
-
-        Without autograd (inference) they are cached until the edge logits or the weights change:
-        they are constants of a trained model, and recomputing them was a third of a batch-1 GCN call.
-        """
-        return self._cached(tensor_state((self.edge_logits, self.weight)), self._compute_adjacency)
-
-    def _compute_adjacency(self):
+        the (2 C_in, C_out) weight matrix [W_self; W_nb] (constants of a trained network)."""
         a = F.softmax(self.edge_logits.masked_fill(~self.mask, float("-inf")), dim=1)
-        diag, nb = torch.diagonal(a), a * (1.0 - self.eye)
-        w = self.weight.reshape(-1, self.weight.shape[2])
-        if torch.is_grad_enabled():
-            return diag[:, None, None], nb, w
-        # for forward_single: columns (j, self), (j, neighbour) of one (K, 2K) matrix; [W_self | W_nb]
-        mix = torch.stack([torch.diag_embed(diag), nb], dim=2).reshape(a.shape[0], -1)
-        return diag[:, None, None], nb, w, mix, torch.cat([self.weight[0], self.weight[1]], dim=1)
+        return torch.diagonal(a)[:, None, None], a * (1.0 - self.eye), self.weight.reshape(-1, self.weight.shape[2])
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Node-major features (K, B, C_in) -> (K, B, C_out).
@@ -68,21 +52,15 @@ class SemGraphConv(InferenceCache, nn.Module):
         (2 C_in, C_out) product, whatever the batch: the keypoint_mocap GCN took 0.75x the time of
         per-sample products at batch 1 and 0.69x at batch 128 (1 thread).
         """
-        k, b, c = x.shape
-        if b == 1 and eager_inference(self):
-            return self.forward_single(x.reshape(k, c)).view(k, 1, -1)
-        diag, nb, w = self._adjacency()[:3]
-        y = torch.cat([diag * x, (nb @ x.reshape(k, b * c)).view(k, b, c)], dim=-1)
-        return torch.addmm(self.bias, y.view(k * b, 2 * c), w).view(k, b, -1)
+        return graph_conv(x, *self.adjacency(), self.bias)
 
-    def forward_single(self, x: torch.Tensor) -> torch.Tensor:
-        """One sample (K, C_in) -> (K, C_out), for eager inference, in two products: ``z = x [W_self |
-        W_nb]`` viewed as the (2K, C_out) rows (j, self), (j, neighbour), then ``b + M z`` with M the
-        adjacency's diagonal and off-diagonal parts interleaved (the batched form makes four
-        operator calls, and a batch-1 call costs its number of calls)."""
-        mix, w2 = self._adjacency()[3:]
-        z = torch.mm(x, w2).view(2 * x.shape[0], -1)
-        return torch.addmm(self._parameters["bias"], mix, z)
+
+def graph_conv(x: torch.Tensor, diag: torch.Tensor, nb: torch.Tensor, w: torch.Tensor, bias: torch.Tensor
+               ) -> torch.Tensor:
+    """:meth:`SemGraphConv.forward` on the terms of :meth:`SemGraphConv.adjacency`."""
+    k, b, c = x.shape
+    y = torch.cat([diag * x, (nb @ x.reshape(k, b * c)).view(k, b, c)], dim=-1)
+    return torch.addmm(bias, y.view(k * b, 2 * c), w).view(k, b, -1)
 
 
 class _GConvBlock(nn.Module):
@@ -93,10 +71,6 @@ class _GConvBlock(nn.Module):
 
     def forward(self, x):
         return F.relu(self.norm(self.conv(x)))
-
-    def forward_single(self, x: torch.Tensor) -> torch.Tensor:
-        """One sample (K, C_in) -> (K, C_out) without the module calls of :meth:`forward` (eager inference)."""
-        return apply_layer_norm(self._modules["norm"], self._modules["conv"].forward_single(x), True).relu_()
 
 
 class _ResBlock(nn.Module):
@@ -119,15 +93,4 @@ class SemGCN(nn.Module):
         self.blocks = nn.Sequential(*[_ResBlock(hidden, adjacency) for _ in range(num_blocks)])
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if x.shape[0] == 1 and eager_inference(self):
-            return self._forward_single(x[0])[None]
         return self.blocks(self.input(x.transpose(0, 1).contiguous())).transpose(0, 1)
-
-    def _forward_single(self, x: torch.Tensor) -> torch.Tensor:
-        """One sample (K, C_in) -> (K, hidden): the same layers in the same order, called as methods
-        (a batch-1 forward is bound by calls, and the nested form makes 18 module calls)."""
-        h = self._modules["input"].forward_single(x)
-        for res in self._modules["blocks"]._modules.values():
-            m = res._modules
-            h = h + m["block2"].forward_single(m["block1"].forward_single(h))
-        return h

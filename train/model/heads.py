@@ -11,10 +11,9 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from .eager import InferenceCache, capturing_graph, eager_inference, tensor_state
+from .graph_capture import capturing_graph
 
-__all__ = ["BranchHead", "MeshUpsampler", "project_weak_perspective"]
-
+__all__ = ["BranchHead", "MeshUpsampler", "positive_scale", "project_weak_perspective"]
 
 
 def project_weak_perspective(points: torch.Tensor, camera: torch.Tensor) -> torch.Tensor:
@@ -22,7 +21,7 @@ def project_weak_perspective(points: torch.Tensor, camera: torch.Tensor) -> torc
     return camera[:, None, :1] * (points[..., :2] + camera[:, None, 1:])
 
 
-class BranchHead(InferenceCache, nn.Module):
+class BranchHead(nn.Module):
     """Tokens (B, T, d) -> joints (B, J, 3), coarse vertices (B, Vc, 3), camera (B, 3).
 
     Joint / vertex tokens share one linear layer each (the token's identity is
@@ -49,52 +48,18 @@ class BranchHead(InferenceCache, nn.Module):
 
     def forward(self, tokens: torch.Tensor, template: torch.Tensor):
         j, v = self.num_joints, self.num_coarse
-        if eager_inference(self):
-            return self._fused(tokens, template)
         joints = self.joint_fc(tokens[:, :j])
         coarse = self.vertex_fc(tokens[:, j:j + v])
         if self.template_residual:
             joints = joints + template[None, :j]
             coarse = coarse + template[None, j:j + v]
         cam = self.cam_fc(tokens[:, : j + v].mean(dim=1))
-        return joints, coarse, self._positive_scale(cam)
+        return joints, coarse, positive_scale(cam)
 
-    @staticmethod
-    def _positive_scale(cam: torch.Tensor) -> torch.Tensor:
-        return torch.cat([F.softplus(cam[:, :1]), cam[:, 1:]], dim=1)
 
-    def _fused(self, tokens: torch.Tensor, template: torch.Tensor):
-        """The three layers as one product ``tokens (J + Vc, d) @ (d, 9) + bias (J + Vc, 9)``: the
-        bias holds the template residual, and the camera is the mean of its three columns (the
-        mean of a linear map is the map of the mean).  Batch-1 inference is bound by operator
-        calls: this is one product and no additions, against three products and two additions."""
-        j, v = self.num_joints, self.num_coarse
-        weight, bias = self._cached(self._sources(template), lambda: self._fused_weights(template))
-        t = tokens[:, :j + v]
-        if t.shape[0] == 1:
-            out = torch.addmm(bias, t[0], weight)[None]
-        else:
-            out = torch.baddbmm(bias, t, weight.expand(t.shape[0], -1, -1))
-        return out[:, :j, :3], out[:, j:, 3:6], self._positive_scale(out[:, :, 6:].mean(dim=1))
-
-    def _sources(self, template: torch.Tensor) -> tuple:
-        fcs = (self.joint_fc, self.vertex_fc, self.cam_fc)
-        return tensor_state([fc.weight for fc in fcs] + [fc.bias for fc in fcs] + [template]) + (
-            template.shape, template.dtype)
-
-    def _fused_weights(self, template: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
-        """(d, 9) weight [W_joint; W_vertex; W_cam]^T and the (J + Vc, 9) bias of :meth:`_fused`."""
-        j, v = self.num_joints, self.num_coarse
-        fcs = (self.joint_fc, self.vertex_fc, self.cam_fc)
-        weight = torch.cat([fc.weight for fc in fcs], dim=0).t().contiguous()
-        bias = weight.new_zeros(j + v, 9)
-        bias[:j, :3] = self.joint_fc.bias
-        bias[j:, 3:6] = self.vertex_fc.bias
-        bias[:, 6:] = self.cam_fc.bias
-        if self.template_residual:
-            bias[:j, :3] += template[:j]
-            bias[j:, 3:6] += template[j:j + v]
-        return weight, bias
+def positive_scale(cam: torch.Tensor) -> torch.Tensor:
+    """(B, 3) raw camera -> (softplus(s), tx, ty)."""
+    return torch.cat([F.softplus(cam[:, :1]), cam[:, 1:]], dim=1)
 
 
 class MeshUpsampler(nn.Module):

@@ -7,8 +7,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from .conv_bn import ConvBNAct, pointwise_conv_contiguous, trusted_folds
-from .eager import eager_inference
+from .conv_bn import ConvBNAct
 
 __all__ = ["KeypointDecoder"]
 
@@ -56,14 +55,10 @@ class KeypointDecoder(nn.Module):
 
     def forward(self, feats: List[torch.Tensor]) -> Tuple[torch.Tensor, torch.Tensor]:
         s4, s8, s16, s32 = feats
-        with trusted_folds(self):
-            x = self.up1(self.reduce(s32), s16)
-            x = self.up2(x, s8)
-            x = self.up3(x, s4)
-        if eager_inference(self) and x.is_contiguous(memory_format=torch.channels_last):
-            out = pointwise_conv_contiguous(x, self.head.weight.flatten(1), self.head.bias)
-        else:
-            out = self.head(x)
+        x = self.up1(self.reduce(s32), s16)
+        x = self.up2(x, s8)
+        x = self.up3(x, s4)
+        out = self.head(x)
         b, _, h, w = out.shape
         k = self.num_keypoints
         heat = out[:, :k]

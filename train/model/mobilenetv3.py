@@ -21,8 +21,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from .conv_bn import ConvBNAct, to_channels_last, trusted_folds
-from .eager import eager_inference
+from .conv_bn import ConvBNAct, to_channels_last
 
 __all__ = [
     "MobileNetV3",
@@ -101,11 +100,6 @@ class SqueezeExcitation(nn.Module):
         self.fc2 = nn.Conv2d(squeeze, channels, 1)
 
     def forward(self, x):
-        if eager_inference(self):  # the same 1x1 convolutions of the pooled (B, C) vector as products
-            s = x.mean(dim=(2, 3))
-            s = F.relu_(F.linear(s, self.fc1.weight.flatten(1), self.fc1.bias))
-            s = F.hardsigmoid(F.linear(s, self.fc2.weight.flatten(1), self.fc2.bias), inplace=True)
-            return x * s[:, :, None, None]
         s = F.adaptive_avg_pool2d(x, 1)
         s = F.hardsigmoid(self.fc2(F.relu(self.fc1(s))), inplace=True)
         return x * s
@@ -177,11 +171,10 @@ class MobileNetV3(nn.Module):
         taps = self.taps
         if self.channels_last:
             x = to_channels_last(x)
-        with trusted_folds(self):
-            for i, layer in enumerate(self.features):
-                x = layer(x)
-                if i in taps:
-                    outs.append(x)
+        for i, layer in enumerate(self.features):
+            x = layer(x)
+            if i in taps:
+                outs.append(x)
         return outs
 
 

@@ -20,10 +20,9 @@ from typing import Optional
 import torch
 from torch import nn
 
-from .eager import InferenceCache, apply_linear, capturing_graph, eager_inference, tensor_state
 from .gcn import SemGCN, adjacency_from_edges
 
-__all__ = ["fourier_features", "TemplateTokens", "KeypointTokenizer", "ImageTokenizer"]
+__all__ = ["fourier_features", "grid_coordinates", "TemplateTokens", "KeypointTokenizer", "ImageTokenizer"]
 
 
 def fourier_features(xyz: torch.Tensor, octaves: int) -> torch.Tensor:
@@ -36,7 +35,15 @@ def fourier_features(xyz: torch.Tensor, octaves: int) -> torch.Tensor:
     return torch.cat([xyz, enc], dim=-1)
 
 
-class TemplateTokens(InferenceCache, nn.Module):
+def grid_coordinates(h: int, w: int, like: torch.Tensor) -> torch.Tensor:
+    """(h w, 2) normalised (u, v) cell centres of an h x w grid, row-major, in ``like``'s dtype and device."""
+    ys = (torch.arange(h, dtype=like.dtype, device=like.device) + 0.5) * (2.0 / h) - 1.0
+    xs = (torch.arange(w, dtype=like.dtype, device=like.device) + 0.5) * (2.0 / w) - 1.0
+    gy, gx = torch.meshgrid(ys, xs, indexing="ij")
+    return torch.stack([gx, gy], dim=-1).reshape(h * w, 2)
+
+
+class TemplateTokens(nn.Module):
     """tokens[b, t] = W_g g[b] + W_x enc(template[t]) + bias.
 
     ``enc`` is the raw xyz (``octaves=0``, METRO) or xyz with a Fourier-feature
@@ -50,14 +57,12 @@ class TemplateTokens(InferenceCache, nn.Module):
         self.global_proj = nn.Linear(global_dim, d_model)
         self.coord_proj = nn.Linear(3 + 6 * octaves, d_model, bias=False)
 
-    def _positions(self, template: torch.Tensor) -> torch.Tensor:
-        """W_x enc(template): (T, d); cached without autograd (a constant of a trained model)."""
-        key = tensor_state((self.coord_proj.weight, template)) + (template.shape, template.dtype)
-        return self._cached(key, lambda: self.coord_proj(fourier_features(template, self.octaves)))
+    def positions(self, template: torch.Tensor) -> torch.Tensor:
+        """W_x enc(template): (T, d), the per-token part (a constant of a trained network)."""
+        return self.coord_proj(fourier_features(template, self.octaves))
 
     def forward(self, global_feat: torch.Tensor, template: torch.Tensor) -> torch.Tensor:
-        g = apply_linear(self.global_proj, global_feat, eager_inference(self))
-        return g[:, None, :] + self._positions(template)[None]
+        return self.global_proj(global_feat)[:, None, :] + self.positions(template)[None]
 
 
 class KeypointTokenizer(nn.Module):
@@ -104,11 +109,11 @@ class KeypointTokenizer(nn.Module):
         return torch.cat([tokens, self.keypoint_proj(f)], dim=1)
 
 
-_GRIDS: dict = {}
-
-
 class ImageTokenizer(nn.Module):
     """Stride-32 feature map (B, C, h, w) -> (B, T [+ h*w], d) image-branch features F_img."""
+
+    #: the cell centres of a map size (an attribute that the inference conversion replaces by a memo)
+    grid_coordinates = staticmethod(grid_coordinates)
 
     def __init__(self, in_channels: int, d_model: int, grid_tokens: bool = True, octaves: int = 0):
         super().__init__()
@@ -116,24 +121,6 @@ class ImageTokenizer(nn.Module):
         self.grid_tokens = grid_tokens
         if grid_tokens:
             self.grid_proj = nn.Linear(in_channels + 2, d_model)
-
-    @staticmethod
-    def grid_coordinates(h: int, w: int, like: torch.Tensor) -> torch.Tensor:
-        """(h w, 2) normalised (u, v) cell centres, row-major.  A constant per size, dtype and device:
-        kept once computed (about ten operator calls of a batch-1 forward), as an ordinary tensor
-        even under ``inference_mode`` so that training may read it too; computed afresh while a
-        graph is captured."""
-        key = (h, w, like.dtype, like.device)
-        uv = None if capturing_graph() else _GRIDS.get(key)
-        if uv is None:
-            with torch.inference_mode(False):
-                ys = (torch.arange(h, dtype=like.dtype, device=like.device) + 0.5) * (2.0 / h) - 1.0
-                xs = (torch.arange(w, dtype=like.dtype, device=like.device) + 0.5) * (2.0 / w) - 1.0
-                gy, gx = torch.meshgrid(ys, xs, indexing="ij")
-                uv = torch.stack([gx, gy], dim=-1).reshape(h * w, 2)
-            if not capturing_graph():
-                _GRIDS[key] = uv
-        return uv
 
     def forward(self, feat: torch.Tensor, template: torch.Tensor) -> torch.Tensor:
         b, c, h, w = feat.shape

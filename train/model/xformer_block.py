@@ -28,9 +28,8 @@ from typing import List, Optional, Tuple
 import torch
 from torch import nn
 
-from .attention import FeedForward, MultiHeadAttention, SelfAttentionLayer, dropped
+from .attention import FeedForward, MultiHeadAttention, SelfAttentionLayer
 from .config import XFormerConfig
-from .eager import apply_layer_norm, apply_mlp, eager_inference
 
 __all__ = ["ModalitySwitch", "CrossModalLayer", "XFormerBlock", "ConsistencyPair"]
 
@@ -46,7 +45,7 @@ class ModalitySwitch(nn.Module):
         self.mlp = nn.Sequential(nn.Linear(d_model, hidden), nn.GELU(), nn.Linear(hidden, d_model))
 
     def forward(self, f_kp: torch.Tensor) -> torch.Tensor:
-        return apply_mlp(f_kp, *self.mlp._modules.values(), eager_inference(self))
+        return self.mlp(f_kp)
 
 
 class _CrossImageSide(nn.Module):
@@ -73,9 +72,9 @@ class CrossModalLayer(nn.Module):
         self.drop = nn.Dropout(cfg.dropout)
         self.image_side = _CrossImageSide(cfg) if with_image else None
 
-    def _kp_out(self, f_kp: torch.Tensor, mix: torch.Tensor, eager: bool) -> torch.Tensor:
-        x = apply_layer_norm(self.kp_norm1, f_kp + dropped(self.drop, mix), eager)
-        return apply_layer_norm(self.kp_norm2, x + dropped(self.drop, self.kp_ffn(x)), eager)
+    def _kp_out(self, f_kp: torch.Tensor, mix: torch.Tensor) -> torch.Tensor:
+        x = self.kp_norm1(f_kp + self.drop(mix))
+        return self.kp_norm2(x + self.drop(self.kp_ffn(x)))
 
     def forward(
         self,
@@ -84,17 +83,16 @@ class CrossModalLayer(nn.Module):
         img_index: Optional[torch.Tensor] = None,
         need_consistency: bool = False,
     ) -> Tuple[torch.Tensor, Optional[torch.Tensor], Optional[ConsistencyPair]]:
-        eager = eager_inference(self)
         if f_img is None:
-            return self._kp_out(f_kp, self.kp_switch(f_kp), eager), f_img, None
+            return self._kp_out(f_kp, self.kp_switch(f_kp)), f_img, None
         if self.image_side is None:
             raise RuntimeError("this layer was built without an image side")
         s = self.image_side
         kp_sub = f_kp if img_index is None else f_kp.index_select(0, img_index)
         kp_mha = s.kp_attn(kp_sub, f_img)     # eq. 2
         img_mha = s.img_attn(f_img, kp_sub)   # eq. 1
-        x = apply_layer_norm(s.img_norm1, f_img + dropped(self.drop, img_mha), eager)
-        f_img_out = apply_layer_norm(s.img_norm2, x + dropped(self.drop, s.img_ffn(x)), eager)
+        x = s.img_norm1(f_img + self.drop(img_mha))
+        f_img_out = s.img_norm2(x + self.drop(s.img_ffn(x)))
 
         cons = None
         if img_index is None:  # every sample has an image
@@ -106,7 +104,7 @@ class CrossModalLayer(nn.Module):
             mix = mlp.index_copy(0, img_index, kp_mha)
             if need_consistency:
                 cons = (kp_mha, mlp.index_select(0, img_index))
-        return self._kp_out(f_kp, mix, eager), f_img_out, cons
+        return self._kp_out(f_kp, mix), f_img_out, cons
 
 
 class XFormerBlock(nn.Module):
