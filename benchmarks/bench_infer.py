@@ -10,8 +10,9 @@ trains it) and ``keypoint_mocap`` (its keypoint branch; 54 coarse tokens), and
 the MobileNetV3-Small backbone alone, batch 1 at 224x224, median of ``--repeats``
 timed runs after warm-up, best of ``--rounds`` such rounds, with ``torch.set_num_threads(1)``, as wall time and
 as CPU time of the calling thread (with one thread the CPU time is what a run
-takes on an idle core; on a shared machine the wall time is inflated); eager and
-``torch.jit.trace`` + ``torch.jit.freeze`` (which folds BatchNorm and the
+takes on an idle core; on a shared machine the wall time is inflated); eager (the network's
+inference form, :func:`train.model.inference.fast_inference`) and
+``torch.jit.trace`` + ``torch.jit.freeze`` of the plain network (which folds BatchNorm and the
 constant template embeddings); parameters and FLOPs (torch's FlopCounterMode:
 2 per multiply-add, convolutions / matmuls / attention; the sparse
 up-sampling is not counted).  If ``onnx`` and ``onnxruntime`` are installed,
@@ -52,6 +53,7 @@ from train.model import (  # noqa: E402
     get_config,
     synthetic_body_assets,
 )
+from train.model.inference import fast_inference  # noqa: E402
 
 
 def _timed(call, repeats: int, warmup: int, rounds: int = 1):
@@ -82,17 +84,17 @@ def flops(module, args) -> float:
     """GFLOPs of one call; the CSR up-sampling (counted as a dense matmul by torch) is counted by its non-zeros."""
     from torch.utils.flop_counter import FlopCounterMode
 
-    from train.model import attention
+    from train.model import inference
     from train.model.heads import MeshUpsampler
 
     # the counter sees no FLOPs inside the fused attention kernel on the CPU: count every attention
-    # on the two-products path, which computes the same products
-    fused_from, attention.PRODUCT_ATTENTION_SCORES = attention.PRODUCT_ATTENTION_SCORES, float("inf")
+    # of the inference form on the two-products path, which computes the same products
+    fused_from, inference.PRODUCT_ATTENTION_SCORES = inference.PRODUCT_ATTENTION_SCORES, float("inf")
     try:
         with torch.inference_mode(), FlopCounterMode(display=False, depth=16) as fc:
-            module(*args)
+            inference.fast_inference(module)(*args)
     finally:
-        attention.PRODUCT_ATTENTION_SCORES = fused_from
+        inference.PRODUCT_ATTENTION_SCORES = fused_from
     counts = fc.get_flop_counts()
     total = fc.get_total_flops()
     batch = args[0].shape[0]
@@ -240,7 +242,7 @@ def bench_body(name, assets, args, rows):
         row = {"body": name, "mesh": tokens, "model": label, "params_M": round(n_params(module), 3),
                "gflops": round(flops(module, inputs), 3)}
         timing = (args.repeats, args.warmup, args.rounds)
-        row["eager_ms"], row["eager_cpu_ms"] = time_ms(module, inputs, *timing)
+        row["eager_ms"], row["eager_cpu_ms"] = time_ms(fast_inference(module), inputs, *timing)
         row["jit_frozen_ms"], row["jit_frozen_cpu_ms"] = time_ms(frozen(module, inputs), inputs, *timing)
         if args.compile:
             try:

@@ -1,7 +1,7 @@
-"""The eager inference path of the convolution stack: BatchNorm folded, channels-last, 1x1 as products.
+"""The inference form of the convolution stack: BatchNorm folded, channels-last, 1x1 as products.
 
-Each case compares the inference path (eval, no autograd) with the plain modules
-(eval with autograd on, or an independent float64 formula) on BatchNorms whose
+Each case compares the inference form (:func:`train.model.inference.fast_inference`) with the
+plain modules in eval mode (or an independent float64 formula) on BatchNorms whose
 statistics and affine parameters are random, so a wrong fold cannot hide behind
 the identity statistics of a fresh network.
 """
@@ -14,7 +14,8 @@ from torch.nn import functional as F
 
 from train.hierarchy_cache import build_mesh_hierarchy
 from train.model import XFormer, XFormerInference, get_config, synthetic_body_assets
-from train.model.conv_bn import ConvBNAct, fold_batchnorm, pointwise_conv, pointwise_conv_contiguous, trusted_folds
+from train.model.conv_bn import ConvBNAct, fold_batchnorm, pointwise_conv, pointwise_conv_contiguous
+from train.model.inference import fast_inference
 from train.model.keypoint_decoder import KeypointDecoder
 from train.model.mobilenetv3 import MobileNetV3
 
@@ -36,15 +37,15 @@ def randomize_batchnorms(module: nn.Module, seed: int = 0) -> nn.Module:
 
 
 def plain(module, *args):
-    """The plain modules' output: eval mode with autograd on takes no inference path."""
-    with torch.enable_grad():
-        out = module(*args)
-    return out.detach() if isinstance(out, torch.Tensor) else [o.detach() for o in out]
+    """The plain modules' output in eval mode."""
+    with torch.no_grad():
+        return module.eval()(*args)
 
 
 def fast(module, *args):
+    """The output of ``module``'s inference form."""
     with torch.no_grad():
-        return module(*args)
+        return fast_inference(module)(*args)
 
 
 def bn_reference(y: torch.Tensor, bn: nn.BatchNorm2d) -> torch.Tensor:
@@ -79,6 +80,20 @@ def test_folded_weights_equal_conv_then_batchnorm_in_float64(kind):
     assert torch.allclose(got, ref, atol=1e-12, rtol=1e-12)
 
 
+def test_folded_linear_equals_linear_then_batchnorm_in_float64():
+    torch.manual_seed(0)
+    fc = nn.Linear(12, 20).double()
+    bn = nn.BatchNorm1d(20).double().eval()
+    with torch.no_grad():
+        bn.running_mean.normal_()
+        bn.running_var.uniform_(0.5, 2.0)
+        bn.weight.uniform_(0.5, 1.5)
+        bn.bias.normal_()
+    x = torch.randn(5, 12, dtype=torch.float64)
+    w, b = fold_batchnorm(fc.weight, fc.bias, bn)
+    torch.testing.assert_close(F.linear(x, w, b), bn(fc(x)), atol=1e-12, rtol=1e-12)
+
+
 @pytest.mark.parametrize("kind", sorted(CONVS))
 @pytest.mark.parametrize("act", [None, nn.ReLU, nn.Hardswish])
 def test_inference_path_matches_the_plain_modules(kind, act):
@@ -95,102 +110,22 @@ def test_inference_path_matches_the_plain_modules(kind, act):
     assert torch.allclose(fast(block, x.contiguous(memory_format=CL)), ref, atol=1e-5, rtol=1e-5)
 
 
-def test_folded_weights_follow_parameter_and_statistics_changes():
+def test_a_conversion_is_a_snapshot_and_the_next_one_sees_the_changes():
     torch.manual_seed(2)
     block = randomize_batchnorms(ConvBNAct(nn.Conv2d(8, 8, 3, 1, 1, bias=False), nn.BatchNorm2d(8),
                                            nn.ReLU(inplace=True))).eval()
     x = torch.randn(2, 8, 6, 6)
-    fast(block, x)  # fills the cache
-    with torch.no_grad():
-        block[1].running_var.mul_(3.0)          # in-place statistics change
-    assert torch.allclose(fast(block, x), plain(block, x), atol=1e-5)
-    other = randomize_batchnorms(ConvBNAct(nn.Conv2d(8, 8, 3, 1, 1, bias=False), nn.BatchNorm2d(8),
-                                           nn.ReLU(inplace=True)), seed=5)
-    block.load_state_dict(other.state_dict())  # a checkpoint loaded into the same module
-    assert torch.allclose(fast(block, x), plain(other.eval(), x), atol=1e-5)
+    before = fast_inference(block)
+    ref = plain(block, x)
     # a training step: BN statistics move in the forward, the weights in the optimiser step
     block.train()
     opt = torch.optim.SGD(block.parameters(), lr=0.1)
     block(x).square().mean().backward()
     opt.step()
-    block.eval()
+    with torch.no_grad():
+        assert torch.allclose(before(x), ref, atol=1e-5)  # folded from the weights as they were
+    assert not torch.allclose(plain(block, x), ref, atol=1e-3)
     assert torch.allclose(fast(block, x), plain(block, x), atol=1e-5)
-
-
-CHANGES = {
-    "in-place edit": lambda blk: blk[0].weight.mul_(0.5),
-    "edit through .data, then eval()": lambda blk: (blk[0].weight.data.mul_(0.5), blk.eval()),
-    "storage swapped (.data =)": lambda blk: setattr(blk[0].weight, "data", torch.randn_like(blk[0].weight)),
-    "parameter replaced": lambda blk: setattr(blk[0], "weight", nn.Parameter(torch.randn_like(blk[0].weight))),
-    "BatchNorm replaced": lambda blk: blk.__setitem__(1, randomize_batchnorms(nn.BatchNorm2d(8), seed=3).eval()),
-    "eps changed": lambda blk: setattr(blk[1], "eps", 0.5),
-    "assign-loaded": lambda blk: blk.load_state_dict(
-        randomize_batchnorms(ConvBNAct(nn.Conv2d(8, 8, 3, 1, 1, bias=False), nn.BatchNorm2d(8)), seed=4)
-        .state_dict(), assign=True),
-}
-
-
-@pytest.mark.parametrize("change", sorted(CHANGES))
-def test_folded_weights_see_every_change_made_in_eval_mode(change):
-    torch.manual_seed(13)
-    block = randomize_batchnorms(ConvBNAct(nn.Conv2d(8, 8, 3, 1, 1, bias=False), nn.BatchNorm2d(8))).eval()
-    x = torch.randn(2, 8, 6, 6)
-    before = fast(block, x)
-    with torch.no_grad():
-        CHANGES[change](block)
-    ref = plain(block, x)
-    assert not torch.allclose(ref, before, atol=1e-3)
-    assert torch.allclose(fast(block, x), ref, atol=1e-5)
-
-
-class _Owner(nn.Sequential):
-    """Three blocks whose folds are checked once per forward."""
-
-    def __init__(self):
-        super().__init__(*[ConvBNAct(nn.Conv2d(8, 8, 3, 1, 1, bias=False), nn.BatchNorm2d(8),
-                                     nn.ReLU(inplace=True)) for _ in range(3)])
-
-    def forward(self, x):
-        with trusted_folds(self):
-            return super().forward(x)
-
-
-TRUST_CHANGES = dict(CHANGES, **{
-    "block put in training mode": lambda blk: blk.train(),
-    "training flags set directly": lambda blk: [setattr(m, "training", True) for m in blk.modules()],
-    "BatchNorm swapped for Identity": lambda blk: blk.__setitem__(1, nn.Identity()),
-})
-
-
-@pytest.mark.parametrize("change", sorted(TRUST_CHANGES))
-def test_folds_checked_once_per_forward_see_every_change(change):
-    """After a forward has recorded the folds, the next one marks the blocks and skips their own
-    checks; a change to one block in between is still seen (its output equals the plain modules)."""
-    torch.manual_seed(17)
-    owner = randomize_batchnorms(_Owner()).eval()
-    x = torch.randn(2, 8, 6, 6)
-    fast(owner, x)   # each block checks and folds; the folds are recorded
-    before = fast(owner, x)  # checked together, blocks marked with this forward's epoch
-    marks = {blk.__dict__.get("_trusted") for blk in owner}
-    assert len(marks) == 1 and None not in marks
-    with torch.no_grad():
-        TRUST_CHANGES[change](owner[1])
-    ref = plain(owner, x)
-    assert not torch.allclose(ref, before, atol=1e-3)
-    assert torch.allclose(fast(owner, x), ref, atol=1e-5)
-    assert torch.allclose(fast(owner, x), ref, atol=1e-5)  # and once the record is rebuilt
-
-
-def test_a_marked_block_outside_its_owners_forward_checks_itself():
-    torch.manual_seed(19)
-    owner = randomize_batchnorms(_Owner()).eval()
-    x = torch.randn(2, 8, 6, 6)
-    fast(owner, x)
-    fast(owner, x)
-    block = owner[0].train()   # called on its own, in training mode, after a trusted forward
-    with torch.no_grad():
-        block(x)
-    assert float(block[1].num_batches_tracked) == 1  # the plain BatchNorm ran and counted the batch
 
 
 @pytest.mark.parametrize("swap", ["bn -> Identity", "bn without running statistics", "reflect padding"])
@@ -199,7 +134,6 @@ def test_blocks_that_cannot_be_folded_run_the_plain_modules(swap):
     block = randomize_batchnorms(ConvBNAct(nn.Conv2d(8, 8, 3, 1, 1, bias=False), nn.BatchNorm2d(8),
                                            nn.ReLU(inplace=True))).eval()
     x = torch.randn(2, 8, 6, 6)
-    fast(block, x)  # a cache built for the original modules
     if swap == "bn -> Identity":  # what a module fuser leaves behind
         block[1] = nn.Identity()
     elif swap == "bn without running statistics":
@@ -210,17 +144,16 @@ def test_blocks_that_cannot_be_folded_run_the_plain_modules(swap):
     assert torch.allclose(fast(block, x), plain(block, x), atol=1e-6)
 
 
-def test_folded_weights_follow_a_dtype_change():
+def test_folded_weights_in_the_networks_dtype():
     block = randomize_batchnorms(ConvBNAct(nn.Conv2d(8, 8, 1, bias=False), nn.BatchNorm2d(8))).eval()
     x = torch.randn(2, 8, 6, 6)
-    fast(block, x)
     block.double()
     got = fast(block, x.double())
     assert got.dtype == torch.float64
     assert torch.allclose(got, plain(block, x.double()), atol=1e-12)
 
 
-def test_training_mode_and_tracing_use_the_plain_modules():
+def test_tracing_sees_the_plain_modules():
     torch.manual_seed(3)
     block = ConvBNAct(nn.Conv2d(4, 6, 1, bias=False), nn.BatchNorm2d(6))
     x = torch.randn(2, 4, 5, 5) + 3.0

@@ -27,6 +27,7 @@ from train.model import (
 from train.model.gcn import SemGraphConv, adjacency_from_edges
 from train.model.heads import BranchHead, MeshUpsampler, project_weak_perspective
 from train.model.heatmaps import decode_heatmaps, encode_heatmaps
+from train.model.inference import fast_inference
 from train.model.transfer import is_image_key
 
 torch.set_num_threads(1)
@@ -132,33 +133,22 @@ def test_camera_scale_starts_at_init(assets, hier):
 @pytest.mark.parametrize("residual", [True, False])
 @pytest.mark.parametrize("batch", [1, 3])
 def test_branch_head_inference_product_matches_its_layers(residual, batch):
-    """Eval mode without autograd, the head is one fused product: it equals the three layers (run
-    with autograd) for random weights, and sees a weight or template change after a cached call."""
+    """The head's inference form is one fused product: it equals the three layers for random
+    weights, and a template other than the one it kept the product for."""
     torch.manual_seed(0)
     head = BranchHead(16, 5, 7, template_residual=residual)
     with torch.no_grad():
         for p in head.parameters():
             p.normal_()
     tokens, template = torch.randn(batch, 14, 16), torch.randn(12, 3)  # two extra tokens the head skips
-
-    head.eval()
-
-    def both():
-        ref = [t.detach() for t in head(tokens, template)]  # autograd on: the layers
+    fast = fast_inference(head.eval())
+    for step in range(2):
         with torch.no_grad():
-            return ref, head(tokens, template)
-
-    for step in range(4):
-        ref, got = both()
+            ref, got = head(tokens, template), fast(tokens, template)
         for r, g in zip(ref, got):
             torch.testing.assert_close(g, r, atol=1e-5, rtol=1e-5)
         assert got[0].shape == (batch, 5, 3) and got[1].shape == (batch, 7, 3) and got[2].shape == (batch, 3)
-        with torch.no_grad():  # changes the cached product must see, one at a time
-            if step == 0:
-                head.vertex_fc.weight.add_(0.5)
-            elif step == 1:
-                head.cam_fc.bias.add_(0.5)
-            template = template + 1.0 if step == 2 else template
+        template = template + 1.0
 
 
 def test_float64_forward(assets, hier):

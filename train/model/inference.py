@@ -31,12 +31,13 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from .attention import DotProductAttention
+from .attention import DotProductAttention, FeedForward
 from .conv_bn import fold_batchnorm, pointwise_conv, pointwise_conv_contiguous, to_channels_last
 from .gcn import SemGCN, graph_conv
 from .heads import BranchHead, positive_scale
 from .mobilenetv3 import SqueezeExcitation
 from .tokens import ImageTokenizer, TemplateTokens, fourier_features, grid_coordinates
+from .xformer_block import ModalitySwitch
 
 __all__ = ["fast_inference", "PRODUCT_ATTENTION_SCORES"]
 
@@ -172,6 +173,18 @@ def _folded(layer: nn.Module, bn: nn.Module) -> Optional[Callable]:
         return lambda x: F.conv_transpose2d(to_channels_last(x), w, b, *args)
     args = (layer.stride, layer.padding, layer.dilation, layer.groups)
     return lambda x: F.conv2d(to_channels_last(x), w, b, *args)
+
+
+def _chain(sequential: nn.Sequential) -> Callable:
+    """A ``Sequential`` that no parent iterates (the feed-forward layers) as one function of its
+    steps, the identities (eval-mode dropout) left out."""
+    steps = [step for step in _sequence(list(sequential._modules.values())) if step is not _identity]
+
+    def run(x):
+        for step in steps:
+            x = step(x)
+        return x
+    return run
 
 
 def _is_pointwise(conv: nn.Module) -> bool:
@@ -363,6 +376,8 @@ _RULES = {
     nn.Identity: lambda m: _identity,
     nn.Conv2d: _conv,
     DotProductAttention: lambda m: _attention,
+    FeedForward: _chain,
+    ModalitySwitch: lambda m: _chain(m.mlp),
     TemplateTokens: _TemplateTokens,
     ImageTokenizer: _image_tokenizer,
     BranchHead: _FusedHead,
