@@ -44,6 +44,24 @@ def test_network_is_the_keypoint_mocap_recipe(shipped):
         assert (tuple(got) if isinstance(got, list) else got) == want, key
 
 
+def test_weights_load_as_stored_and_the_inference_form_gives_the_networks_outputs(shipped):
+    from train.model.inference import fast_inference
+    from train.weights import load_task
+
+    model = load_task("default").task.model
+    state = model.state_dict()
+    assert {k: v.shape for k, v in state.items()} == {k: v.shape for k, v in shipped["model"].items()}
+    fast = fast_inference(model)
+    g = torch.Generator().manual_seed(0)
+    for batch in (1, 4):
+        kp, conf = torch.rand(batch, 17, 2, generator=g) * 1.6 - 0.8, torch.rand(batch, 17, generator=g)
+        with torch.no_grad():
+            ref, got = model(keypoints=kp, keypoint_confidence=conf), fast(keypoints=kp, keypoint_confidence=conf)
+        for r, f in ((ref.joints, got.joints), (ref.vertices, got.vertices), (ref.camera, got.camera)):
+            torch.testing.assert_close(f, r, atol=1e-4, rtol=1e-5)
+    assert all(torch.equal(v, shipped["model"][k]) for k, v in model.state_dict().items())
+
+
 def test_eval_without_checkpoint_reproduces_the_card(tmp_path, shipped):
     """Held-out subjects generated here, clean and with detector-like 2D (another seed than the card's
     sets): within 25 % of the card; the noisy copy is the harder one, as on the card."""

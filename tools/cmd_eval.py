@@ -127,6 +127,7 @@ def run(args):
     from train.devices import DeviceError, resolve_device
     from train.evaluate import evaluate
     from train.model import H36M14_FROM_SMPL24
+    from train.model.inference import fast_inference
     from train.trainer import make_eval_loader
 
     ck_path = _resolve_checkpoint(args.checkpoint)
@@ -158,7 +159,7 @@ def run(args):
     subset = H36M14_FROM_SMPL24 if args.joints == "lsp14" else None
     try:
         with torch.no_grad():  # scoped: the CLI also runs in-process (demo, tests)
-            result = evaluate(task, task.model, loader, device, names, per_sequence=args.per_sequence,
+            result = evaluate(task, fast_inference(task.model), loader, device, names, per_sequence=args.per_sequence,
                               joint_subset=subset, progress=not args.quiet)
     except DataReadError as e:  # a file that broke after the start-up check
         import gc

@@ -20,6 +20,7 @@ import torch
 
 from .data.collate import collate, move_to
 from .data.spin_npz import J17_FROM_SPIN24, LSP14_FROM_SPIN24, PELVIS, SpinNpzSource, group_rows, name_mapping
+from .model.inference import fast_inference
 from .protocols import (
     H36M_FRONTAL_CAMERA,
     LSP14_NAMES,
@@ -160,6 +161,7 @@ def evaluate_protocol(task, src: SpinNpzSource, opts: ProtocolOptions, name: str
                             f"{opts.frontal_camera} absent?)")
     device = torch.device(opts.device)
     task.model.eval()
+    model = fast_inference(task.model)
     pck = opts.protocol == "3dhp"
     acc: Dict[str, List[np.ndarray]] = {}
     pve_note = None
@@ -169,7 +171,7 @@ def evaluate_protocol(task, src: SpinNpzSource, opts: ProtocolOptions, name: str
                               enabled=opts.progress):
         r = rows[start:start + opts.batch_size]
         batch = move_to(collate([src.get(int(i)) for i in r]), device)
-        out = task.forward(task.model, batch)
+        out = task.forward(model, batch)
         pred = task.predictions(out)
         branch = pred.get("fused") or pred.get("kp")
         pj, proot = pick(branch["joints"], branch.get("vertices"))
