@@ -4,6 +4,7 @@
     assets = BodyAssets.from_body_model(BodyModel.load("open"))
     model = build_model("small", assets)          # or "large", "keypoint-only"
     out = model(images)                           # XFormerOutput
+    fast = fast_inference(model)                  # the same outputs, faster on CPU (inference only)
 """
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ from typing import Optional, Union
 
 from .assets import COCO17_EDGES, COCO17_NAMES, H36M14_FROM_SMPL24, BodyAssets, synthetic_body_assets
 from .config import CONFIG_NAMES, XFormerConfig, get_config, keypoint_only, large, small
+from .inference import fast_inference
 from .mesh_hierarchy import HierarchyConfig, MeshHierarchy, compute_mesh_hierarchy
 from .mobilenetv3 import MobileNetV3, load_torchvision_state_dict
 from .transfer import keypoint_state_dict, load_keypoint_state_dict
@@ -24,7 +26,7 @@ __all__ = [
     "MobileNetV3", "load_torchvision_state_dict",
     "keypoint_state_dict", "load_keypoint_state_dict",
     "BranchOutput", "KeypointInference", "XFormer", "XFormerInference", "XFormerOutput",
-    "build_model",
+    "build_model", "fast_inference",
 ]
 
 
