@@ -30,7 +30,7 @@ from typing import Any, Dict, List, Optional, Tuple
 
 import yaml
 
-from typed_config import ConfigError, from_dict, to_dict, yaml_error
+from typed_config import ConfigError, apply_overrides, from_dict, to_dict, yaml_error
 
 from .data.config import SOURCE_KINDS, AugmentConfig, DataConfig, SourceConfig, validate_data
 from .losses import LossWeights
@@ -181,38 +181,6 @@ def config_from_dict(d: Optional[dict]) -> RunConfig:
 
 
 config_to_dict = to_dict
-
-
-# --- overrides -------------------------------------------------------------------
-def _set_path(d: dict, dotted: str, value) -> None:
-    parts = dotted.split(".")
-    cur = d
-    for p in parts[:-1]:
-        nxt = cur.get(p)
-        if nxt is None:
-            nxt = cur[p] = {}
-        if not isinstance(nxt, dict):
-            raise ConfigError(f"{dotted}: {p!r} is not a section")
-        cur = nxt
-    cur[parts[-1]] = value
-
-
-def apply_overrides(d: dict, overrides: List[str]) -> dict:
-    """Apply ``key.sub=value`` strings to a plain config dict (values parsed as YAML)."""
-    d = yaml.safe_load(yaml.safe_dump(d or {}))  # deep copy
-    for o in overrides or []:
-        if "=" not in o:
-            raise ConfigError(f"override {o!r} is not of the form key.sub=value")
-        key, raw = o.split("=", 1)
-        key = key.strip()
-        if not key:
-            raise ConfigError(f"override {o!r} has an empty key")
-        try:
-            value = yaml.safe_load(raw) if raw.strip() else ""
-        except yaml.YAMLError as e:
-            raise ConfigError(f"override {o!r}: cannot parse the value ({e})") from None
-        _set_path(d, key, value)
-    return d
 
 
 def parse_data_spec(spec: str) -> Tuple[str, dict]:

@@ -7,7 +7,7 @@ key, say what was expected and suggest a near key.
 import dataclasses
 import difflib
 import typing
-from typing import Any, Dict, List, Tuple
+from typing import Any, Dict, Iterator, List, Sequence, Tuple
 
 _TRUE, _FALSE = ("true", "yes", "1"), ("false", "no", "0")
 
@@ -151,3 +151,106 @@ def to_dict(obj):
     if isinstance(obj, (list, tuple)):
         return [to_dict(v) for v in obj]
     return obj
+
+
+#: field metadata: the one-line help the command line shows for the field's key (``keys_help``)
+HELP = "help"
+
+
+def setting(default=dataclasses.MISSING, help="", *, default_factory=dataclasses.MISSING, **metadata):
+    """A dataclass field with its command-line help in the metadata (``HELP``)."""
+    return dataclasses.field(default=default, default_factory=default_factory, metadata={HELP: help, **metadata})
+
+
+def _set_path(d: dict, dotted: str, value) -> None:
+    parts = dotted.split(".")
+    cur = d
+    for p in parts[:-1]:
+        nxt = cur.get(p)
+        if nxt is None:
+            nxt = cur[p] = {}
+        if not isinstance(nxt, dict):
+            raise ConfigError(f"{dotted}: {p!r} is not a section")
+        cur = nxt
+    cur[parts[-1]] = value
+
+
+def parse_override(text: str) -> Tuple[str, Any]:
+    """``key.sub=value`` -> (``key.sub``, the value parsed as YAML: ``true``, ``1e-4``, ``[1, 2]``)."""
+    import yaml
+
+    if "=" not in text:
+        raise ConfigError(f"override {text!r} is not of the form key.sub=value")
+    key, raw = text.split("=", 1)
+    key = key.strip()
+    if not key:
+        raise ConfigError(f"override {text!r} has an empty key")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else ""
+    except yaml.YAMLError as e:
+        raise ConfigError(f"override {text!r}: cannot parse the value ({e})") from None
+    return key, value
+
+
+def apply_overrides(d: dict, overrides: Sequence[str]) -> dict:
+    """A copy of the plain config dict ``d`` with ``key.sub=value`` strings applied (checked by ``from_dict``)."""
+    import copy
+
+    d = copy.deepcopy(d or {})
+    for o in overrides or []:
+        _set_path(d, *parse_override(o))
+    return d
+
+
+def set_keys(d: dict, values: Dict[str, Any]) -> dict:
+    """A copy of the plain config dict ``d`` with ``{dotted key: value}`` set (values already typed)."""
+    import copy
+
+    d = copy.deepcopy(d or {})
+    for key, value in values.items():
+        _set_path(d, key, value)
+    return d
+
+
+def _shown(value) -> str:
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_shown(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{k}: {_shown(v)}" for k, v in value.items()) + "}"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return "null" if value is None else str(value)
+
+
+def config_keys(cls, where: str = "") -> Iterator[Tuple[str, str, Any]]:
+    """(dotted key, its default as an override writes it, its help) of every leaf field of dataclass ``cls``.
+
+    Defaults are read from the dataclasses (their factories called), never restated."""
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        key = f"{where}.{f.name}" if where else f.name
+        if dataclasses.is_dataclass(hints[f.name]):
+            yield from config_keys(hints[f.name], key)
+        else:
+            yield key, _shown(_default_of(f)), f.metadata.get(HELP, "")
+
+
+def keys_help(cls, title: str = "config keys (key.sub=value)", width: int = 100) -> str:
+    """The ``--help`` section that lists ``cls``'s keys as ``key=default`` with their help, one key a paragraph."""
+    import textwrap
+
+    column = 38
+    lines = [f"{title}:"]
+    for key, default, text in config_keys(cls):
+        head = f"  {key}={default}"
+        if not text:
+            lines.append(head)
+            continue
+        body = textwrap.wrap(text, width - column - 2)
+        if len(head) + 2 <= column:
+            lines.append(f"{head:{column}s}{body[0]}")
+            body = body[1:]
+        else:
+            lines.append(head)
+        lines += [" " * column + b for b in body]
+    return "\n".join(lines)
