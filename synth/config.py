@@ -3,7 +3,8 @@
 Everything that changes the bytes of a dataset lives here (and is stored in every
 shard as JSON); how the work is run (output folder, workers, job partition) does not,
 so the same config and seed give the same shards however they are produced.
-Load order: defaults < YAML file (same nesting as ``to_dict``) < command-line flags.
+Load order: defaults < YAML file (same nesting as ``to_dict``) < command-line flags and
+``key.sub=value`` overrides. Each field's ``setting`` help is what ``xformer generate --help`` lists.
 """
 import hashlib
 import json
@@ -13,7 +14,7 @@ import typing
 from dataclasses import dataclass, field
 from typing import Any, Dict, List, Mapping, Optional, Tuple, Union
 
-from typed_config import OMIT_DEFAULT, ConfigError, coerce, from_dict, to_dict, unknown_key, yaml_error
+from typed_config import OMIT_DEFAULT, ConfigError, coerce, from_dict, setting, to_dict, unknown_key, yaml_error
 
 from .detector_noise import TYPES as KEYPOINT_TYPES
 from .detector_noise import default_rates
@@ -27,62 +28,66 @@ BVH_SKELETONS = ("auto", "cmu-mb", "cmu-3dsmax", "cmu-daz")  # synth.bvh.skeleto
 @dataclass
 class PoseVarietyConfig:
     """Extra poses around the real clips of a motion-file or cmu source (off by default: not in the paper)."""
-    mirror: bool = False                      # add each clip's left/right mirror image, "NAME~mirror"
-    perturbed_copies: int = 0                 # copies of each clip with smooth perturbations, "NAME~perturbed-K"
-    perturbation_deg: float = 20.0            # their per-joint std, degrees, kept within the joint limits
-    random_poses: int = 0                     # frames of random poses within the joint limits (train split)
-    seed: Optional[int] = None                # None: the run's seed
+    mirror: bool = setting(False, "add each clip's left/right mirror image, NAME~mirror")
+    perturbed_copies: int = setting(0, "copies of each clip with smooth per-joint perturbations, NAME~perturbed-K")
+    perturbation_deg: float = setting(20.0, "std of those perturbations, degrees, kept within the joint limits")
+    random_poses: int = setting(0, "frames of random poses within the joint limits (train split)")
+    seed: Optional[int] = setting(None, "null: the run's seed")
 
 
 @dataclass
 class SourceConfig:
-    kind: str = "procedural"                  # procedural | amass | motion-file | cmu (the shipped CMU set) | bvh
-    fps: float = 10.0                         # samples per second of motion (time-based subsampling)
-    amass_root: Optional[str] = None
-    split: Optional[str] = None               # train | val | test (AMASS: official; motion files: per clip) | all
-    subsets: List[str] = field(default_factory=list)          # include only these AMASS subsets
-    exclude_subsets: List[str] = field(default_factory=list)
-    primitives: List[str] = field(default_factory=lambda: list(PRIMITIVES))
-    procedural_sequences: int = 1000
-    procedural_seed: Optional[int] = None     # None: the run's seed
-    duration_s: Tuple[float, float] = (2.0, 6.0)
-    perturbation_deg: float = 6.0             # std of the smooth per-joint perturbations
-    motion_file: Optional[str] = None         # motion-file: a motion-set .npz (synth.motion_file)
-    bvh_root: Optional[str] = None            # bvh: a folder of *.bvh files (synth.bvh)
-    bvh_skeleton: str = "auto"                # bvh: auto | cmu-mb | cmu-3dsmax | cmu-daz | a YAML skeleton map
+    kind: str = setting("procedural", "procedural | amass | motion-file | cmu (the shipped CMU motions) | bvh")
+    fps: float = setting(10.0, "samples per second of motion (time-based subsampling)")
+    amass_root: Optional[str] = setting(None, "amass: the AMASS folder")
+    split: Optional[str] = setting(None, "train | val | test (AMASS: the official split; motion files: their "
+                                         "clips') | all")
+    subsets: List[str] = setting(default_factory=list, help="comma-separated AMASS subsets to include")
+    exclude_subsets: List[str] = setting(default_factory=list, help="comma-separated AMASS subsets to leave out")
+    primitives: List[str] = setting(default_factory=lambda: list(PRIMITIVES),
+                                    help="procedural: comma-separated primitives")
+    procedural_sequences: int = setting(1000, "procedural: number of sequences")
+    procedural_seed: Optional[int] = setting(None, "procedural: null: the run's seed")
+    duration_s: Tuple[float, float] = setting((2.0, 6.0), "procedural sequence length, seconds [min, max]")
+    perturbation_deg: float = setting(6.0, "procedural: std of the smooth per-joint perturbations, degrees")
+    motion_file: Optional[str] = setting(None, "motion-file: a motion-set .npz (tools.build_motion_set)")
+    bvh_root: Optional[str] = setting(None, "bvh: a folder of BVH files (every *.bvh below it)")
+    bvh_skeleton: str = setting("auto", "bvh: auto (detected from the joint names) | cmu-mb | cmu-3dsmax | "
+                                        "cmu-daz | a YAML skeleton map")
     pose_variety: PoseVarietyConfig = field(default_factory=PoseVarietyConfig)  # motion-file and cmu only
 
 
 @dataclass
 class BodyConfig:
-    model: str = "open"                       # open | a model file | a model folder
-    gendered: bool = True                     # use male/female files when the model provides them
-    betas: str = "auto"                       # auto (keep for user models, sample for open) | keep | sample
-    betas_std: float = 1.0
-    betas_clip: float = 3.0
-    keypoints: str = "coco17"                 # coco17 | smpl24 | h36m17
-    keypoint_regressor: Optional[str] = None  # (K, V) .npy for a set the model file lacks
+    model: str = setting("open", "open | a model file | a model folder")
+    gendered: bool = setting(True, "male/female files when the model provides them (false: the neutral model)")
+    betas: str = setting("auto", "auto (keep for user models, sample for open) | keep (the sequences' own) | "
+                                 "sample (a shape per sequence)")
+    betas_std: float = setting(1.0, "std of the sampled betas")
+    betas_clip: float = setting(3.0, "sampled betas clipped to +- this many std")
+    keypoints: str = setting("coco17", "2D input keypoint set: " + " | ".join(KEYPOINT_SETS))
+    keypoint_regressor: Optional[str] = setting(None, "(K, V) .npy regressor for a set the model file lacks")
 
 
 @dataclass
 class RotationConfig:
     """Degrees, about the camera axes, around the canonical upright camera-facing orientation."""
-    roll_deg: Tuple[float, float] = (-30.0, 30.0)    # about the optical axis z
-    pitch_deg: Tuple[float, float] = (-30.0, 30.0)   # about the image's horizontal axis x
-    yaw_deg: Tuple[float, float] = (-60.0, 60.0)     # about the image's vertical axis y
+    roll_deg: Tuple[float, float] = setting((-30.0, 30.0), "about the optical axis z, degrees [lo, hi]")
+    pitch_deg: Tuple[float, float] = setting((-30.0, 30.0), "about the image's horizontal axis x, degrees [lo, hi]")
+    yaw_deg: Tuple[float, float] = setting((-60.0, 60.0), "about the image's vertical axis y, degrees [lo, hi]")
 
 
 @dataclass
 class CropConfig:
-    size: int = 224
-    margin: float = 0.1   # fraction of the crop left on each side of the keypoints' box
+    size: int = setting(224, "crop side, pixels")
+    margin: float = setting(0.1, "fraction of the crop left on each side of the keypoints' box")
 
 
 @dataclass
 class JitterConfig:
     """The paper's crop-level similarity, applied to inputs, targets and camera alike."""
-    shift_px: float = 20.0
-    scale: Tuple[float, float] = (0.9, 1.1)
+    shift_px: float = setting(20.0, "shift range +-, pixels")
+    scale: Tuple[float, float] = setting((0.9, 1.1), "scale range [lo, hi]")
 
 
 @dataclass
@@ -92,28 +97,31 @@ class DetectorNoiseConfig:
     Rates are per keypoint type (synth.detector_noise.TYPES; Pose2Mesh's by default), radii
     on the COCO OKS scale of the person: good within the ``good_ks`` radius, jitter between
     it and ``jitter_ks``'s, miss between that and ``miss_ks``'s."""
-    area_factor: float = 0.53                 # s^2 / the person's box area (COCO: segment area ~0.5-0.6 of it)
-    good_ks: float = 0.85
-    jitter_ks: float = 0.50
-    miss_ks: float = 0.10
-    jitter_rate: Dict[str, float] = field(default_factory=lambda: default_rates()["jitter"])
-    miss_rate: Dict[str, float] = field(default_factory=lambda: default_rates()["miss"])
-    swap_rate: Dict[str, float] = field(default_factory=lambda: default_rates()["swap"])  # per L/R pair
-    jitter_scale: float = 1.0                 # multiplies every jitter rate
-    miss_scale: float = 1.0                   # multiplies every miss rate
-    swap_scale: float = 1.0                   # multiplies every swap rate
-    bias: float = 0.5                         # per-sequence bias: at most this fraction of the good radius
-    truncation_prob: float = 0.1              # share of crops cut at a border
-    truncation_cut: Tuple[float, float] = (0.1, 0.5)   # fraction of the keypoints' box beyond the border
-    truncation_sides: Tuple[float, float, float, float] = (0.2, 0.2, 0.2, 0.4)  # left, right, top, bottom
-    occlusion_rate_factor: float = 2.0        # self-occluded keypoints: jitter and miss rates times this
-    occlusion_missing_prob: float = 0.2       # self-occluded keypoints: chance of being missing
-    clean_prob: float = 0.0                   # share of samples left exact, confidence 1 (ground-truth 2D)
-    face_absent_prob: float = 0.1             # share of samples without nose, eyes, ears
-    head_absent_prob: float = 0.1             # share without neck and head (sets that have them)
-    dropout_prob: float = 0.03                # any keypoint missing at random (WHAM masks 3%)
-    confidence_factor: Tuple[float, float] = (0.7, 1.0)  # per-sample factor on the OKS of the error
-    confidence_noise: float = 0.05            # std of the per-keypoint score noise
+    area_factor: float = setting(0.53, "s^2 / the person's box area (COCO: segment area ~0.5-0.6 of it)")
+    good_ks: float = setting(0.85, "OKS of the good radius")
+    jitter_ks: float = setting(0.50, "OKS of the jitter radius")
+    miss_ks: float = setting(0.10, "OKS of the miss radius")
+    jitter_rate: Dict[str, float] = setting(default_factory=lambda: default_rates()["jitter"],
+                                            help="per keypoint type")
+    miss_rate: Dict[str, float] = setting(default_factory=lambda: default_rates()["miss"], help="per keypoint type")
+    swap_rate: Dict[str, float] = setting(default_factory=lambda: default_rates()["swap"],
+                                          help="per keypoint type, of its left/right pair")
+    jitter_scale: float = setting(1.0, "multiplies every jitter rate")
+    miss_scale: float = setting(1.0, "multiplies every miss rate")
+    swap_scale: float = setting(1.0, "multiplies every swap rate")
+    bias: float = setting(0.5, "per-sequence bias: at most this fraction of the good radius")
+    truncation_prob: float = setting(0.1, "share of crops cut at a border")
+    truncation_cut: Tuple[float, float] = setting((0.1, 0.5), "fraction of the keypoints' box beyond the border")
+    truncation_sides: Tuple[float, float, float, float] = setting((0.2, 0.2, 0.2, 0.4),
+                                                                  "weights of left, right, top, bottom")
+    occlusion_rate_factor: float = setting(2.0, "self-occluded keypoints: jitter and miss rates times this")
+    occlusion_missing_prob: float = setting(0.2, "self-occluded keypoints: chance of being missing")
+    clean_prob: float = setting(0.0, "share of samples left exact with confidence 1, as ground-truth 2D")
+    face_absent_prob: float = setting(0.1, "share of samples without nose, eyes, ears")
+    head_absent_prob: float = setting(0.1, "share without neck and head (sets that have them)")
+    dropout_prob: float = setting(0.03, "chance any keypoint is missing at random (WHAM masks 3%)")
+    confidence_factor: Tuple[float, float] = setting((0.7, 1.0), "per-sample factor on the OKS of the error")
+    confidence_noise: float = setting(0.05, "std of the per-keypoint score noise")
 
 
 NOISE_MODELS = ("none", "gaussian", "detector")
@@ -127,24 +135,26 @@ class NoiseConfig:
     dropout_prob; detector uses ``detector``; none feeds the exact keypoints. ``model`` and
     ``detector`` appear in the stored config only when they differ from their defaults, so
     the datasets of configs without them keep their bytes."""
-    model: str = field(default="gaussian", metadata={OMIT_DEFAULT: True})  # none | gaussian | detector
-    std_px: float = 0.0
-    per_keypoint: str = "uniform"   # uniform | coco_oks (std scaled by the COCO OKS sigmas)
-    outlier_prob: float = 0.0
-    outlier_px: float = 25.0
-    dropout_prob: float = 0.0
+    model: str = setting("gaussian", "gaussian (std_px .. dropout_prob) | detector (noise.detector.*; "
+                                     "--detector-noise) | none (exact inputs)", **{OMIT_DEFAULT: True})
+    std_px: float = setting(0.0, "gaussian: input keypoint noise std, pixels")
+    per_keypoint: str = setting("uniform", "gaussian: uniform | coco_oks (std scaled by the COCO OKS sigmas)")
+    outlier_prob: float = setting(0.0, "gaussian: chance a keypoint is an outlier")
+    outlier_px: float = setting(25.0, "gaussian: outlier offset std, pixels")
+    dropout_prob: float = setting(0.0, "gaussian: input keypoint dropout probability")
     detector: DetectorNoiseConfig = field(default_factory=DetectorNoiseConfig, metadata={OMIT_DEFAULT: True})
 
 
 @dataclass
 class GenerateConfig:
-    seed: int = 0
-    num_samples: Optional[int] = None   # None: every subsampled frame of the source once
-    samples_per_shard: int = 4096
-    vertices: str = "float16"           # none | float16 | float32
-    silhouettes: bool = False           # needs synth.render (offscreen EGL)
-    images: str = "none"                # none | rgb (needs synth.render)
-    background_dir: Optional[str] = None  # images: folder of background photos (else synthetic only)
+    seed: int = setting(0, "the run's seed (same config and seed, same shards)")
+    num_samples: Optional[int] = setting(None, "null: every subsampled frame of the source once")
+    samples_per_shard: int = setting(4096, "samples in each shard file")
+    vertices: str = setting("float16", "stored vertices: none | float16 | float32")
+    silhouettes: bool = setting(False, "store bit-packed silhouettes (needs synth.render, offscreen EGL)")
+    images: str = setting("none", "none | rgb: store JPEG RGB renders (needs synth.render)")
+    background_dir: Optional[str] = setting(None, "images rgb: photos to crop backgrounds from, 75% of the time "
+                                                  "(null: synthetic only)")
     source: SourceConfig = field(default_factory=SourceConfig)
     body: BodyConfig = field(default_factory=BodyConfig)
     rotation: RotationConfig = field(default_factory=RotationConfig)
