@@ -42,7 +42,7 @@ def _cli(args, threads, log):
 def make_data(out: Path, train_samples: int, val_samples: int, threads: int, log: Path, source: str):
     """The demo's recipe: training shards and the standard held-out sets, clean and noisy."""
     from tools import heldout_sets
-    from tools.cmd_demo import training_command
+    from tools.generate_commands import training_command
 
     _cli(training_command(out / "train", train_samples, source, min(2, threads)), threads, log)
     val = heldout_sets.generation_commands(out / "heldout", val_samples, workers=min(2, threads))

@@ -22,34 +22,34 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_lifting import _cli, format_table, train_run  # noqa: E402
 
-VARIETY = ("--mirror", "--perturbed-copies", "1", "--random-poses", "2000")
+from tools.generate_commands import POSE_VARIETY  # noqa: E402
 
 
 def _rates(scale):
-    return tuple(f for kind in ("jitter", "miss", "swap") for f in (f"--detector-{kind}-scale", str(scale)))
+    return tuple(f"noise.detector.{kind}_scale={scale}" for kind in ("jitter", "miss", "swap"))
 
 
-#: row -> (training sets: {name: (extra generate flags, sampling weight)}, what the row changes)
+#: row -> (training sets: {name: (extra generate overrides, sampling weight)}, what the row changes)
 ROWS = {
     "recipe": ({"cmu": ((), 1.0)}, "CMU training subjects, the paper's rotation / crop / jitter, detector-like 2D "
                                    "on half the samples"),
-    "all-noisy": ({"cmu_noisy": (("--detector-clean", "0"), 1.0)}, "detector-like 2D on every sample"),
+    "all-noisy": ({"cmu_noisy": (("noise.detector.clean_prob=0",), 1.0)}, "detector-like 2D on every sample"),
     "clean-2d": ({"cmu_clean": (("--no-detector-noise",), 1.0)}, "the same without detector-like 2D errors"),
     "noise-x0.5": ({"cmu_half": (_rates(0.5), 1.0)}, "jitter, miss and swap rates halved"),
     "noise-x2": ({"cmu_double": (_rates(2), 1.0)}, "jitter, miss and swap rates doubled"),
-    "pose-variety": ({"cmu_variety": (VARIETY, 1.0)}, "+ mirrored clips, a perturbed copy, 2,000 random poses"),
-    "mean-shape": ({"cmu_mean_shape": (("--betas-std", "0"), 1.0)}, "every body the mean shape"),
-    "shapes-x1.5": ({"cmu_wide_shape": (("--betas-std", "1.5"), 1.0)}, "shapes drawn 1.5x wider"),
-    "yaw-180": ({"cmu_yaw180": (("--yaw", "-180", "180"), 1.0)}, "yaw over the whole circle (paper: +-60)"),
+    "pose-variety": ({"cmu_variety": (POSE_VARIETY, 1.0)}, "+ mirrored clips, a perturbed copy, 2,000 random poses"),
+    "mean-shape": ({"cmu_mean_shape": (("body.betas_std=0",), 1.0)}, "every body the mean shape"),
+    "shapes-x1.5": ({"cmu_wide_shape": (("body.betas_std=1.5",), 1.0)}, "shapes drawn 1.5x wider"),
+    "yaw-180": ({"cmu_yaw180": (("rotation.yaw_deg=[-180,180]",), 1.0)}, "yaw over the whole circle (paper: +-60)"),
     "mix-procedural": ({"cmu": ((), 0.7), "procedural": (None, 0.3)}, "+ 30% procedural primitives"),
-    "samples-100k": ({"cmu_100k": (("--num-samples", "100000"), 1.0)}, "100,000 training samples (base 30,000)"),
+    "samples-100k": ({"cmu_100k": (("num_samples=100000",), 1.0)}, "100,000 training samples (base 30,000)"),
 }
 
 
 def training_flags(folder, extra, samples):
     """``xformer generate`` argv of one training set: the demo's recipe (procedural motion where
     ``extra`` is None) with ``extra`` on top; ``--no-detector-noise`` leaves the 2D errors out."""
-    from tools.cmd_demo import training_command
+    from tools.generate_commands import training_command
 
     flags = [f for f in extra or () if f != "--no-detector-noise"]
     return training_command(folder, samples, "procedural" if extra is None else "cmu",

@@ -28,7 +28,6 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-VARIETY = ["--mirror", "--perturbed-copies", "1", "--random-poses", "2000"]
 RUNS = (("keypoint branch", "keypoint_mocap"), ("MLP lifter (peer)", "lifter_mocap"))
 
 
@@ -65,10 +64,10 @@ def main(argv=None) -> int:
     out = Path(a.out)
     data, commands = out / "data", []
     from tools import heldout_sets
-    from tools.cmd_demo import training_command
+    from tools.generate_commands import POSE_VARIETY, training_command
 
     t0 = time.time()
-    _cli(training_command(data / "train", a.train_samples, "cmu", a.workers) + VARIETY, commands)
+    _cli(training_command(data / "train", a.train_samples, "cmu", a.workers) + list(POSE_VARIETY), commands)
     val = heldout_sets.generation_commands(data / "heldout", a.val_samples, sets=tuple(heldout_sets.SETS),
                                            workers=a.workers)
     for argv in val.values():

@@ -19,8 +19,8 @@ from pathlib import Path
 
 from smpl_layer import BodyModel, BodyModelError
 from tools import heldout_sets
+from tools.generate_commands import TRAIN_PRIMITIVES, training_command
 
-TRAIN_PRIMITIVES = "walk,run,squat,reach,wave"
 #: label -> ready config; the keypoint branch first, its peer second
 RUNS = (("keypoint branch", "keypoint_mocap"), ("MLP lifter (peer)", "lifter_mocap"))
 
@@ -37,16 +37,6 @@ def add_arguments(p):
     p.add_argument("--workers", type=int, default=2, help="generation worker processes")
     p.add_argument("--no-peer", action="store_true", help="train the keypoint branch only")
     p.add_argument("--summary-only", action="store_true", help="only print the body model summary")
-
-
-def training_command(out, samples, source="cmu", workers=2, model="open", detector_noise=True):
-    """The ``xformer generate`` argv of a training set in ``out``: the paper's recipe plus detector-like 2D
-    errors on half the samples (``heldout_sets.TRAINING_NOISE``)."""
-    src = ["--source", "cmu", "--split", "train"] if source == "cmu" else \
-        ["--primitives", TRAIN_PRIMITIVES, "--procedural-seed", "1"]
-    return ["generate", "--model", model, "--workers", str(workers), "--quiet", "--samples-per-shard", "2048",
-            "--out", str(out), "--num-samples", str(samples), "--seed", "1", *src,
-            *(heldout_sets.TRAINING_NOISE if detector_noise else ())]
 
 
 def _step(title):

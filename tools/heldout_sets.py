@@ -17,18 +17,15 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Dict, List, Sequence
 
-#: ``xformer generate`` flags of the detector-like 2D errors (docs/synth.md, "Detector-like 2D errors")
-DETECTOR_NOISE = ("--detector-noise",)
-#: the training sets' recipe: half the samples with those errors, half exact (a network that never
-#: sees exact inputs does worse on them; docs/results.md, "The training recipe")
-TRAINING_NOISE = DETECTOR_NOISE + ("--detector-clean", "0.5")
+from tools.generate_commands import DETECTOR_NOISE, generate_command
+
 #: no crop jitter: held-out samples framed like the training data's mean
-FRAMING = ("--shift-px", "0", "--scale", "1", "1")
-#: set name -> (its ``xformer generate`` source flags, its seed)
+FRAMING = ("jitter.shift_px=0", "jitter.scale=[1,1]")
+#: set name -> (its ``xformer generate`` source settings, its seed)
 SETS = {
-    "subjects": (("--source", "cmu", "--split", "test"), 2),
-    "procedural": (("--primitives", "sit,kick,turn", "--procedural-seed", "2"), 3),
-    "clips": (("--source", "cmu", "--split", "val"), 4),
+    "subjects": (("source.kind=cmu", "source.split=test"), 2),
+    "procedural": (("source.primitives=sit,kick,turn", "source.procedural_seed=2"), 3),
+    "clips": (("source.kind=cmu", "source.split=val"), 4),
 }
 #: what the demo and the card report, in this order
 REPORTED = ("subjects", "procedural")
@@ -47,11 +44,9 @@ def generation_commands(root, samples: int, sets: Sequence[str] = REPORTED, work
     root = Path(root)
     out = {}
     for s in sets:
-        flags, seed = SETS[s]
-        base = ["generate", "--model", model, "--workers", str(workers), "--quiet", "--samples-per-shard", "2048",
-                "--num-samples", str(samples), "--seed", str(seed), *flags, *FRAMING]
-        out[s] = base + ["--out", str(root / s)]
-        out[s + NOISY_SUFFIX] = base + list(DETECTOR_NOISE) + ["--out", str(root / (s + NOISY_SUFFIX))]
+        settings, seed = SETS[s]
+        for name, noise in ((s, ()), (s + NOISY_SUFFIX, DETECTOR_NOISE)):
+            out[name] = generate_command(root / name, samples, seed, settings + FRAMING + noise, workers, model)
     return out
 
 
