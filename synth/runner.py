@@ -321,11 +321,11 @@ def check_render(cfg: GenerateConfig) -> None:
     set, as an import would); anything else: ``GenerateError``."""
     missing = missing_render_module(cfg)
     if missing is not None:
-        option = "--images rgb" if cfg.images != "none" else "--silhouettes"
+        option = "images=rgb" if cfg.images != "none" else "silhouettes=true"
         raise ModuleNotFoundError(f"{option} needs {missing}, which is not installed (the 'render' extra)",
                                   name=missing)
     if cfg.background_dir is not None and cfg.images == "none":
-        raise GenerateError("--background-dir is for RGB images: add --images rgb")
+        raise GenerateError("background_dir is for RGB images: add images=rgb")
     if cfg.background_dir is not None:
         from .appearance import background_images
         try:

@@ -15,7 +15,7 @@ from synth.bvh import load_bvh_smpl
 from synth.bvh.retarget import open_rest_joints
 from synth.shards import ShardDataset
 
-GEN = ["--fps", 30, "--samples-per-shard", 25, "--vertices", "none", "--seed", 3, "--quiet"]
+GEN = ["--seed", 3, "--quiet", "source.fps=30", "samples_per_shard=25", "vertices=none"]
 BAD = {"bad/empty.bvh": "line 1: empty file", "bad/nan.bvh": "line 194: frame 6 contains NaN",
        "bad/trunc_hierarchy.bvh": "line 60: file ends inside the hierarchy",
        "bad/trunc_motion.bvh": "line 250: file ends after 63 of 241 frames"}
@@ -123,13 +123,13 @@ def test_yaml_skeleton_map_from_the_command_line(tmp_path):
         write_bvh(root / f"take{k}.bvh", tpose_rig(rest, 0.01, seed=k), *tpose_frames(local, trans, rest, 0.01))
     smap = yaml_map(tmp_path / "rig.yaml", RIG_NAMES, units=0.01)
     out = tmp_path / "out"
-    _ok(cli("generate", "--bvh-root", root, "--bvh-skeleton", smap, "--out", out, *GEN))  # --bvh-root alone: bvh
+    _ok(cli("generate", "--bvh-root", root, "--out", out, *GEN, f"source.bvh_skeleton={smap}"))  # --bvh-root alone: bvh
     man = json.loads((out / "manifest.json").read_text())
     assert man["skipped"] == [] and [s["samples"] for s in man["sources"]] == [45, 45]
     assert man["config"]["source"]["bvh_skeleton"] == str(smap)
     bad = tmp_path / "bad.yaml"
     bad.write_text("joints:\n  pelvis: Root_M\n  L_elbo: Elbow_L\n")
-    r = cli("generate", "--bvh-root", root, "--bvh-skeleton", bad, "--out", tmp_path / "o2", *GEN)
+    r = cli("generate", "--bvh-root", root, "--out", tmp_path / "o2", *GEN, f"source.bvh_skeleton={bad}")
     assert r.returncode == 2 and f"{bad}: key 'joints.L_elbo': not an SMPL joint" in r.stderr
-    r = cli("generate", "--bvh-root", root, "--bvh-skeleton", "cmu-maya", "--out", tmp_path / "o3", *GEN)
+    r = cli("generate", "--bvh-root", root, "--out", tmp_path / "o3", *GEN, "source.bvh_skeleton=cmu-maya")
     assert r.returncode == 2 and "source.bvh_skeleton must be one of auto, cmu-mb" in r.stderr

@@ -109,8 +109,8 @@ def test_a_missing_extra_is_told_the_same_way(tmp_path, blocked, argv, extra):
 def test_verify_stats_and_merge_show_a_bar_that_quiet_hides(tmp_path):
     jobs = tmp_path / "jobs"
     for i in range(2):
-        r = cli("generate", "--out", jobs, "--num-samples", 40, "--samples-per-shard", 10, "--vertices", "none",
-                "--job-index", i, "--job-count", 2, "--quiet")
+        r = cli("generate", "--out", jobs, "--num-samples", 40, "--job-index", i, "--job-count", 2, "--quiet",
+                "samples_per_shard=10", "vertices=none")
         assert r.returncode == 0 and r.stderr == "", r.stderr
     for argv, bar in ((["merge", jobs], "merge:"), (["verify", jobs, "--no-model"], "verify:"),
                       (["stats", jobs, "--out", tmp_path / "s.png"], "stats:")):

@@ -75,8 +75,8 @@ def test_lock_of_a_killed_holder_is_free(tmp_path):
 
 def test_two_generate_runs_on_one_folder(tmp_path):
     out = tmp_path / "ds"
-    args = ["generate", "--out", out, "--num-samples", 12000, "--samples-per-shard", 1500, "--vertices", "none",
-            "--procedural-sequences", 20, "--quiet"]
+    args = ["generate", "--out", out, "--num-samples", 12000, "--quiet", "samples_per_shard=1500", "vertices=none",
+            "source.procedural_sequences=20"]
     procs = [_cli(args), _cli(args)]
     res = [p.communicate(timeout=600) for p in procs]
     for p, (o, e) in zip(procs, res):

@@ -28,8 +28,8 @@ SHARD = 16  # samples per shard; 3 shards
 @pytest.fixture(scope="module")
 def dataset(scratch):  # noqa: F811
     out = scratch / "ds"
-    r = cli("generate", "--out", out, "--num-samples", 3 * SHARD, "--samples-per-shard", SHARD, "--quiet",
-            "--procedural-sequences", 4)
+    r = cli("generate", "--out", out, "--num-samples", 3 * SHARD, "--quiet", f"samples_per_shard={SHARD}",
+            "source.procedural_sequences=4")
     assert r.returncode == 0, r.stderr
     return out
 

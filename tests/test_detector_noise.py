@@ -28,8 +28,8 @@ SIG = np.array([SIGMA[n] for n in COCO17])
 S2_PER_BOX = 0.53 * 1.49  # area factor x COCO-17 keypoints' box -> body box (docs/synth.md)
 SIZE = 224
 N = 3000
-BASE = ("--num-samples", N, "--samples-per-shard", 1000, "--procedural-sequences", 12, "--seed", 5,
-        "--vertices", "none", "--quiet")
+BASE = ("--num-samples", N, "--seed", 5, "--quiet", "samples_per_shard=1000", "source.procedural_sequences=12",
+        "vertices=none")
 
 
 def _ok(r):
@@ -67,13 +67,14 @@ def noisy(scratch):
     return out
 
 
-def _isolated(scratch, name, *flags):
+def _isolated(scratch, name, *overrides):
     """Displacement classes and swaps alone: nothing missing, no bias, occlusion not raising the rates."""
     cfg = scratch / "isolated.yaml"
     cfg.write_text("noise:\n  model: detector\n  detector:\n    occlusion_rate_factor: 1.0\n")
     out = scratch / name
-    _ok(cli("generate", "--out", out, "--config", cfg, "--detector-truncation", 0, "--detector-face-absent", 0,
-            "--detector-dropout", 0, "--detector-occluded-missing", 0, "--detector-bias", 0, *flags, *BASE))
+    _ok(cli("generate", "--out", out, "--config", cfg, *BASE, "noise.detector.truncation_prob=0",
+            "noise.detector.face_absent_prob=0", "noise.detector.dropout_prob=0",
+            "noise.detector.occlusion_missing_prob=0", "noise.detector.bias=0", *overrides))
     s = _read(out)
     outside = ((s["keypoints_2d_target"] < 0) | (s["keypoints_2d_target"] >= SIZE)).any(-1)
     assert ((s["keypoints_2d"][..., 2] > 0) == ~outside).all()  # nothing missing but keypoints outside the crop
@@ -82,12 +83,12 @@ def _isolated(scratch, name, *flags):
 
 @pytest.fixture(scope="module")
 def classes_only(scratch):
-    return _isolated(scratch, "classes", "--detector-swap-scale", 0)
+    return _isolated(scratch, "classes", "noise.detector.swap_scale=0")
 
 
 @pytest.fixture(scope="module")
 def swaps_only(scratch):
-    return _isolated(scratch, "swaps", "--detector-jitter-scale", 0, "--detector-miss-scale", 0)
+    return _isolated(scratch, "swaps", "noise.detector.jitter_scale=0", "noise.detector.miss_scale=0")
 
 
 def test_default_config_is_stored_as_before():
@@ -301,10 +302,12 @@ def test_bad_detector_config_is_a_clear_error():
         GenerateConfig.from_dict({"noise": {"model": "detector", "detector": {"miss_rate": {"hip": 0.1}}}})
     with pytest.raises(ConfigError, match="gaussian model"):
         GenerateConfig.from_dict({"noise": {"model": "detector", "std_px": 2.0}})
-    r = cli("generate", "--out", "unused", "--detector-noise", "--detector-truncation", 1.5)
+    r = cli("generate", "--out", "unused", "--detector-noise", "noise.detector.truncation_prob=1.5")
     assert r.returncode == 2 and "truncation_prob" in r.stderr and "Traceback" not in r.stderr
-    r = cli("generate", "--out", "unused", "--noise-model", "gaussian", "--detector-bias", 0.2)
-    assert r.returncode == 2 and "noise.detector is the detector model's" in r.stderr
+    for model in ((), ("noise.model=gaussian",)):  # the detector's settings without its model
+        r = cli("generate", "--out", "unused", *model, "noise.detector.bias=0.2")
+        assert r.returncode == 2 and "noise.detector is the detector model's" in r.stderr
+        assert "--detector-noise" in r.stderr and "Traceback" not in r.stderr
 
 
 def test_image_crops_cut_as_the_inputs(tmp_path):
@@ -317,8 +320,8 @@ def test_image_crops_cut_as_the_inputs(tmp_path):
 
     from synth.image_shards import decode_jpeg
     out = tmp_path / "img"
-    r = cli("generate", "--out", out, "--quiet", "--num-samples", 8, "--procedural-sequences", 2, "--images", "rgb",
-            "--vertices", "none", "--detector-noise", "--detector-truncation", 1)
+    r = cli("generate", "--out", out, "--quiet", "--num-samples", 8, "--detector-noise",
+            "source.procedural_sequences=2", "images=rgb", "vertices=none", "noise.detector.truncation_prob=1")
     if r.returncode != 0 and ("EGL" in r.stderr or "GL" in r.stderr or "RenderError" in r.stderr):
         pytest.skip(f"offscreen GL unavailable: {r.stderr.strip().splitlines()[-1]}")
     _ok(r)
@@ -342,8 +345,8 @@ def test_image_crops_cut_as_the_inputs(tmp_path):
 def test_box_ratio_matches_the_mesh(tmp_path, kset):
     """The keypoints' box -> body box ratio the recipe uses is the median over the projected meshes."""
     out = tmp_path / kset
-    _ok(cli("generate", "--out", out, "--source", "cmu", "--keypoints", kset, "--num-samples", 600, "--seed", 3,
-            "--quiet"))
+    _ok(cli("generate", "--out", out, "--source", "cmu", "--num-samples", 600, "--seed", 3, "--quiet",
+            f"body.keypoints={kset}"))
     s = _read(out)
     cam, v = s["camera"].astype(np.float64), s["vertices"].astype(np.float64)
     uv = cam[:, None, :1] * (v[..., :2] + cam[:, None, 1:])
@@ -392,10 +395,10 @@ def test_verify_recomputes_the_inputs(noisy, tmp_path):
 
 
 def test_clean_share_leaves_samples_exact_and_the_others_as_they_were(noisy, scratch):
-    """--detector-clean P: a share P of the samples exact with confidence 1 (as ground-truth 2D gives
+    """noise.detector.clean_prob=P: a share P of the samples exact with confidence 1 (as ground-truth 2D gives
     them), drawn per sample; every other sample's input is the recipe's without the share."""
     out = scratch / "clean_share"
-    _ok(cli("generate", "--out", out, "--detector-noise", "--detector-clean", 0.4, *BASE))
+    _ok(cli("generate", "--out", out, "--detector-noise", *BASE, "noise.detector.clean_prob=0.4"))
     a, b = _read(noisy), _read(out)
     kp, tgt = b["keypoints_2d"], b["keypoints_2d_target"]
     exact = (kp[..., :2] == tgt).all(axis=(1, 2)) & (kp[..., 2] == 1).all(axis=1)

@@ -29,8 +29,8 @@ def test_missing_extra_is_named(tmp_path):
 
 
 def test_core_commands_run_without_torch(tmp_path):
-    r = _run(["generate", "--out", str(tmp_path / "d"), "--num-samples", "16", "--workers", "1",
-              "--vertices", "none", "--quiet"], tmp_path)
+    r = _run(["generate", "--out", str(tmp_path / "d"), "--num-samples", "16", "--workers", "1", "--quiet",
+              "vertices=none"], tmp_path)
     assert r.returncode == 0, r.stderr
     r = _run(["verify", str(tmp_path / "d")], tmp_path)
     assert r.returncode == 0 and "OK" in r.stdout, r.stdout + r.stderr
@@ -41,8 +41,8 @@ def test_core_commands_run_without_torch(tmp_path):
 def test_render_option_without_its_extra_fails_before_any_work(tmp_path):
     """cv2 is missing in the main process only, so a check left to the workers would let the run succeed."""
     out = tmp_path / "d"
-    r = _run(["generate", "--out", str(out), "--num-samples", "16", "--workers", "1", "--images", "rgb",
-              "--quiet"], tmp_path)
+    r = _run(["generate", "--out", str(out), "--num-samples", "16", "--workers", "1", "--quiet", "images=rgb"],
+             tmp_path)
     assert r.returncode == 2, r.stdout + r.stderr
     assert "xformer generate: needs the 'render' extra (cv2 is not installed)" in r.stderr, r.stderr
     assert "pip install 'xformer-mocap[render]'" in r.stderr and "Traceback" not in r.stderr

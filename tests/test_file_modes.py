@@ -36,7 +36,7 @@ def test_outputs_get_the_umask_mode(tmp_path, mask):
     assert _mode(ck) == want
     # a shard and its manifest
     shards = tmp_path / "shards"
-    r = cli("generate", "--model", body, "--out", shards, "--quiet", "--vertices", "float16", "--num-samples", 8,
+    r = cli("generate", "--out", shards, "--quiet", "--num-samples", 8, f"body.model={body}", "vertices=float16",
             preexec_fn=_with_umask(mask))
     assert r.returncode == 0, r.stderr
     files = sorted(shards.glob("shard-*.h5")) + [shards / "manifest.json"]

@@ -48,8 +48,8 @@ def good(scratch):  # noqa: F811
     g.mkdir()
     model = write_model(g / "model.npz")
     ds = g / "ds"
-    rc = main(["generate", "--out", str(ds), "--num-samples", str(3 * SHARD), "--samples-per-shard", str(SHARD),
-               "--quiet", "--procedural-sequences", "3", "--vertices", "none"])
+    rc = main(["generate", "--out", str(ds), "--num-samples", str(3 * SHARD), "--quiet", f"samples_per_shard={SHARD}",
+               "source.procedural_sequences=3", "vertices=none"])
     assert rc == 0
     run = g / "run"
     rc = main(["train", "data.train.m.kind=memory", "data.train.m.num_samples=8", "data.batch_size=4",
@@ -65,7 +65,7 @@ def _model_case(write):
     def build(g, d):
         bad = write(g, d)
         out = d / "out"
-        return ["generate", "--model", bad, "--out", out, "--num-samples", 4, "--quiet"], bad, out
+        return ["generate", "--out", out, "--num-samples", 4, "--quiet", f"body.model={bad}"], bad, out
     return build
 
 
@@ -121,8 +121,8 @@ def _amass_case(write):
         root = d / "amass"
         bad = Path(write(root / "CMU" / "01" / "01_01_poses.npz"))
         out = d / "out"
-        return ["generate", "--amass-root", root, "--model", g["model"], "--out", out, "--strict", "--quiet",
-                "--vertices", "none", "--num-samples", 4], bad, out
+        return ["generate", "--amass-root", root, "--out", out, "--strict", "--quiet", "--num-samples", 4,
+                f"body.model={g['model']}", "vertices=none"], bad, out
     return build
 
 
@@ -166,8 +166,8 @@ def _bvh_case(edit):
         bad = root / "take.bvh"
         bad.write_text("\n".join(edit(lines)) + "\n")
         out = d / "out"
-        return ["generate", "--bvh-root", root, "--model", g["model"], "--out", out, "--strict", "--quiet",
-                "--vertices", "none", "--num-samples", 4], bad, out
+        return ["generate", "--bvh-root", root, "--out", out, "--strict", "--quiet", "--num-samples", 4,
+                f"body.model={g['model']}", "vertices=none"], bad, out
     return build
 
 

@@ -27,9 +27,9 @@ def _ok(r):
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory):
     out = tmp_path_factory.mktemp("images") / "ds"
-    r = cli("generate", "--out", out, "--quiet", "--num-samples", 24, "--samples-per-shard", 12,
-            "--procedural-sequences", 3, "--crop-size", CROP, "--silhouettes", "--images", "rgb",
-            "--dropout", 0.15, "--noise-px", 1.5)
+    r = cli("generate", "--out", out, "--quiet", "--num-samples", 24, "samples_per_shard=12",
+            "source.procedural_sequences=3", f"crop.size={CROP}", "silhouettes=true", "images=rgb",
+            "noise.dropout_prob=0.15", "noise.std_px=1.5")
     _gl_skip(r)
     _ok(r)
     return out

@@ -92,7 +92,7 @@ def test_lifter_fits_a_fixed_batch():
 @pytest.fixture(scope="module")
 def shards(tmp_path_factory):
     out = tmp_path_factory.mktemp("lifter") / "mocap"
-    r = cli("generate", "--out", out, "--num-samples", 8, "--samples-per-shard", 8, "--seed", 3, "--quiet", timeout=300)
+    r = cli("generate", "--out", out, "--num-samples", 8, "--seed", 3, "--quiet", "samples_per_shard=8", timeout=300)
     assert r.returncode == 0, r.stderr
     return out
 

@@ -12,7 +12,7 @@ from synth_helpers import cli, scratch, tmp_path  # noqa: F401
 from synth.motion_file import read_motion_set
 from tools.cli import main
 
-FAST = ("--vertices", "none", "--quiet")
+FAST = ("--quiet", "vertices=none")
 
 
 def _ok(r):
@@ -38,7 +38,7 @@ def test_cmu_split_holds_out_whole_subjects_and_clips():
 @pytest.mark.parametrize("split", ["val", "test"])
 def test_cmu_held_out_split_gives_only_its_clips(tmp_path, split):
     out = tmp_path / split
-    _ok(cli("generate", "--source", "cmu", "--split", split, "--fps", 2, "--out", out, *FAST))
+    _ok(cli("generate", "--source", "cmu", "--split", split, "--out", out, *FAST, "source.fps=2"))
     ms = read_motion_set(CMU_FILE)
     val = {n: k for n, k, s in zip(ms.names, ms.num_frames, ms.split) if s == split}
     seen = set()
@@ -60,8 +60,9 @@ def test_cmu_held_out_split_gives_only_its_clips(tmp_path, split):
     assert m["num_samples"] == expected
 
 
-VARIETY = ("--source", "cmu", "--split", "train", "--fps", 1, "--num-samples", 700, "--samples-per-shard", 90,
-           "--mirror", "--perturbed-copies", 1, "--random-poses", 150, "--seed", 4, *FAST)
+VARIETY = ("--source", "cmu", "--split", "train", "--num-samples", 700, "--seed", 4, *FAST, "source.fps=1",
+           "samples_per_shard=90", "source.pose_variety.mirror=true", "source.pose_variety.perturbed_copies=1",
+           "source.pose_variety.random_poses=150")
 
 
 def test_identical_bytes_whatever_the_workers(tmp_path):
@@ -91,7 +92,7 @@ def _main(capsys, *args):
 def test_motion_file_source_and_resume(tmp_path, capsys):
     path, clips = write_procedural_set(tmp_path / "p.npz", num=8)
     out = tmp_path / "out"
-    args = ("generate", "--motion-file", path, "--fps", 10, "--samples-per-shard", 40, "--out", out, *FAST)
+    args = ("generate", "--motion-file", path, "--out", out, *FAST, "source.fps=10", "samples_per_shard=40")
     assert _main(capsys, *args)[0] == 0
     first = {n: (out / n).read_bytes() for n in os.listdir(out) if n.startswith("shard-")}
     os.remove(out / sorted(first)[1])
@@ -140,8 +141,9 @@ def test_bad_motion_file_subprocess_no_traceback(tmp_path):
 @pytest.mark.parametrize("args, needle", [
     (("--source", "motion-file"), "needs source.motion_file"),
     (("--source", "cmu", "--motion-file", "x.npz"), "cmu reads the shipped set"),
-    (("--mirror",), "option of the motion-file and cmu sources"),
+    (("source.pose_variety.mirror=true",), "option of the motion-file and cmu sources"),
 ])
 def test_bad_arguments_exit_2(tmp_path, capsys, args, needle):
-    code, _, err = _main(capsys, "generate", "--out", tmp_path / "o", *args, *FAST)
+    flags = [a for a in args if "=" not in a]
+    code, _, err = _main(capsys, "generate", "--out", tmp_path / "o", *flags, *FAST, *[a for a in args if "=" in a])
     assert code == 2 and needle in err, err

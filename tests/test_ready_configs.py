@@ -80,7 +80,7 @@ def test_keypoint_forward_is_the_checkpoints_network(small_mixed):
 def test_cli_run_starts_from_the_shipped_checkpoint(tmp_path, small_mixed, shipped):
     """`xformer train --config small_mixed model.init_from=...` on a few image + MoCap samples."""
     images, mocap, run = tmp_path / "images", tmp_path / "mocap", tmp_path / "run"
-    for args in (["--out", images, "--num-samples", 4, "--seed", 5, "--images", "rgb", "--crop-size", 64],
+    for args in (["--out", images, "--num-samples", 4, "--seed", 5, "images=rgb", "crop.size=64"],
                  ["--out", mocap, "--num-samples", 8, "--seed", 6]):
         r = cli("generate", "--quiet", *args, timeout=300)
         if r.returncode != 0 and "render" in (r.stderr + r.stdout).lower():

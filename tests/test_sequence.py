@@ -224,8 +224,8 @@ def _expected(body, motion, betas):
     return np.einsum("tab,tjb->tja", G, j)
 
 
-GENERATE = ("--fps", "30", "--roll", "0", "0", "--pitch", "0", "0", "--yaw", "0", "0", "--shift-px", "0",
-            "--scale", "1", "1", "--quiet")
+GENERATE = ("--quiet", "source.fps=30", "rotation.roll_deg=[0,0]", "rotation.pitch_deg=[0,0]", "rotation.yaw_deg=[0,0]",
+            "jitter.shift_px=0", "jitter.scale=[1,1]")
 
 
 @pytest.fixture(scope="module")
@@ -266,7 +266,7 @@ def test_amass_npz_layout(written_track, body):
 def test_amass_round_trip_through_generate(written_track, body, scratch):  # noqa: F811
     m, tracks, _ = written_track
     out = scratch / "rt" / "gen_amass"
-    r = cli("generate", "--source", "amass", "--amass-root", tracks, "--out", out, "--keep-betas", *GENERATE)
+    r = cli("generate", "--source", "amass", "--amass-root", tracks, "--out", out, *GENERATE, "body.betas=keep")
     assert r.returncode == 0, r.stderr
     J, F = _shard_joints(out)
     assert sorted(F.tolist()) == list(range(40))
@@ -280,8 +280,8 @@ def test_bvh_round_trip_through_generate(written_track, body, scratch):  # noqa:
     assert detect(str(tracks / "track_00.bvh"), bvh.names).name == "smpl"
     out = scratch / "rt" / "gen_bvh"
     # BVH carries no shape: generate the mean body, whose joints are the motion's pose on betas 0
-    r = cli("generate", "--source", "bvh", "--bvh-root", tracks, "--bvh-skeleton", "auto", "--out", out,
-            "--sample-betas", "--betas-std", "0", *GENERATE)
+    r = cli("generate", "--source", "bvh", "--bvh-root", tracks, "--out", out, *GENERATE,
+            "source.bvh_skeleton=auto", "body.betas=sample", "body.betas_std=0")
     assert r.returncode == 0, r.stderr
     J, F = _shard_joints(out)
     assert sorted(F.tolist()) == list(range(40))
@@ -299,8 +299,8 @@ def test_bvh_of_the_mean_shape_reads_back_exactly(scratch, body):  # noqa: F811
     tracks = scratch / "rt_mean"
     write_bvh(tracks / "mean.bvh", m, body.rest_joints(np.zeros((1, 10)))[0])
     out = scratch / "rt_mean_gen"
-    r = cli("generate", "--source", "bvh", "--bvh-root", tracks, "--out", out, "--sample-betas", "--betas-std", "0",
-            *GENERATE[:1], "25", *GENERATE[2:])
+    r = cli("generate", "--source", "bvh", "--bvh-root", tracks, "--out", out, *GENERATE, "source.fps=25",
+            "body.betas=sample", "body.betas_std=0")
     assert r.returncode == 0, r.stderr
     J, F = _shard_joints(out)
     assert np.linalg.norm(J - _expected(body, m, np.zeros(10))[F], axis=-1).max() < 1e-4
@@ -361,11 +361,11 @@ def test_predicted_tracks_read_back_through_generate(predicted_sequence, body, s
     out, preds, summary = predicted_sequence
     gen = scratch / f"video_gen_{kind}"
     if kind == "amass":
-        args = ("--source", "amass", "--amass-root", out / "tracks", "--keep-betas")
+        args = ("--source", "amass", "--amass-root", out / "tracks", "--out", gen, *GENERATE, "body.betas=keep")
     else:
-        args = ("--source", "bvh", "--bvh-root", out / "tracks", "--bvh-skeleton", "auto", "--sample-betas",
-                "--betas-std", "0")
-    r = cli("generate", *args, "--out", gen, *GENERATE)
+        args = ("--source", "bvh", "--bvh-root", out / "tracks", "--out", gen, *GENERATE, "source.bvh_skeleton=auto",
+                "body.betas=sample", "body.betas_std=0")
+    r = cli("generate", *args)
     assert r.returncode == 0, r.stderr
     J, F, S = [], [], []
     for f in sorted(glob.glob(str(gen / "*.h5"))):

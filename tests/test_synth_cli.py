@@ -65,8 +65,8 @@ def _read_all(d):
 
 def test_amass_counts_skips_genders_and_verify(tmp_path, model, amass_root):
     out = tmp_path / "amass_out"
-    r = _ok(cli("generate", "--amass-root", amass_root, "--model", model, "--out", out, "--fps", 10, "--quiet",
-                "--vertices", "float32", "--samples-per-shard", 30))
+    r = _ok(cli("generate", "--amass-root", amass_root, "--out", out, "--quiet", f"body.model={model}",
+                "source.fps=10", "vertices=float32", "samples_per_shard=30"))
     assert "02_01_poses.npz" in r.stderr and "02_02_poses.npz" in r.stderr  # one line per skipped file
     man = json.loads((out / "manifest.json").read_text())
     skipped = {s["path"]: s["reason"] for s in man["skipped"]}
@@ -94,8 +94,8 @@ def test_amass_counts_skips_genders_and_verify(tmp_path, model, amass_root):
     v = _ok(cli("verify", out))
     assert "OK" in v.stdout and "model forward max error" in v.stdout
     # --strict turns a skipped file into a failure that names it
-    s = cli("generate", "--amass-root", amass_root, "--model", model, "--out", tmp_path / "strict", "--quiet",
-            "--strict", "--vertices", "none")
+    s = cli("generate", "--amass-root", amass_root, "--out", tmp_path / "strict", "--quiet", "--strict",
+            f"body.model={model}", "vertices=none")
     assert s.returncode == 2 and "02_01_poses.npz" in s.stderr  # bad input: exit 2
 
 
@@ -105,7 +105,7 @@ def test_gendered_model_folder(tmp_path, amass_root):
     for i, g in enumerate(("NEUTRAL", "MALE", "FEMALE")):
         write_model(folder / f"SMPL_{g}.npz", seed=i)
     out = tmp_path / "g"
-    _ok(cli("generate", "--amass-root", amass_root, "--model", folder, "--out", out, "--quiet", "--vertices", "none"))
+    _ok(cli("generate", "--amass-root", amass_root, "--out", out, "--quiet", f"body.model={folder}", "vertices=none"))
     man = json.loads((out / "manifest.json").read_text())
     assert set(man["body_models"]) == {"neutral", "male", "female"}
     assert "OK" in _ok(cli("verify", out)).stdout  # each sample re-posed with its own gender's model
@@ -115,7 +115,7 @@ def test_file_broken_after_the_scan_fails_naming_it(tmp_path, model):
     root = tmp_path / "am"
     f = write_smplh(root / "CMU/01/01_01_poses.npz", n=60)
     out = tmp_path / "o"
-    _ok(cli("generate", "--amass-root", root, "--model", model, "--out", out, "--quiet", "--vertices", "none"))
+    _ok(cli("generate", "--amass-root", root, "--out", out, "--quiet", f"body.model={model}", "vertices=none"))
     st = os.stat(f)
     data = bytearray(open(f, "rb").read())
     data[60:120] = b"x" * 60  # same size, same mtime: the scan cache still trusts it
@@ -124,14 +124,14 @@ def test_file_broken_after_the_scan_fails_naming_it(tmp_path, model):
     for n in os.listdir(out):
         if n.startswith("shard-"):
             os.remove(out / n)
-    r = cli("generate", "--amass-root", root, "--model", model, "--out", out, "--quiet", "--vertices", "none")
+    r = cli("generate", "--amass-root", root, "--out", out, "--quiet", f"body.model={model}", "vertices=none")
     assert r.returncode == 1 and "01_01_poses.npz" in r.stderr and "rescan" in r.stderr
 
 
 def test_open_model_default(tmp_path, amass_root):
     """The shipped open model: default generation, and AMASS with gendered files and sampled shapes."""
     out = tmp_path / "open"
-    _ok(cli("generate", "--out", out, "--quiet", "--num-samples", 24, "--procedural-sequences", 3))
+    _ok(cli("generate", "--out", out, "--quiet", "--num-samples", 24, "source.procedural_sequences=3"))
     man = json.loads((out / "manifest.json").read_text())
     assert man["body_model"] == "open_body_neutral"
     with h5py.File(out / "shard-00000.h5", "r") as f:
@@ -139,7 +139,7 @@ def test_open_model_default(tmp_path, amass_root):
         assert list(f.attrs["keypoint_names"])[:3] == ["nose", "L_eye", "R_eye"]
     assert "OK" in _ok(cli("verify", out)).stdout
     out2 = tmp_path / "open_amass"
-    _ok(cli("generate", "--amass-root", amass_root, "--out", out2, "--quiet", "--vertices", "none"))
+    _ok(cli("generate", "--amass-root", amass_root, "--out", out2, "--quiet", "vertices=none"))
     d = _read_all(out2)
     assert set(np.unique(d["gender"])) == {1, 2}
     assert set(json.loads((out2 / "manifest.json").read_text())["body_models"]) == {"neutral", "male", "female"}
@@ -150,30 +150,109 @@ def test_open_model_default(tmp_path, amass_root):
 
 
 @pytest.mark.parametrize("args,needle", [
-    (["--fps", "-1"], "source.fps"),
-    (["--yaw", "30", "-30"], "rotation.yaw_deg"),
+    (["source.fps=-1"], "source.fps"),
+    (["rotation.yaw_deg=[30,-30]"], "rotation.yaw_deg"),
     (["--num-samples", "0"], "--num-samples"),
-    (["--vertices", "float8"], "--vertices"),
+    (["vertices=float8"], "vertices must be none, float16 or float32"),
     (["--job-index", "2", "--job-count", "2"], "--job-index"),
-    (["--keypoints", "h36m17"], "h36m17"),
-    (["--model", "/nonexistent/model.npz"], "no such file"),
+    (["body.keypoints=h36m17"], "h36m17"),
+    (["body.model=/nonexistent/model.npz"], "no such file"),
     (["--source", "amass"], "amass_root"),
     (["--amass-root", "/nonexistent/amass"], "not a folder"),
     (["--frobnicate"], "unrecognized"),
+    (["--yaw", "-10", "10"], "unrecognized arguments: --yaw"),  # a removed flag: the key is rotation.yaw_deg
 ])
 def test_bad_arguments_exit_2(tmp_path, model, args, needle):
-    r = cli("generate", "--model", model, "--out", tmp_path / "x", "--quiet", *args)
+    overrides = [a for a in args if "=" in a]
+    r = cli("generate", "--out", tmp_path / "x", "--quiet", *[a for a in args if a not in overrides],
+            f"body.model={model}", *overrides)
     assert r.returncode == 2, r.stderr
     assert needle in r.stderr
+
+
+# ---- key.sub=value overrides and the keys' help ------------------------------------
+
+def _main(capsys, *args):
+    """The CLI in this process: (exit code, stderr)."""
+    from tools.cli import main
+
+    code = main([str(a) for a in args])
+    return code, capsys.readouterr().err
+
+
+def test_override_sets_the_typed_field_and_reaches_the_shards(tmp_path):
+    from tools.cli import build_parser
+    from tools.cmd_generate import build_config
+
+    settings = ("noise.detector.clean_prob=0.25", "crop.size=128", "source.duration_s=[1,3]", "seed=9")
+    cfg = build_config(build_parser().parse_args(["generate", "--out", "unused", "--seed", "3", "--detector-noise",
+                                                  *settings]))
+    assert cfg.noise.model == "detector" and cfg.noise.detector.clean_prob == 0.25
+    assert cfg.crop.size == 128 and type(cfg.crop.size) is int and cfg.source.duration_s == (1.0, 3.0)
+    assert cfg.seed == 9  # the override comes after the flag
+    out = tmp_path / "o"
+    _ok(cli("generate", "--out", out, "--quiet", "--num-samples", 4, "--detector-noise", *settings,
+            "source.procedural_sequences=1", "vertices=none"))
+    with h5py.File(out / "shard-00000.h5", "r") as f:
+        c = json.loads(f.attrs["config"])
+    assert c["crop"]["size"] == 128 and c["noise"]["model"] == "detector" and c["seed"] == 9
+    assert c["noise"]["detector"]["clean_prob"] == 0.25 and c["source"]["duration_s"] == [1.0, 3.0]
+
+
+@pytest.mark.parametrize("override, message", [
+    ("noise.detector.jiter_scale=2", "unknown config key 'noise.detector.jiter_scale' "
+                                     "(did you mean 'noise.detector.jitter_scale'?); valid keys of noise.detector: "),
+    ("crop.sise=128", "unknown config key 'crop.sise' (did you mean 'crop.size'?); valid keys of crop: size, margin"),
+    ("num_sample=3", "unknown config key 'num_sample' (did you mean 'num_samples'?)"),
+    ("crop.size=big", "crop.size: expected an integer, got 'big'"),
+    ("rotation.yaw_deg=[1,2,3]", "rotation.yaw_deg: expected a list of 2 values, got [1, 2, 3]"),
+    ("seed", "override 'seed' is not of the form key.sub=value"),
+])
+def test_bad_override_exits_2_naming_the_dotted_key(tmp_path, capsys, override, message):
+    code, err = _main(capsys, "generate", "--out", tmp_path / "x", "--quiet", override)
+    assert code == 2 and err.startswith(f"xformer generate: error: {message}"), err
+    assert not (tmp_path / "x").exists()
+
+
+def test_train_and_generate_say_the_same_of_a_bad_key(tmp_path, capsys):
+    """One converter: the message of an unknown key is the same for both commands' configs."""
+    from synth.config import CropConfig
+    from train.config import OptimConfig
+    from typed_config import unknown_key
+
+    code, err = _main(capsys, "generate", "--out", tmp_path / "x", "crop.sise=1")
+    assert code == 2 and err == f"xformer generate: error: {unknown_key(CropConfig, 'sise', 'crop')}\n"
+    code, err = _main(capsys, "train", "--print-config", "optim.lrr=1")
+    assert code == 2 and err == f"xformer train: {unknown_key(OptimConfig, 'lrr', 'optim')}\n"
+
+
+def test_help_lists_every_key_with_its_dataclass_default(capsys):
+    from synth.config import GenerateConfig
+    from tools.cli import main
+    from typed_config import config_keys
+
+    with pytest.raises(SystemExit):
+        main(["generate", "--help"])
+    text = capsys.readouterr().out
+    keys = list(config_keys(GenerateConfig))
+    assert len(keys) > 60 and all(help for _, _, help in keys)  # every key says what it does
+    for key, default, _ in keys:
+        assert f"\n  {key}={default}" in text, key
+    for line in ("  crop.size=224", "  rotation.yaw_deg=[-60.0, 60.0]", "  num_samples=null",
+                 "  noise.detector.clean_prob=0.0",
+                 "  source.primitives=[walk, run, squat, reach, wave, sit, kick, turn]"):
+        assert "\n" + line in text, line
+    assert "share of samples left exact with confidence 1" in text  # the field's help, from its metadata
+    assert "--yaw" not in text and "--detector-clean" not in text and "--detector-noise" in text
 
 
 # ---- procedural: the recipe's statistics ---------------------------------------------
 
 def test_recipe_statistics(tmp_path, model):
     out = tmp_path / "stats"
-    _ok(cli("generate", "--model", model, "--out", out, "--quiet", "--num-samples", 3000, "--vertices", "none",
-            "--procedural-sequences", 60, "--noise-px", 2, "--dropout", 0.1, "--samples-per-shard", 1000,
-            "--workers", 2))
+    _ok(cli("generate", "--out", out, "--quiet", "--num-samples", 3000, "--workers", 2, f"body.model={model}",
+            "vertices=none", "source.procedural_sequences=60", "noise.std_px=2", "noise.dropout_prob=0.1",
+            "samples_per_shard=1000"))
     d = _read_all(out)
     n = len(d["seed"])
     assert n == 3000
@@ -205,32 +284,32 @@ def test_recipe_statistics(tmp_path, model):
     assert "OK" in _ok(cli("verify", out)).stdout
 
 
-def test_yaml_config_with_flag_overrides(tmp_path, model):
+def test_yaml_config_with_overrides(tmp_path, model):
     cfg = tmp_path / "gen.yaml"
     cfg.write_text("seed: 42\nrotation:\n  yaw_deg: [-90, 90]\n  roll_deg: [0, 0]\nsamples_per_shard: 25\n"
                    "vertices: none\nsource:\n  procedural_sequences: 8\n")
     out = tmp_path / "y"
-    _ok(cli("generate", "--config", cfg, "--yaw", -10, 10, "--model", model, "--out", out, "--quiet",
-            "--num-samples", 50))
+    _ok(cli("generate", "--config", cfg, "--out", out, "--quiet", "--num-samples", 50, "rotation.yaw_deg=[-10,10]",
+            f"body.model={model}"))
     with h5py.File(out / "shard-00000.h5", "r") as f:
         c = json.loads(f.attrs["config"])
         assert c["seed"] == 42 and c["rotation"]["yaw_deg"] == [-10, 10] and c["rotation"]["roll_deg"] == [0, 0]
         assert f["seed"].shape == (25,) and "vertices" not in f
     bad = tmp_path / "bad.yaml"
     bad.write_text("rotation:\n  yew_deg: [0, 1]\n")
-    r = cli("generate", "--config", bad, "--model", model, "--out", tmp_path / "z", "--quiet")
+    r = cli("generate", "--config", bad, "--out", tmp_path / "z", "--quiet", f"body.model={model}")
     assert r.returncode == 2 and "yew_deg" in r.stderr
 
 
 # ---- determinism, job partitions, crash and resume -----------------------------------
 
-GEN = ["--num-samples", 2400, "--samples-per-shard", 60, "--procedural-sequences", 40, "--seed", 7, "--quiet"]
+GEN = ["--num-samples", 2400, "--seed", 7, "--quiet", "samples_per_shard=60", "source.procedural_sequences=40"]
 
 
 @pytest.fixture(scope="module")
 def reference(scratch, model):
     out = scratch / "ref"
-    _ok(cli("generate", "--model", model, "--out", out, "--workers", 1, *GEN))
+    _ok(cli("generate", "--out", out, "--workers", 1, *GEN, f"body.model={model}"))
     return out
 
 
@@ -244,14 +323,14 @@ def _same_dataset(a, b):
 
 def test_identical_bytes_whatever_the_workers(tmp_path, model, reference):
     out = tmp_path / "w2"
-    _ok(cli("generate", "--model", model, "--out", out, "--workers", 2, *GEN))
+    _ok(cli("generate", "--out", out, "--workers", 2, *GEN, f"body.model={model}"))
     _same_dataset(reference, out)
 
 
 def test_array_jobs_then_merge(tmp_path, model, reference):
     out = tmp_path / "jobs"
     for i in range(3):
-        _ok(cli("generate", "--model", model, "--out", out, "--job-index", i, "--job-count", 3, *GEN))
+        _ok(cli("generate", "--out", out, "--job-index", i, "--job-count", 3, *GEN, f"body.model={model}"))
         if i < 2:  # not mergeable while a job is missing
             r = cli("merge", out)
             assert r.returncode == 1 and "no manifest" in r.stderr
@@ -266,8 +345,8 @@ def test_array_jobs_then_merge(tmp_path, model, reference):
 def test_kill_9_then_resume_gives_the_same_dataset(tmp_path, model, reference):
     out = tmp_path / "killed"
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONPATH=REPO)
-    p = subprocess.Popen([sys.executable, "-m", "tools.cli", "generate", "--model", model, "--out", str(out),
-                          "--workers", "2", *map(str, GEN)], cwd=REPO, env=env, start_new_session=True,
+    p = subprocess.Popen([sys.executable, "-m", "tools.cli", "generate", "--out", str(out), "--workers", "2",
+                          *map(str, GEN), f"body.model={model}"], cwd=REPO, env=env, start_new_session=True,
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     t0 = time.time()
     while time.time() - t0 < 120:
@@ -279,14 +358,14 @@ def test_kill_9_then_resume_gives_the_same_dataset(tmp_path, model, reference):
     time.sleep(0.2)
     done = [n for n in os.listdir(out) if n.endswith(".h5")]
     assert not (out / "manifest.json").exists() and 3 <= len(done) < 40, done
-    r = _ok(cli("generate", "--model", model, "--out", out, "--workers", 2, *GEN[:-1]))
+    r = _ok(cli("generate", "--out", out, "--workers", 2, *[a for a in GEN if a != "--quiet"], f"body.model={model}"))
     assert "resuming" in r.stderr
     assert not [n for n in os.listdir(out) if ".tmp-" in n]
     _same_dataset(reference, out)
 
 
 def test_refuses_to_mix_datasets(tmp_path, model, reference):
-    r = cli("generate", "--model", model, "--out", reference, *GEN[:-3], "--seed", 8, "--quiet")
+    r = cli("generate", "--out", reference, *GEN, "seed=8", f"body.model={model}")
     assert r.returncode == 1 and "different dataset" in r.stderr
 
 
@@ -327,14 +406,14 @@ def test_shard_dataset_in_dataloader_workers(reference):
 
 
 def test_render_hooks(tmp_path, model):
-    """--silhouettes / --images call synth.render; skipped where it or offscreen GL is unavailable."""
+    """silhouettes / images call synth.render; skipped where it or offscreen GL is unavailable."""
     try:
         import synth.render  # noqa: F401
     except Exception as e:  # noqa: BLE001
         pytest.skip(f"synth.render not importable: {e}")
     out = tmp_path / "sil"
-    r = cli("generate", "--model", model, "--out", out, "--quiet", "--num-samples", 12, "--vertices", "none",
-            "--silhouettes", "--images", "rgb", "--procedural-sequences", 4)
+    r = cli("generate", "--out", out, "--quiet", "--num-samples", 12, f"body.model={model}", "vertices=none",
+            "silhouettes=true", "images=rgb", "source.procedural_sequences=4")
     if r.returncode != 0 and ("EGL" in r.stderr or "GL" in r.stderr or "RenderError" in r.stderr):
         pytest.skip(f"offscreen GL unavailable: {r.stderr.strip().splitlines()[-1]}")
     _ok(r)

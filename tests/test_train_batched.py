@@ -16,8 +16,8 @@ from train.data.shard_source import MocapSource
 @pytest.fixture(scope="module")
 def shards(tmp_path_factory):
     out = tmp_path_factory.mktemp("batched") / "mocap"
-    r = cli("generate", "--out", out, "--num-samples", 48, "--samples-per-shard", 20, "--seed", 5, "--quiet",
-            "--dropout", 0.2, "--noise-px", 2, timeout=300)
+    r = cli("generate", "--out", out, "--num-samples", 48, "--seed", 5, "--quiet", "samples_per_shard=20",
+            "noise.dropout_prob=0.2", "noise.std_px=2", timeout=300)
     assert r.returncode == 0, r.stderr
     return out
 
@@ -118,7 +118,7 @@ def test_mixed_dataset_batches_collate_like_samples(shards, mirror):
 
 def test_joints_only_shards_train_without_meshes(tmp_path, mirror):
     out = tmp_path / "joints_only"
-    r = cli("generate", "--out", out, "--num-samples", 16, "--seed", 5, "--quiet", "--vertices", "none", timeout=300)
+    r = cli("generate", "--out", out, "--num-samples", 16, "--seed", 5, "--quiet", "vertices=none", timeout=300)
     assert r.returncode == 0, r.stderr
     src = _source(out, mirror, np.arange(10), flip_prob=0.5)
     b = src.get_batch(np.arange(16), np.arange(16), seed=0)

@@ -32,8 +32,7 @@ def _generate(out, *extra):
 @pytest.fixture(scope="module")
 def data(tmp_path_factory):
     d = tmp_path_factory.mktemp("mixed")
-    return {"images": _generate(d / "images", "--num-samples", "8", "--seed", "5", "--images", "rgb",
-                                "--crop-size", "96"),
+    return {"images": _generate(d / "images", "--num-samples", "8", "--seed", "5", "images=rgb", "crop.size=96"),
             "mocap": _generate(d / "mocap", "--num-samples", "16", "--seed", "6")}
 
 

@@ -18,8 +18,8 @@ torch.set_num_threads(1)
 @pytest.fixture(scope="module")
 def shards(tmp_path_factory):
     out = tmp_path_factory.mktemp("shards") / "mocap"
-    r = cli("generate", "--out", out, "--num-samples", 40, "--samples-per-shard", 16, "--seed", 3, "--quiet",
-            "--dropout", 0.2, "--noise-px", 2, timeout=300)
+    r = cli("generate", "--out", out, "--num-samples", 40, "--seed", 3, "--quiet", "samples_per_shard=16",
+            "noise.dropout_prob=0.2", "noise.std_px=2", timeout=300)
     assert r.returncode == 0, r.stderr
     return out
 
