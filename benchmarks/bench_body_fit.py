@@ -1,7 +1,7 @@
 """The body-model output against the truth: fit variants on held-out shards, from the network's exact-2D outputs.
 
-    xformer generate --source cmu --split val --out /tmp/val --num-samples 1000 --seed 11 \
-        --shift-px 0 --scale 1 1 --workers 1 --quiet
+    xformer generate --source cmu --split val --out /tmp/val --num-samples 1000 --seed 11 --workers 1 --quiet \
+        jitter.shift_px=0 jitter.scale=[1,1]
     python benchmarks/bench_body_fit.py /tmp/val                      # the shipped default checkpoint
 
 Runs the checkpoint's keypoint branch on the shards' clean 2D (as ``xformer eval --clean-input``),

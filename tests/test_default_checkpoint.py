@@ -49,8 +49,8 @@ def test_eval_without_checkpoint_reproduces_the_card(tmp_path, shipped):
     sets): within 25 % of the card; the noisy copy is the harder one, as on the card."""
     from tools.heldout_sets import DETECTOR_NOISE
 
-    base = ["generate", "--num-samples", 300, "--seed", 7, "--source", "cmu", "--split", "test", "--workers", 1,
-            "--quiet", "body.model=open", "jitter.shift_px=0", "jitter.scale=[1,1]"]
+    base = ["generate", "--model", "open", "--num-samples", 300, "--seed", 7, "--source", "cmu", "--split", "test",
+            "--workers", 1, "--quiet", "jitter.shift_px=0", "jitter.scale=[1,1]"]
     for args in (base + ["--out", tmp_path / "clean"], base + list(DETECTOR_NOISE) + ["--out", tmp_path / "noisy"],
                  ["eval", "default", f"subjects={tmp_path / 'clean'}", f"subjects_noisy={tmp_path / 'noisy'}",
                   "--json", tmp_path / "eval.json"]):

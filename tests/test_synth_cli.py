@@ -199,6 +199,20 @@ def test_override_sets_the_typed_field_and_reaches_the_shards(tmp_path):
     assert c["noise"]["detector"]["clean_prob"] == 0.25 and c["source"]["duration_s"] == [1.0, 3.0]
 
 
+def test_override_paths_start_at_home_and_are_made_absolute(tmp_path, monkeypatch):
+    """A key.sub=value word gets no ~ expansion from the shell: the config's paths get it here."""
+    from tools.cli import build_parser
+    from tools.cmd_generate import build_config
+
+    monkeypatch.setenv("HOME", str(tmp_path))
+    np.save(tmp_path / "reg.npy", np.zeros((17, 4)))
+    args = build_parser().parse_args(["generate", "--out", "unused", "body.keypoint_regressor=~/reg.npy",
+                                      "background_dir=~/missing"])
+    cfg = build_config(args)
+    assert cfg.body.keypoint_regressor == str(tmp_path / "reg.npy")
+    assert cfg.background_dir == "~/missing"  # as before: a path that does not exist stays as given
+
+
 @pytest.mark.parametrize("override, message", [
     ("noise.detector.jiter_scale=2", "unknown config key 'noise.detector.jiter_scale' "
                                      "(did you mean 'noise.detector.jitter_scale'?); valid keys of noise.detector: "),
@@ -244,6 +258,7 @@ def test_help_lists_every_key_with_its_dataclass_default(capsys):
         assert "\n" + line in text, line
     assert "share of samples left exact with confidence 1" in text  # the field's help, from its metadata
     assert "--yaw" not in text and "--detector-clean" not in text and "--detector-noise" in text
+    assert "--model" in text and "--num-samples" in text
 
 
 # ---- procedural: the recipe's statistics ---------------------------------------------

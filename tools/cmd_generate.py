@@ -21,14 +21,15 @@ EXTRA_OF_MODULE = {"cv2": "render"}
 
 #: flag dest -> config key: the settings users reach for most; every other key is an override
 FLAG_KEYS = {
-    "num_samples": "num_samples", "seed": "seed", "source": "source.kind", "split": "source.split",
-    "amass_root": "source.amass_root", "motion_file": "source.motion_file", "bvh_root": "source.bvh_root",
-    "noise_model": "noise.model",
+    "model": "body.model", "num_samples": "num_samples", "seed": "seed", "source": "source.kind",
+    "split": "source.split", "amass_root": "source.amass_root", "motion_file": "source.motion_file",
+    "bvh_root": "source.bvh_root", "noise_model": "noise.model",
 }
 #: a source's path alone (source.kind not given) means that source
 KIND_OF_PATH = {"source.amass_root": "amass", "source.motion_file": "motion-file", "source.bvh_root": "bvh"}
 #: paths are part of the dataset's identity: made absolute (when they exist), so that a rerun from
-#: another folder resumes the same dataset instead of refusing a "different" one
+#: another folder resumes the same dataset instead of refusing a "different" one; a leading ~ is the
+#: home folder, as the shell expands it in a flag's value but not in a key.sub=value word
 PATH_KEYS = ("source.amass_root", "source.motion_file", "source.bvh_root", "source.bvh_skeleton",
              "body.keypoint_regressor", "body.model", "background_dir")
 
@@ -72,6 +73,7 @@ def add_arguments(p):
     g.add_argument("--overwrite", action="store_true", help="delete shards and manifests already in --out")
     g.add_argument("--quiet", action="store_true", help="no progress bar")
     g = p.add_argument_group("common settings (each the config key named; the rest are key.sub=value)")
+    g.add_argument("--model", default=S, help="body.model: open (default) | model file | model folder")
     g.add_argument("--num-samples", type=_positive_int, default=S, help="num_samples (default: every subsampled "
                                                                         "frame once)")
     g.add_argument("--seed", type=_nonneg_int, default=S, help="seed (default 0)")
@@ -106,8 +108,10 @@ def build_config(args):
         section, _, name = key.rpartition(".")
         obj = getattr(cfg, section) if section else cfg
         value = getattr(obj, name, None)
-        if value and not (key == "body.model" and str(value).startswith("open")) and os.path.exists(value):
-            setattr(obj, name, os.path.abspath(value))
+        if value and not (key == "body.model" and str(value).startswith("open")):
+            path = os.path.expanduser(value)
+            if os.path.exists(path):
+                setattr(obj, name, os.path.abspath(path))
     validate(cfg)
     return cfg
 

@@ -2,7 +2,7 @@
 checkpoint's training sets (``training_command``) and the held-out sets (``tools.heldout_sets``),
 run by the demo, ``xformer eval --heldout``, ``tools.build_default_checkpoint`` and the benchmarks.
 
-Every setting beyond the size, seed and output folder is a ``key.sub=value`` override of the
+Every setting beyond the body model, size, seed and output folder is a ``key.sub=value`` override of the
 generation config (synth.config), so the argv reads as the config it makes.
 """
 from typing import List, Sequence
@@ -23,8 +23,8 @@ def generate_command(out, samples: int, seed: int, settings: Sequence[str] = (),
                      model: str = "open") -> List[str]:
     """``xformer generate`` argv of ``samples`` samples in ``out``: 2,048 samples a shard, quiet, then ``settings``
     (overrides, which a caller may extend with more)."""
-    return ["generate", "--workers", str(workers), "--quiet", "--out", str(out), "--num-samples", str(samples),
-            "--seed", str(seed), f"body.model={model}", "samples_per_shard=2048", *settings]
+    return ["generate", "--model", model, "--workers", str(workers), "--quiet", "--out", str(out),
+            "--num-samples", str(samples), "--seed", str(seed), "samples_per_shard=2048", *settings]
 
 
 def training_command(out, samples: int, source: str = "cmu", workers: int = 2, model: str = "open",
