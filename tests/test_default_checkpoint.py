@@ -47,7 +47,7 @@ def test_network_is_the_keypoint_mocap_recipe(shipped):
 
 def test_weights_load_as_stored_and_the_inference_form_gives_the_networks_outputs(shipped):
     from train.model.inference import fast_inference
-    from train.weights import load_task
+    from train.tasks.weights import load_task
 
     model = load_task("default").task.model
     state = model.state_dict()

@@ -6,7 +6,6 @@ import pytest
 import torch
 from torch import nn
 
-from train.tasks.hierarchy_cache import build_mesh_hierarchy
 from train.model import KeypointInference, XFormer, XFormerInference, get_config, synthetic_body_assets
 from train.model.attention import FeedForward, MultiHeadAttention, SelfAttentionLayer
 from train.model.config import XFormerConfig
@@ -14,6 +13,7 @@ from train.model.inference import fast_inference
 from train.model.lifter import LifterConfig, MLPLifter
 from train.model.tokens import ImageTokenizer, grid_coordinates
 from train.model.xformer_block import CrossModalLayer
+from train.tasks.hierarchy_cache import build_mesh_hierarchy
 
 torch.set_num_threads(1)
 

@@ -19,10 +19,7 @@ import pytest
 
 from smpl_layer import BodyModel
 from smpl_layer.rotations import axis_angle_to_matrix, euler_to_matrix, matrix_to_euler_zyx
-from synth.motion.bvh.reader import read_bvh
-from synth.motion.bvh.skeletons import detect
 from synth.geometry import CANONICAL, canonical_transform
-from synth.motion.bvh.kinematics import euler_matrices
 from synth.motion.bvh.reader import read_bvh
 from synth.motion.bvh.skeletons import detect
 from train.data.keypoint_files import KeypointFileError, read_keypoint_file, select_persons

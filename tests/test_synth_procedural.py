@@ -4,7 +4,6 @@ import pytest
 
 from smpl_layer.rotations import axis_angle_to_matrix, euler_xyz_quat
 from synth.config import PRIMITIVES
-from smpl_layer.rotations import euler_xyz_quat
 from synth.motion.procedural import ProceduralSource, limits, skeleton
 from synth.motion.procedural.source import perturbation
 

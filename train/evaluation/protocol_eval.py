@@ -20,7 +20,6 @@ import torch
 
 from train.data.collate import collate, move_to
 from train.data.spin_npz import J17_FROM_SPIN24, LSP14_FROM_SPIN24, PELVIS, SpinNpzSource, group_rows, name_mapping
-from train.model.inference import fast_inference
 from train.evaluation.protocols import (
     H36M_FRONTAL_CAMERA,
     LSP14_NAMES,
@@ -31,6 +30,7 @@ from train.evaluation.protocols import (
     protocol_metrics,
     vertex_errors,
 )
+from train.model.inference import fast_inference
 
 __all__ = ["ProtocolOptions", "evaluate_protocol", "ProtocolError"]
 
