@@ -13,7 +13,6 @@ import hashlib
 import json
 import os
 import re
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any, Callable, Dict, Iterable, List, Optional, Tuple, Union
 
@@ -21,9 +20,9 @@ import numpy as np
 
 from smpl_layer.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 
-from ..atomic_io import write_atomic
 from ..geometry import Z_UP_TO_Y_UP
 from . import npz_rows
+from .scan_cache import scan_files, sequences_of
 from .source import Motion, MotionSource, SequenceInfo, Skipped
 
 # pose-vector width -> (layout, start of the left index1 joint, start of the right index1 joint)
@@ -255,31 +254,11 @@ class AmassSource(MotionSource):
 
     def _scan(self, cache_path, workers, log):
         files = [f for f in find_files(self.root) if self._selected(f)]
-        stats = {f: os.stat(os.path.join(self.root, f)) for f in files}
-        cache = _read_cache(cache_path)
-        todo = [f for f in files if _stamp(stats[f]) != cache.get(f, {}).get("stamp")]
-        if todo:
-            if log:
-                log(f"checking {len(todo)} AMASS file(s) under {self.root} ({len(files) - len(todo)} cached)")
-            jobs = [(self.root, f) for f in todo]
-            if workers > 1 and len(todo) > 8:
-                with ProcessPoolExecutor(workers, mp_context=_spawn()) as ex:
-                    results = list(ex.map(_scan_one, jobs, chunksize=16))
-            else:
-                results = [_scan_one(j) for j in jobs]
-            for rel, info, reason in results:
-                cache[rel] = {"stamp": _stamp(stats[rel]), "info": info, "reason": reason}
-            _write_cache(cache_path, {f: cache[f] for f in files})
-        seqs, skipped = [], []
-        for f in files:
-            c = cache[f]
-            if c["info"] is None:
-                skipped.append(Skipped(f, c["reason"]))
-            else:
-                i = c["info"]
-                seqs.append(SequenceInfo(f, i["num_frames"], i["fps"], i["gender"],
-                                         {"subset": canonical_subset(f.split("/")[0]), "width": i["width"]}))
-        return seqs, skipped
+        cache = scan_files(self.root, files, _scan_one, lambda f: (self.root, f), cache_path, workers=workers,
+                           log=log, label="AMASS")
+        return sequences_of(cache, lambda f, i: SequenceInfo(
+            f, i["num_frames"], i["fps"], i["gender"],
+            {"subset": canonical_subset(f.split("/")[0]), "width": i["width"]}))
 
     def sequences(self) -> List[SequenceInfo]:
         return self._seqs
@@ -313,28 +292,3 @@ class AmassSource(MotionSource):
         return {"kind": self.kind, "root": self.root, "split": self.split,
                 "sequences": hashlib.sha256(json.dumps(
                     [(s.name, s.num_frames, s.fps) for s in self._seqs]).encode()).hexdigest()}
-
-
-def _stamp(st):
-    return [st.st_size, st.st_mtime_ns]
-
-
-def _spawn():
-    import multiprocessing
-    return multiprocessing.get_context("spawn")
-
-
-def _read_cache(path):
-    if not path or not os.path.exists(path):
-        return {}
-    try:
-        with open(path) as f:
-            return json.load(f)
-    except (OSError, ValueError):
-        return {}  # a damaged cache is only a slower start
-
-
-def _write_cache(path, cache):
-    if not path:
-        return
-    write_atomic(path, json.dumps(cache))

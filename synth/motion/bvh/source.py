@@ -10,13 +10,12 @@ the generator samples one per sequence for the open model, as for AMASS.
 import hashlib
 import json
 import os
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Callable, List, Optional, Union
 
 import numpy as np
 
-from ..amass import _read_cache, _spawn, _stamp, _write_cache
+from ..scan_cache import scan_files, sequences_of
 from ..source import Motion, MotionSource, SequenceInfo, Skipped
 from .load import load_bvh_smpl
 from .reader import BvhError
@@ -71,34 +70,10 @@ class BvhSource(MotionSource):
 
     def _scan(self, cache_path, workers, log):
         files = find_bvh_files(self.root)
-        stats = {f: os.stat(os.path.join(self.root, f)) for f in files}
-        cache = _read_cache(cache_path)
-        if cache.get("skeleton") != self._key:
-            cache = {"skeleton": self._key, "files": {}}
-        known = cache["files"]
-        todo = [f for f in files if _stamp(stats[f]) != known.get(f, {}).get("stamp")]
-        if todo:
-            if log:
-                log(f"checking {len(todo)} BVH file(s) under {self.root} ({len(files) - len(todo)} cached)")
-            jobs = [(self.root, f, self.skeleton) for f in todo]
-            if workers > 1 and len(todo) > 4:
-                with ProcessPoolExecutor(workers, mp_context=_spawn()) as ex:
-                    results = list(ex.map(_scan_one, jobs))
-            else:
-                results = [_scan_one(j) for j in jobs]
-            for rel, info, reason in results:
-                known[rel] = {"stamp": _stamp(stats[rel]), "info": info, "reason": reason}
-            _write_cache(cache_path, {"skeleton": self._key, "files": {f: known[f] for f in files}})
-        seqs, skipped = [], []
-        for f in files:
-            c = known[f]
-            if c["info"] is None:
-                skipped.append(Skipped(f, c["reason"]))
-            else:
-                i = c["info"]
-                seqs.append(SequenceInfo(f, i["num_frames"], i["fps"], "neutral",
-                                         {"first_frame": i["first_frame"], "skeleton": i["skeleton"]}))
-        return seqs, skipped
+        known = scan_files(self.root, files, _scan_one, lambda f: (self.root, f, self.skeleton), cache_path,
+                           key=self._key, workers=workers, min_parallel=4, log=log, label="BVH")
+        return sequences_of(known, lambda f, i: SequenceInfo(
+            f, i["num_frames"], i["fps"], "neutral", {"first_frame": i["first_frame"], "skeleton": i["skeleton"]}))
 
     def sequences(self) -> List[SequenceInfo]:
         return self._seqs
