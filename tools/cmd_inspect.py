@@ -143,17 +143,21 @@ def run(args):
     cols = _columns(samples[0], faces is not None)
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     from PIL import Image
+
+    from synth.atomic_io import atomic_open
     if fmt == "png":
         title = f"{os.path.basename(os.path.abspath(args.path))}: {len(ds)} samples, crop {crop}"
         img = contact_sheet.sheet(samples, cols, names, kset, crop, panel, faces, title=title)
-        Image.fromarray(img).save(args.out, format="PNG")
+        with atomic_open(args.out, "wb") as f:
+            Image.fromarray(img).save(f, format="PNG")
         print(f"wrote {args.out} ({img.shape[1]}x{img.shape[0]}, {len(samples)} samples: {idx})")
     else:
         frames = [contact_sheet.frame_strip(s, cols, names, kset, crop, panel, faces)
                   for s in progress_bar(samples, desc="frames", unit="frame", enabled=not args.quiet)]
         ims = [Image.fromarray(f) for f in frames]
-        ims[0].save(args.out, format="GIF", save_all=True, append_images=ims[1:],
-                    duration=int(round(1000 / args.fps)), loop=0)
+        with atomic_open(args.out, "wb") as f:
+            ims[0].save(f, format="GIF", save_all=True, append_images=ims[1:],
+                        duration=int(round(1000 / args.fps)), loop=0)
         print(f"wrote {args.out} ({frames[0].shape[1]}x{frames[0].shape[0]}, {len(frames)} frames of "
               f"one sequence: samples {idx[0]}-{idx[-1]})")
     return 0

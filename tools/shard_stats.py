@@ -74,10 +74,9 @@ def report(stats, top_sources=20):
 
 def figure(arrays, stats, crop, keypoint_names, sources, path, title=None, top_sources=20):
     """Write the histograms to ``path`` (PNG, FIGSIZE * DPI pixels)."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from train.evaluation.figures import pyplot, save_figure
 
+    plt = pyplot()
     fig, axes = plt.subplots(2, 3, figsize=FIGSIZE, dpi=DPI)
     ax = axes[0, 0]
     rot = np.degrees(np.asarray(arrays["global_rotation"], np.float64))
@@ -128,5 +127,4 @@ def figure(arrays, stats, crop, keypoint_names, sources, path, title=None, top_s
 
     fig.suptitle(title or f"{stats['num_samples']} samples", fontsize=12)
     fig.tight_layout(rect=(0, 0, 1, 0.97))
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
+    save_figure(fig, path, dpi=DPI)

@@ -13,9 +13,11 @@ def pyplot():
 
 
 def save_figure(fig, path, dpi=100):
-    """Write ``fig`` to ``path`` (parents created), close it, return the path."""
+    """Write ``fig`` to ``path`` atomically (parents created; format from the suffix), close it, return the path."""
+    from synth.atomic_io import atomic_open
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=dpi)
+    with atomic_open(path, "wb") as f:
+        fig.savefig(f, format=path.suffix.lstrip(".").lower() or "png", dpi=dpi)
     pyplot().close(fig)
     return path
