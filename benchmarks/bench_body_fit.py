@@ -10,7 +10,12 @@ its regressed pelvis), PA-PVE, MPJPE, PA-MPJPE, faces turned > 90 deg against th
 the 99th percentile of |log edge-length ratio| over all edges, and the fit's time per body
 (batch of all samples, one thread).  Rows: the network's up-sampled mesh and its coarse levels,
 then :func:`smpl_layer.body_fit.fit_body` variants (``--variants`` adds more: Python dict
-literals of ``FitConfig`` fields plus ``level`` and ``twist``).
+literals of ``FitConfig`` fields plus ``level``, ``twist`` and ``twist_quantiles`` / ``twist_margin``,
+the motion set's twist range they limit to).  ``--breakdown`` adds, for SMPL-24
+bodies, where the turned faces and stretched edges of the network's mesh and of the default fit lie
+(body parts by largest skinning weight) and, from the shards' true pose and betas, what causes
+them: the default fit with the true betas, the true pose, the true local rotations of one part,
+the true twist of the hands.
 """
 from __future__ import annotations
 
@@ -83,6 +88,96 @@ def surface_row(label, v, j, gt_v, gt_j, root_row, faces, edges, dt=None):
           + (f"{dt * 1e3:8.2f}" if dt is not None else ""), flush=True)
 
 
+#: body parts of SMPL-24 joints for --breakdown
+PARTS = {"hands": [20, 21, 22, 23], "forearms": [18, 19], "upper arms": [16, 17], "feet": [7, 8, 10, 11],
+         "shins": [4, 5], "thighs": [1, 2], "torso": [0, 3, 6, 9, 13, 14], "head, neck": [12, 15]}
+
+
+def shard_params(shards: str, gt_v: np.ndarray):
+    """The shards' true pose (B, 72) and betas (B, S) in the loader's order (checked on the vertices), or None."""
+    import h5py
+
+    pose, betas, verts = [], [], []
+    for f in sorted(Path(shards).glob("*.h5")):
+        with h5py.File(f, "r") as h:
+            if "pose" not in h or "betas" not in h:
+                return None
+            pose.append(h["pose"][:]), betas.append(h["betas"][:]), verts.append(h["vertices"][:, :8])
+    verts = np.concatenate(verts).astype(np.float32) if verts else np.zeros((0, 8, 3), np.float32)
+    if verts.shape[0] != gt_v.shape[0] or not np.array_equal(verts, gt_v[:, :8]):
+        return None
+    return np.concatenate(pose), np.concatenate(betas)
+
+
+def part_table(label, v, gt_v, root_row, faces, edges, weights, max_log_ratio=0.35):
+    """Per body part: its share of the faces, of the turned faces, turned % within it; its share of the
+    edges, of the edges with |log length ratio| > max_log_ratio, and its edges' 99th percentile."""
+    import torch
+
+    from train.evaluation.metrics import edge_log_ratio, face_normals
+
+    def centre(x):
+        return x - np.einsum("v,bvc->bc", root_row, x.astype(np.float64))[:, None].astype(np.float32)
+
+    v, g = torch.from_numpy(centre(v)), torch.from_numpy(centre(gt_v))
+    turned = []
+    for s in range(0, len(v), 64):
+        n_p, n_g = face_normals(v[s:s + 64], faces), face_normals(g[s:s + 64], faces)
+        turned.append((((n_p * n_g).sum(-1) < 0) & (torch.linalg.norm(n_g, dim=-1) > 1e-12)).numpy())
+    turned = np.concatenate(turned)
+    ratio = edge_log_ratio(v, g, edges).numpy()
+    big = ratio > max_log_ratio
+    f_part = weights[faces.numpy()].sum(1).argmax(1)
+    e_part = weights[edges.numpy()].sum(1).argmax(1)
+    print(f"  {label}: {turned.mean() * 100:.2f} % faces turned, {big.mean() * 100:.2f} % edges > {max_log_ratio}")
+    print(f"  {'part':12s}{'faces%':>8s}{'of turned%':>11s}{'turned%':>9s}{'edges%':>8s}{'of >.35%':>9s}{'edge99':>8s}")
+    for name, js in PARTS.items():
+        fm, em = np.isin(f_part, js), np.isin(e_part, js)
+        of_turned = turned[:, fm].sum() / max(turned.sum(), 1) * 100
+        of_big = big[:, em].sum() / max(big.sum(), 1) * 100
+        print(f"  {name:12s}{fm.mean() * 100:8.1f}{of_turned:11.1f}{turned[:, fm].mean() * 100:9.2f}"
+              f"{em.mean() * 100:8.1f}{of_big:9.1f}{np.percentile(ratio[:, em], 99):8.3f}", flush=True)
+
+
+def breakdown(body, z, pose, betas, truth, root_row, faces, edges):
+    """--breakdown: the part tables, then rows of the default fit with parts of the truth put in."""
+    from smpl_layer.body_fit import bone_axes, twist_from_axis_angle
+    from smpl_layer.rotations import axis_angle_to_matrix, matrix_to_axis_angle
+
+    weights = np.asarray(body.weights, np.float64)
+    print("where the errors lie (parts by largest skinning weight)")
+    part_table("network: up-sampled mesh", z["full"], z["gt_v"], root_row, faces, edges, weights)
+    fitted = body(pose.astype(np.float32), betas.astype(np.float32))
+    part_table("default fit", fitted.vertices, z["gt_v"], root_row, faces, edges, weights)
+    if truth is None:
+        print("(the shards hold no pose and betas in the loader's order: no causes)")
+        return
+    t_pose, t_betas = truth[0].astype(np.float64), truth[1][:, :betas.shape[1]].astype(np.float64)
+    print("what causes them: the default fit with part of the truth put in")
+    J = body.num_joints
+    fp, tp = pose.reshape(-1, J, 3), t_pose.reshape(-1, J, 3)
+    rows = {"with the true betas": (pose, t_betas), "the true pose, the fit's betas": (t_pose, betas)}
+    for name, js in PARTS.items():
+        p = fp.copy()
+        p[:, js] = tp[:, js]
+        rows[f"true local rotations: {name}"] = (p.reshape(len(p), -1), betas)
+    jt = np.asarray(body.J_regressor, np.float64) @ np.asarray(body.v_template, np.float64)
+    axes = bone_axes(jt, np.asarray(body.parents))
+    js = np.array(PARTS["hands"])
+    d = (twist_from_axis_angle(tp, axes) - twist_from_axis_angle(fp, axes))[:, js]
+    R = axis_angle_to_matrix(fp[:, js]) @ axis_angle_to_matrix(d[..., None] * axes[js])
+    p = fp.copy()
+    p[:, js] = matrix_to_axis_angle(R)
+    rows["true twist (fit's swing): hands"] = (p.reshape(len(p), -1), betas)
+    R = axis_angle_to_matrix(tp[:, js]) @ axis_angle_to_matrix(-d[..., None] * axes[js])
+    p = fp.copy()
+    p[:, js] = matrix_to_axis_angle(R)
+    rows["true swing (fit's twist): hands"] = (p.reshape(len(p), -1), betas)
+    for label, (p, b) in rows.items():
+        out = body(p.astype(np.float32), b.astype(np.float32))
+        surface_row(label[:35], out.vertices, out.joints, z["gt_v"], z["gt_j"], root_row, faces, edges)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("shards", help="a folder of held-out shards (xformer generate --split val)")
@@ -90,6 +185,8 @@ def main(argv=None):
     ap.add_argument("--render", help="write a PNG here: the truth, the network's mesh and the default fit "
                                      "(rows) of --render-samples, front and side views")
     ap.add_argument("--render-samples", default="0,137,402,650")
+    ap.add_argument("--breakdown", action="store_true",
+                    help="also where the default fit's turned faces and stretched edges lie, and their causes")
     ap.add_argument("--variants", nargs="*", default=[],
                     help="more fit variants as dict literals, e.g. \"{'level': 2, 'iterations': 3, 'twist': True}\"")
     a = ap.parse_args(argv)
@@ -125,6 +222,7 @@ def main(argv=None):
     joints = z["joints"] - z["joints"][:, :1]
     twist = tuple(map(tuple, motion_twist_limits(body).tolist()))
     variants = dict(VARIANTS)
+    default_fit = None
     for text in a.variants:
         variants[text] = ast.literal_eval(text)
     for label, kw in variants.items():
@@ -132,15 +230,22 @@ def main(argv=None):
         lvl = kw.pop("level", 2)
         if kw.pop("twist", False):
             kw["twist_limits"] = twist
+        if "twist_quantiles" in kw or "twist_margin" in kw:  # limits from other quantiles of the motion set
+            q, m = kw.pop("twist_quantiles", (0.5, 99.5)), kw.pop("twist_margin", 10.0)
+            kw["twist_limits"] = tuple(map(tuple, motion_twist_limits(body, quantiles=q, margin_deg=m).tolist()))
         plan = FitPlan(body, h.select_full[lvl], FitConfig(**kw))
         t = time.perf_counter()
         pose, betas, _ = fit_body(plan, joints, targets[lvl])
         dt = (time.perf_counter() - t) / len(joints)
         out = body(pose.astype(np.float32), betas.astype(np.float32))
         surface_row(label, out.vertices, out.joints, z["gt_v"], z["gt_j"], root_row, faces, edges, dt)
+        if label.startswith("default") and a.breakdown and body.num_joints == len(sum(PARTS.values(), [])):
+            default_fit = pose, betas
         if label.startswith("default") and a.render:
             idx = [int(i) for i in a.render_samples.split(",")]
             render_rows(a.render, [m[idx] for m in (z["gt_v"], z["full"], out.vertices)], body.faces, root_row)
+    if a.breakdown and default_fit is not None:
+        breakdown(body, z, *default_fit, shard_params(a.shards, z["gt_v"]), root_row, faces, edges)
 
 
 def render_rows(path, meshes, faces, root_row, size=256):
