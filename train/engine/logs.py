@@ -67,22 +67,19 @@ class RunLogger:
             self.tb_error = str(e)
 
     def log_train(self, step: int, row: Dict):
-        if not self.enabled:
-            return
-        self.train.write(dict(step=step, **row))
-        if self.tb:
-            for k, v in row.items():
-                if isinstance(v, (int, float)):
-                    self.tb.add_scalar(f"train/{k}", v, step)
+        if self.enabled:
+            self._log("train", self.train, step, row)
 
     def log_val(self, step: int, row: Dict):
-        if not self.enabled:
-            return
-        self.val.write(dict(step=step, **row))
+        if self.enabled:
+            self._log("val", self.val, step, row)
+
+    def _log(self, tag: str, csv_log: CsvLog, step: int, row: Dict):
+        csv_log.write(dict(step=step, **row))
         if self.tb:
             for k, v in row.items():
                 if isinstance(v, (int, float)):
-                    self.tb.add_scalar(f"val/{k}", v, step)
+                    self.tb.add_scalar(f"{tag}/{k}", v, step)
 
     def close(self):
         if self.tb:
