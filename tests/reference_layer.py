@@ -4,8 +4,8 @@ bit (generated datasets depend on those bits), and benchmarks/bench_smpl.py time
 against it.
 
 It is the straightforward arithmetic the layer's speed-ups (fewer calls in Rodrigues and forward
-kinematics, reused scratch arrays, contiguous reductions) must reproduce: the layer as it was
-before them, kept verbatim. ``ReferenceLayer(model)`` poses a loaded ``BodyModel``'s arrays this
+kinematics, reused scratch arrays, contiguous reductions) must reproduce, written once per step
+with nothing fused or reused. ``ReferenceLayer(model)`` poses a loaded ``BodyModel``'s arrays this
 way, with its own per-model precomputation.
 """
 import numpy as np

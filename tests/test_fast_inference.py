@@ -94,9 +94,9 @@ def test_keypoint_network_and_its_inference_module(body, batch):
     conf = torch.rand(batch, 17)
     ref, got = plain_and_fast(net, None, kp, conf)
     assert_same([ref.joints, ref.vertices, ref.camera, ref.kp.vertices], [got.joints, got.vertices, got.camera,
-                                                                          got.kp.vertices], atol=1e-4)
-    joints, vertices, camera = plain_and_fast(KeypointInference(net), kp, conf)[1]
-    assert_same([ref.joints, ref.vertices, ref.camera], [joints, vertices, camera], atol=1e-4)
+                                                                          got.kp.vertices])
+    for out in plain_and_fast(KeypointInference(net), kp, conf):  # the wrapper's outputs, plain and converted
+        assert_same([ref.joints, ref.vertices, ref.camera], out)
 
 
 @pytest.mark.parametrize("batch", [1, 2])
@@ -108,7 +108,8 @@ def test_image_network_and_its_inference_module(body, batch):
     ref, got = plain_and_fast(net, images, None, None, None, None, False)
     assert_same([ref.joints, ref.vertices, ref.camera, ref.keypoints, ref.heatmaps, ref.offsets],
                 [got.joints, got.vertices, got.camera, got.keypoints, got.heatmaps, got.offsets], atol=1e-4)
-    assert_same(*plain_and_fast(XFormerInference(net), images), atol=1e-4)
+    for out in plain_and_fast(XFormerInference(net), images):  # the wrapper's outputs, plain and converted
+        assert_same([ref.joints, ref.vertices, ref.camera, ref.keypoints], out, atol=1e-4)
 
 
 def test_mlp_lifter_with_its_batchnorms_folded():

@@ -47,7 +47,7 @@ def _config(argv):
 
 def test_standard_sets_keep_their_dataset_identity(tmp_path):
     """The generate commands of the shipped checkpoint's data (tools.generate_commands) give the configs,
-    hence the datasets, they gave when they were flags; a noisy copy differs from its set in noise.model only."""
+    hence the datasets, of their recorded hashes; a noisy copy differs from its set in noise.model only."""
     from tools.generate_commands import POSE_VARIETY, training_command
 
     card = {"train": training_command(tmp_path / "train", 100000, "cmu", 2) + list(POSE_VARIETY)}

@@ -98,6 +98,8 @@ def test_the_reader_sees_every_kind_of_import(tmp_path, monkeypatch):
 
 def test_packages_exist():
     """A renamed package would make the rules above vacuous."""
-    for package in list(LIBRARIES) + ["tools", "train/model"]:
+    for package in list(LIBRARIES) + ["tools", "train/model", "train/data"]:
         assert len(modules(package)) >= 3, package
     assert modules("typed_config")
+    for name in ("train.config", "train.tasks.spec", "train.engine"):  # what train/data may not import
+        assert (ROOT / (name.replace(".", "/") + ".py")).exists() or (ROOT / name.replace(".", "/")).is_dir(), name

@@ -222,16 +222,16 @@ def test_bad_input_is_one_line_exit_2(trained, tmp_path, capsys):
 
 
 def test_default_checkpoint(trained, tmp_path, monkeypatch, capsys):
-    import train.engine.checkpoint as w
+    import train.engine.checkpoint as ck
     from tools.cli import main
 
     ann = write_coco_annotations(tmp_path / "ann.json", trained["persons"])
-    monkeypatch.setattr(w, "DEFAULT_CHECKPOINT", tmp_path / "missing" / "default.pt")
+    monkeypatch.setattr(ck, "DEFAULT_CHECKPOINT", tmp_path / "missing" / "default.pt")
     assert main(["predict", "--keypoints", str(ann), "--out", str(tmp_path / "x")]) == 2
     assert "no default checkpoint in this installation" in capsys.readouterr().err
     assert main(["eval", str(tmp_path / "h36m.npz"), "--protocol", "h36m-p1"]) == 2
     assert "no default checkpoint" in capsys.readouterr().err
-    monkeypatch.setattr(w, "DEFAULT_CHECKPOINT", trained["weights"])
+    monkeypatch.setattr(ck, "DEFAULT_CHECKPOINT", trained["weights"])
     assert main(["predict", "default", "--keypoints", str(ann), "--out", str(tmp_path / "d"), "--quiet"]) == 0
     assert "predicted 6 persons" in capsys.readouterr().out
 

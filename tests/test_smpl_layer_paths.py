@@ -1,7 +1,7 @@
 """Every path of the body layer against its plain reference implementation (tests/reference_layer.py).
 
-The layer was rearranged for speed (fewer calls in Rodrigues and forward kinematics,
-reused scratch arrays, contiguous reductions); the arithmetic was not. Generated
+The layer is arranged for speed (fewer calls in Rodrigues and forward kinematics, reused
+scratch arrays, contiguous reductions) with the reference's arithmetic. Generated
 datasets depend on that (the same seed must give the same bytes), so each path is
 checked to 1e-6 m and to the bit, at batch sizes that hit every chunking case.
 """
@@ -18,10 +18,10 @@ from smpl_layer.rotations import axis_angle_to_matrix
 TOL = 1e-6  # metres
 
 
-def _same(new, old):
-    assert new.dtype == old.dtype and new.shape == old.shape
-    assert np.abs(new.astype(np.float64) - old).max() <= TOL
-    assert new.tobytes() == old.tobytes()  # the same bits: datasets generated before stay reproducible
+def _same(got, ref):
+    assert got.dtype == ref.dtype and got.shape == ref.shape
+    assert np.abs(got.astype(np.float64) - ref).max() <= TOL
+    assert got.tobytes() == ref.tobytes()  # the same bits: generated datasets stay reproducible
 
 
 @pytest.fixture(scope="module")
@@ -77,16 +77,16 @@ def test_rodrigues_equals_the_reference_implementation(rng):
     for dtype in (np.float64, np.float32):
         for shape in ((-1, 3), (2, -1, 3)):
             x = aa.astype(dtype).reshape(shape)
-            new, old = axis_angle_to_matrix(x), ref_axis_angle_to_matrix(x)
-            assert new.dtype == old.dtype == dtype
-            assert new.tobytes() == old.tobytes()
+            got, ref = axis_angle_to_matrix(x), ref_axis_angle_to_matrix(x)
+            assert got.dtype == ref.dtype == dtype
+            assert got.tobytes() == ref.tobytes()
 
 
 @pytest.mark.parametrize("name", ["smpl", "no_posedirs", "smplh"])
 @pytest.mark.parametrize("B", [1, 9, 65])
 def test_keypoints_with_the_mesh_in_one_call(models, name, B, rng):
     """``keypoint_set=``: with the mesh, the regressor applied to the returned vertices (what the
-    generator stored before: the same bits); without it, the subset path of ``keypoints``."""
+    generator stores: the same bits); without it, the subset path of ``keypoints``."""
     m = models[name]
     ref = ReferenceLayer(m)
     pose, betas, trans = _inputs(rng, m, B)

@@ -160,7 +160,7 @@ def test_open_model_default(tmp_path, amass_root):
     (["--source", "amass"], "amass_root"),
     (["--amass-root", "/nonexistent/amass"], "not a folder"),
     (["--frobnicate"], "unrecognized"),
-    (["--yaw", "-10", "10"], "unrecognized arguments: --yaw"),  # a removed flag: the key is rotation.yaw_deg
+    (["--yaw", "-10", "10"], "unrecognized arguments: --yaw"),  # not a flag: the key is rotation.yaw_deg
 ])
 def test_bad_arguments_exit_2(tmp_path, model, args, needle):
     overrides = [a for a in args if "=" in a]
@@ -210,7 +210,7 @@ def test_override_paths_start_at_home_and_are_made_absolute(tmp_path, monkeypatc
                                       "background_dir=~/missing"])
     cfg = build_config(args)
     assert cfg.body.keypoint_regressor == str(tmp_path / "reg.npy")
-    assert cfg.background_dir == "~/missing"  # as before: a path that does not exist stays as given
+    assert cfg.background_dir == "~/missing"  # a path that does not exist stays as given
 
 
 @pytest.mark.parametrize("override, message", [

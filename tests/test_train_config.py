@@ -141,3 +141,13 @@ def test_network_and_loss_round_trip_through_a_checkpoint(tmp_path):
     again.model.load_state_dict(ck["model"])
     assert again.xcfg == cfg.model.xformer and again.loss_fn.weights == cfg.loss.weights
     assert config_from_dict(ck["config"]) == cfg
+
+
+@pytest.mark.parametrize("kind", ["xformer", "lifter"])
+def test_a_spec_without_the_network_config_is_refused_by_name(kind):
+    """A spec that names a preset and its changed fields, not the whole network config, is refused."""
+    from train.tasks.spec import build_task
+
+    old = {"kind": kind, "config": "keypoint-only", "overrides": {"d_model": 16}, "body_model": "open"}
+    with pytest.raises(ConfigError, match=f"model spec: no '{kind}' section .*written by an older version"):
+        build_task(old)
