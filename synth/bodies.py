@@ -50,6 +50,6 @@ def load_bodies(spec: str, gendered: bool = True, keypoints: str = "coco17",
             except ValueError as e:
                 raise BodyModelError(str(e)) from e
         elif keypoints not in m.keypoint_sets:
-            hint = " (pass a (K, V) regressor .npy with --keypoint-regressor)"
+            hint = " (pass a (K, V) regressor .npy with body.keypoint_regressor=FILE.npy)"
             raise BodyModelError(f"{m.path}: keypoint set {keypoints!r} is not in the model file{hint}")
     return Bodies(models, keypoints, is_open)

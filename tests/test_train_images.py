@@ -1,4 +1,4 @@
-"""Image shards (`xformer generate --images rgb`) as a source, and a short mixed image + MoCap run."""
+"""Image shards (`xformer generate images=rgb`) as a source, and a short mixed image + MoCap run."""
 import csv
 import os
 import subprocess

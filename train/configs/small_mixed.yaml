@@ -1,5 +1,5 @@
 # Ours-Small (MobileNetV3-Small, N_f=0 N_c=1 N_b=0 N_x=1): image shards (RGB crops with
-# labels, e.g. `xformer generate --images rgb`, or converted real data) mixed with MoCap.
+# labels, e.g. `xformer generate images=rgb`, or converted real data) mixed with MoCap.
 #   xformer train --config small_mixed --data images=data/images:0.5 mocap=data/mocap/train:0.5 \
 #       --val images=data/images_val
 # Initialise the keypoint side from a keypoint_mocap run with model.init_from=RUN/checkpoints/best.pt

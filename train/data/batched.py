@@ -171,7 +171,7 @@ class MocapArrays:
                                 else np.searchsorted(cols, self.vertex_mirror[self.vertex_index]))
         self.sequence_names: List[str] = []
         if cols is not None and not _all_have_vertices(h5py, ds.shards):
-            cols = None  # joints-only shards (`--vertices none`): the samples carry no mesh
+            cols = None  # joints-only shards (`vertices=none`): the samples carry no mesh
         left = self.n
         for shard in ds.shards:
             if left <= 0:

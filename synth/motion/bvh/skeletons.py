@@ -127,7 +127,7 @@ def load_yaml_map(path: str) -> SkeletonMap:
 
 
 def skeleton_spec(spec: Union[str, SkeletonMap]) -> Union[str, SkeletonMap]:
-    """A ``--bvh-skeleton`` value -> "auto" or a SkeletonMap (built-in name or YAML path)."""
+    """A skeleton choice (``source.bvh_skeleton``) -> "auto" or a SkeletonMap (built-in name or YAML path)."""
     if isinstance(spec, SkeletonMap):
         return spec
     spec = str(spec)
@@ -147,7 +147,7 @@ def detect(path: str, names: Iterable[str]) -> SkeletonMap:
         if set(m.joints.values()) <= have:
             return m
     raise BvhError(f"{path}: the joint names ({', '.join(list(names)[:6])}, ...) match no built-in skeleton "
-                   f"map ({', '.join(BUILTIN)}); pass a YAML skeleton map (--bvh-skeleton FILE.yaml)")
+                   f"map ({', '.join(BUILTIN)}); pass a YAML skeleton map (source.bvh_skeleton=FILE.yaml)")
 
 
 def resolve(spec: Union[str, SkeletonMap], path: str, names: Iterable[str]) -> SkeletonMap:
