@@ -10,11 +10,10 @@ import hashlib
 import json
 import math
 import os
-import typing
 from dataclasses import dataclass, field
 from typing import Any, Dict, List, Mapping, Optional, Tuple, Union
 
-from typed_config import OMIT_DEFAULT, ConfigError, coerce, from_dict, setting, to_dict, unknown_key, yaml_error
+from typed_config import OMIT_DEFAULT, ConfigError, from_dict, setting, to_dict, yaml_error
 
 from .detector_noise import TYPES as KEYPOINT_TYPES
 from .detector_noise import default_rates
@@ -186,17 +185,6 @@ class GenerateConfig:
         cfg = from_dict(cls, data or {}, where)
         validate(cfg)
         return cfg
-
-    def replace(self, dotted: str, value: Any) -> None:
-        """Set ``section.key`` (or ``key``) from an override, coerced to the field's type."""
-        parts = dotted.split(".")
-        obj = self
-        for p in parts[:-1]:
-            obj = getattr(obj, p)
-        hints = typing.get_type_hints(type(obj))
-        if parts[-1] not in hints:
-            raise unknown_key(type(obj), parts[-1], ".".join(parts[:-1]))
-        setattr(obj, parts[-1], coerce(hints[parts[-1]], value, dotted))
 
 
 def load_yaml(path: Union[str, os.PathLike]) -> GenerateConfig:

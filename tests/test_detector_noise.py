@@ -91,12 +91,11 @@ def swaps_only(scratch):
     return _isolated(scratch, "swaps", "noise.detector.jitter_scale=0", "noise.detector.miss_scale=0")
 
 
-def test_default_config_is_stored_as_before():
+def test_default_config_stores_no_detector_settings():
     d = GenerateConfig().to_dict()["noise"]
     assert "model" not in d and "detector" not in d  # configs (and shard bytes) of the paper's recipe unchanged
     c = GenerateConfig()
-    c.replace("noise.model", "detector")
-    c.replace("noise.detector.truncation_prob", 0.25)
+    c.noise.model, c.noise.detector.truncation_prob = "detector", 0.25
     back = GenerateConfig.from_dict(json.loads(c.to_json()))
     assert back == c and back.noise.detector.truncation_prob == 0.25 and back.hash != GenerateConfig().hash
 

@@ -66,10 +66,12 @@ def _run_locked(cfg, out, bodies, workers, job_index, job_count, strict, progres
     if overwrite:
         clear_outputs(out)
     clean_stale(out, log)
-    from ..motion.bvh.reader import BvhError
+    bad_map = ()  # a BVH source's skeleton map itself can be bad: nothing can be read
+    if cfg.source.kind == "bvh":  # imported only then: the BVH package is not small
+        from ..motion.bvh.reader import BvhError as bad_map
     try:
         source = build_source(cfg, bodies, out, workers, log)
-    except BvhError as e:  # the skeleton map itself is bad: nothing can be read
+    except bad_map as e:
         raise InputFilesError(str(e)) from None
     skipped = skipped_inputs(source, strict, warn)
     try:

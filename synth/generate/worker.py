@@ -40,7 +40,6 @@ _STATE = {}
 
 def init_worker(cfg_dict, source, plan, out_dir, counter):
     """The pool's initializer: this process's config, bodies, source, plan and shard attributes."""
-    os.environ["OPENBLAS_NUM_THREADS"] = "1"  # already set for the child; kept for clarity
     _opencv_one_thread()
     cfg = GenerateConfig.from_dict(cfg_dict)
     bodies = load_bodies(cfg.body.model, cfg.body.gendered, cfg.body.keypoints, cfg.body.keypoint_regressor)
@@ -114,10 +113,10 @@ def generate_shard(shard: int) -> Dict[str, object]:
     seq, frames = plan.locate(g)
     keys = R.sample_key(cfg.seed, g)
     used = np.unique(seq)
+    local = np.searchsorted(used, seq).astype(np.int32)
     seq_keys = None
     if cfg.noise.model == "detector":  # the per-sequence bias: one key per motion, by its name
-        seq_keys = R.sequence_key(cfg.seed, [plan.names[i] for i in used])[np.searchsorted(used, seq)]
-    local = np.searchsorted(used, seq).astype(np.int32)
+        seq_keys = R.sequence_key(cfg.seed, [plan.names[i] for i in used])[local]
     pose, trans, betas, genders = _motions(st, seq, frames)
     file_frames = np.empty_like(frames)
     for s in used:

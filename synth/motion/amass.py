@@ -21,7 +21,7 @@ import numpy as np
 from smpl_layer.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 
 from ..geometry import Z_UP_TO_Y_UP
-from . import npz_rows
+from . import npz_rows, scan_cache
 from .scan_cache import scan_files, sequences_of
 from .source import Motion, MotionSource, SequenceInfo, Skipped
 
@@ -74,14 +74,7 @@ def is_sequence_file(name: str) -> bool:
 
 def find_files(root: Union[str, os.PathLike]) -> List[str]:
     """Relative paths of the sequence files under ``root``, sorted (the plan's order)."""
-    root = Path(root)
-    out = []
-    for dirpath, dirnames, filenames in os.walk(root, followlinks=True):
-        dirnames.sort()
-        for f in filenames:
-            if is_sequence_file(f):
-                out.append(os.path.relpath(os.path.join(dirpath, f), root).replace(os.sep, "/"))
-    return sorted(out)
+    return scan_cache.find_files(root, is_sequence_file)
 
 
 class BadSequence(ValueError):

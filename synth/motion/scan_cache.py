@@ -8,17 +8,28 @@ another ``key`` (e.g. another BVH skeleton map).  A damaged cache is only a slow
 import json
 import os
 from concurrent.futures import ProcessPoolExecutor
-from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, Union
 
 from ..atomic_io import write_atomic
 from .source import SequenceInfo, Skipped
 
-__all__ = ["scan_files", "sequences_of"]
+__all__ = ["find_files", "scan_files", "sequences_of"]
 
 #: one file's entry: its stamp, what the scan found (None: unusable) and why not
 Entry = Dict[str, Any]
 #: a scan of one file: job -> (relative path, info or None, reason or None)
 ScanOne = Callable[[tuple], Tuple[str, Optional[dict], Optional[str]]]
+
+
+def find_files(root: Union[str, os.PathLike], accept: Callable[[str], bool]) -> List[str]:
+    """Relative paths ('/'-separated) of the files under ``root`` whose name ``accept`` takes, sorted
+    (links followed)."""
+    out = []
+    for dirpath, dirnames, filenames in os.walk(root, followlinks=True):
+        dirnames.sort()
+        out += [os.path.relpath(os.path.join(dirpath, f), root).replace(os.sep, "/")
+                for f in filenames if accept(f)]
+    return sorted(out)
 
 
 def scan_files(root: str, files: Sequence[str], scan_one: ScanOne, job: Callable[[str], tuple],
@@ -36,8 +47,10 @@ def scan_files(root: str, files: Sequence[str], scan_one: ScanOne, job: Callable
             log(f"checking {len(todo)} {label} file(s) under {root} ({len(files) - len(todo)} cached)")
         for rel, info, reason in _scan(scan_one, [job(f) for f in todo], workers, min_parallel):
             known[rel] = {"stamp": stats[rel], "info": info, "reason": reason}
-        _write_cache(cache_path, {"key": key, "files": {f: known[f] for f in files}})
-    return {f: known[f] for f in files}
+    entries = {f: known[f] for f in files}
+    if todo:
+        _write_cache(cache_path, {"key": key, "files": entries})
+    return entries
 
 
 def sequences_of(entries: Dict[str, Entry], sequence: Callable[[str, dict], SequenceInfo]

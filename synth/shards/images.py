@@ -10,20 +10,12 @@ from typing import Union
 
 import numpy as np
 
-IMAGES = "images"
 VISIBILITY = "keypoint_visibility"
-FORMAT = "jpeg"
 DEFAULT_QUALITY = 92  # as xformer generate writes them
 OCCLUSION_M = 0.15  # a surface this much nearer than a keypoint hides it
 
 # COCO visibility codes
 NOT_IN_CROP, OCCLUDED, VISIBLE = 0, 1, 2
-
-
-def vlen_uint8() -> np.dtype:
-    """The h5py variable-length uint8 dtype the ``images`` dataset is stored with."""
-    import h5py
-    return h5py.vlen_dtype(np.dtype("uint8"))
 
 
 def encode_jpeg(rgb: np.ndarray, quality: int = DEFAULT_QUALITY) -> np.ndarray:

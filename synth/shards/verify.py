@@ -15,7 +15,17 @@ from ..atomic_io import sha256_file
 from ..config import GenerateConfig
 from ..recipe import project
 from .reader import read_attrs
-from .schema import DATASETS, FORMAT, MANIFEST, REQUIRED_ATTRS, SCHEMA_VERSION, SHARD_RE, expected_shape, shard_name
+from .schema import (
+    DATASETS,
+    FORMAT,
+    GENDER_CODES,
+    MANIFEST,
+    REQUIRED_ATTRS,
+    SCHEMA_VERSION,
+    SHARD_RE,
+    expected_shape,
+    shard_name,
+)
 
 REPROJECTION_TOL_PX = 1e-3
 MODEL_TOL_M = 1e-4
@@ -266,7 +276,7 @@ def _check_model(path, f, d, attrs, cfg, model, count, rep):
         return
     N = len(d["pose"])
     sel = np.unique(np.linspace(0, N - 1, min(N, count)).astype(int))
-    codes = {0: "neutral", 1: "male", 2: "female"}
+    codes = {v: k for k, v in GENDER_CODES.items()}
     worst = 0.0
     for code in np.unique(d["gender"][sel]):
         s = sel[d["gender"][sel] == code]

@@ -15,7 +15,7 @@ from typing import Callable, List, Optional, Union
 
 import numpy as np
 
-from ..scan_cache import scan_files, sequences_of
+from ..scan_cache import find_files, scan_files, sequences_of
 from ..source import Motion, MotionSource, SequenceInfo, Skipped
 from .load import load_bvh_smpl
 from .reader import BvhError
@@ -24,12 +24,7 @@ from .skeletons import SkeletonMap, skeleton_spec
 
 def find_bvh_files(root: Union[str, os.PathLike]) -> List[str]:
     """Relative paths ('/'-separated) of the ``*.bvh`` files under ``root``, sorted."""
-    out = []
-    for dirpath, dirnames, filenames in os.walk(root, followlinks=True):
-        dirnames.sort()
-        out += [os.path.relpath(os.path.join(dirpath, f), root).replace(os.sep, "/")
-                for f in filenames if f.lower().endswith(".bvh")]
-    return sorted(out)
+    return find_files(root, lambda name: name.lower().endswith(".bvh"))
 
 
 def skeleton_key(spec: Union[str, SkeletonMap]) -> str:
