@@ -100,7 +100,7 @@ def build_config(args):
         key, value = parse_override(text)
         given.pop(key, None)  # the later setting wins, and so does its place in the order
         given[key] = value
-    cfg = from_dict(GenerateConfig, set_keys(base, given))
+    cfg = from_dict(GenerateConfig, set_keys(base, given.items()))
     for key, kind in KIND_OF_PATH.items():
         if key in given and "source.kind" not in given and cfg.source.kind == "procedural":
             cfg.source.kind = kind

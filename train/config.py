@@ -48,7 +48,6 @@ __all__ = [
     "TrainLoopConfig",
     "RunConfig",
     "load_config",
-    "apply_overrides",
     "parse_data_spec",
     "config_to_dict",
     "config_from_dict",

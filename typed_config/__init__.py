@@ -7,7 +7,7 @@ key, say what was expected and suggest a near key.
 import dataclasses
 import difflib
 import typing
-from typing import Any, Dict, Iterator, List, Sequence, Tuple
+from typing import Any, Dict, Iterable, Iterator, List, Sequence, Tuple
 
 _TRUE, _FALSE = ("true", "yes", "1"), ("false", "no", "0")
 
@@ -194,20 +194,15 @@ def parse_override(text: str) -> Tuple[str, Any]:
 
 def apply_overrides(d: dict, overrides: Sequence[str]) -> dict:
     """A copy of the plain config dict ``d`` with ``key.sub=value`` strings applied (checked by ``from_dict``)."""
+    return set_keys(d, map(parse_override, overrides or []))
+
+
+def set_keys(d: dict, pairs: Iterable[Tuple[str, Any]]) -> dict:
+    """A copy of the plain config dict ``d`` with each (dotted key, value) set in turn."""
     import copy
 
     d = copy.deepcopy(d or {})
-    for o in overrides or []:
-        _set_path(d, *parse_override(o))
-    return d
-
-
-def set_keys(d: dict, values: Dict[str, Any]) -> dict:
-    """A copy of the plain config dict ``d`` with ``{dotted key: value}`` set (values already typed)."""
-    import copy
-
-    d = copy.deepcopy(d or {})
-    for key, value in values.items():
+    for key, value in pairs:
         _set_path(d, key, value)
     return d
 
