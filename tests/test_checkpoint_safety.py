@@ -19,6 +19,7 @@ from train.engine.checkpoint import (
     load_resume_state,
     model_spec,
     resolve_checkpoint,
+    resume_checkpoint,
     rng_state,
     save_checkpoint,
     set_rng_state,
@@ -111,6 +112,21 @@ def test_a_run_folder_means_one_checkpoint_to_every_reader(tmp_path):
     last.unlink()
     with pytest.raises(CheckpointError, match="a folder without checkpoints/best.pt"):
         load_checkpoint(run)
+
+
+def test_resuming_a_run_folder_means_its_latest_state(tmp_path):
+    """A resume continues the run's last.pt even where best.pt exists; a file is itself."""
+    run = tmp_path / "run"
+    for name in ("best.pt", "last.pt"):
+        save_checkpoint(run / "checkpoints" / name, {"step": 1})
+    assert resume_checkpoint(run) == run / "checkpoints" / "last.pt"
+    assert resume_checkpoint(run / "checkpoints" / "best.pt") == run / "checkpoints" / "best.pt"
+    flat = tmp_path / "flat"
+    save_checkpoint(flat / "last.pt", {"step": 1})  # last.pt directly in the folder
+    assert resume_checkpoint(flat) == flat / "last.pt"
+    (flat / "last.pt").unlink()
+    with pytest.raises(CheckpointError, match="nothing to resume: a folder without checkpoints/last.pt"):
+        resume_checkpoint(flat)
 
 
 def test_python_factory_spec_needs_trust(tmp_path):

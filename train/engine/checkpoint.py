@@ -31,8 +31,8 @@ import torch
 
 from synth.atomic_io import atomic_open
 
-__all__ = ["save_checkpoint", "load_checkpoint", "resolve_checkpoint", "DEFAULT_CHECKPOINT", "rng_state",
-           "set_rng_state", "CheckpointError", "model_spec", "newest_checkpoint", "load_model_state",
+__all__ = ["save_checkpoint", "load_checkpoint", "resolve_checkpoint", "resume_checkpoint", "DEFAULT_CHECKPOINT",
+           "rng_state", "set_rng_state", "CheckpointError", "model_spec", "newest_checkpoint", "load_model_state",
            "load_resume_state", "RESUME_KEYS"]
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "default.pt"
@@ -79,8 +79,8 @@ def resolve_checkpoint(arg) -> Path:
 
     ``xformer eval`` / ``export`` / ``predict``, :func:`load_checkpoint` and ``model.init_from``
     all go through here, so a run folder means the same file to each.  Resuming is the one
-    exception, and says so: it continues a run's latest state, so it names that file itself
-    (``checkpoints/last.pt``, or ``--resume auto``: the newest complete one).
+    exception: it continues a run's latest state (:func:`resume_checkpoint`, or ``--resume auto``:
+    the newest complete one).
     """
     if arg is None or str(arg) == "default":
         if not DEFAULT_CHECKPOINT.exists():
@@ -96,6 +96,18 @@ def resolve_checkpoint(arg) -> Path:
                     return cand
         raise CheckpointError(f"{p}: a folder without checkpoints/best.pt or checkpoints/last.pt")
     return p
+
+
+def resume_checkpoint(arg) -> Path:
+    """The file resuming a run reads: its latest state, not its best, so a run folder means
+    ``checkpoints/last.pt`` (or ``last.pt`` directly in the folder); a file is itself."""
+    p = Path(arg)
+    if not p.is_dir():
+        return p
+    for cand in (p / "checkpoints" / "last.pt", p / "last.pt"):
+        if cand.exists():
+            return cand
+    raise CheckpointError(f"{p}: nothing to resume: a folder without checkpoints/last.pt")
 
 
 def save_checkpoint(path, state: Dict[str, Any]) -> Path:

@@ -183,8 +183,7 @@ class Trainer:
         return path
 
     def _load(self, path) -> None:
-        if Path(path).is_dir():  # resuming continues a run's latest state, not its best (resolve_checkpoint)
-            path = Path(path) / "checkpoints" / "last.pt"
+        path = ckpt_io.resume_checkpoint(path)
         # CPU first: RNG states must stay CPU tensors; load_state_dict moves the rest to the model's device
         ck = ckpt_io.load_checkpoint(path, map_location="cpu", trust=self.trust_checkpoint)
         load_resume_state(path, ck, self.raw_model, self.optimizer, self.scheduler, self.scaler)

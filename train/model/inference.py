@@ -36,7 +36,7 @@ from .conv_bn import fold_batchnorm, pointwise_conv, pointwise_conv_contiguous, 
 from .gcn import SemGCN, graph_conv
 from .heads import BranchHead, positive_scale
 from .mobilenetv3 import SqueezeExcitation
-from .tokens import ImageTokenizer, TemplateTokens, fourier_features, grid_coordinates
+from .tokens import ImageTokenizer, TemplateTokens, grid_coordinates
 from .xformer_block import ModalitySwitch
 
 __all__ = ["fast_inference", "PRODUCT_ATTENTION_SCORES"]
@@ -263,9 +263,7 @@ class _TemplateTokens:
 
     def __init__(self, m: TemplateTokens):
         self.global_proj = _linear(m.global_proj)
-        coord = _linear(m.coord_proj)
-        octaves = m.octaves
-        self.positions = _KeptFor(lambda template: coord(fourier_features(template, octaves)))
+        self.positions = _KeptFor(m.positions)
 
     def __call__(self, global_feat: torch.Tensor, template: torch.Tensor) -> torch.Tensor:
         return self.global_proj(global_feat)[:, None, :] + self.positions(template)[None]
