@@ -3,7 +3,7 @@
 
 Prints bodies/s at each batch for the full mesh, joints only and the COCO keypoint
 subset, next to, all measured in the same run: smplx (torch CPU, one thread) on the
-same model, the layer's plain reference implementation, as it was before its speed-ups
+same model, the layer's plain reference implementation without its speed-ups
 (tests/reference_layer.py), and the limit the path is held to. Batch > 1: the compute limit, the single-core sgemm rate
 divided by the layer's FLOPs per body. Batch 1, full mesh: the memory limit, the bare
 pose-corrective product ``feature (1, P) @ posedirs (P, 3V)`` (it reads the whole
@@ -119,7 +119,7 @@ def main():
     n_sub = int(np.count_nonzero(np.any(model.keypoint_set("coco17").regressor != 0, axis=0)))
     sgemm, matvec, products = sgemm_call(), matvec_call(model, P, nb), products_call(model, 1 + P + nb)
     sgemm_flops = 2 * SGEMM_N ** 3
-    prev = ReferenceLayer(model)
+    reference = ReferenceLayer(model)
     f_full = flops_full(V, J, 1 + P + nb)
     f_sub = flops_full(n_sub, J, 1 + P + nb) + 2 * 17 * n_sub * 3
     print(f"model: V={V} J={J} posedirs={P} betas={nb}; keypoint subset {n_sub} vertices; "
@@ -128,8 +128,8 @@ def main():
           f"full mesh {f_full / 1e6:.2f} M, subset {f_sub / 1e6:.3f} M")
     what = f"feature (1, {P}) @ posedirs ({P}, {3 * V})" if P else f"shape blend (1, {1 + nb}) @ ({1 + nb}, {3 * V})"
     print(f"memory limit (batch 1, full mesh): bare {what}, float32, products/s")
-    print("each row times the layer, its previous implementation, smplx and the limit in interleaved rounds")
-    hdr = (f"{'path':<7} {'batch':>5} {'bodies/s':>10} {'previous':>9} {'smplx':>7} {'x smplx':>8} "
+    print("each row times the layer, its reference implementation, smplx and the limit in interleaved rounds")
+    hdr = (f"{'path':<7} {'batch':>5} {'bodies/s':>10} {'reference':>9} {'smplx':>7} {'x smplx':>8} "
            f"{'limit':>8} {'% limit':>8} {'GFLOP/s':>8} {'us/call saved':>13}")
     print(hdr)
     print("-" * len(hdr))
@@ -137,20 +137,20 @@ def main():
     for B in [int(b) for b in args.batches.split(",")]:
         pose = rng.normal(0, 0.4, (B, 3 * J)).astype(np.float32)
         betas = rng.normal(0, 1, (B, nb)).astype(np.float32)
-        ref = smplx_runner(model, arrays, pose, betas) or (lambda: None)
+        smplx_call = smplx_runner(model, arrays, pose, betas) or (lambda: None)
         smplx_rate = None
         rows = [
-            ("full", lambda: model(pose, betas), lambda: prev(pose, betas),
+            ("full", lambda: model(pose, betas), lambda: reference(pose, betas),
              (matvec, 1.0) if B == 1 else (sgemm, sgemm_flops / f_full)),
             ("joints", lambda: model(pose, betas, return_vertices=False),
-             lambda: prev(pose, betas, return_vertices=False), None),
+             lambda: reference(pose, betas, return_vertices=False), None),
             ("coco17", lambda: model.keypoints(pose, betas, keypoint_set="coco17"),
-             lambda: prev.keypoints(pose, betas, keypoint_set="coco17"),
+             lambda: reference.keypoints(pose, betas, keypoint_set="coco17"),
              None if B == 1 else (sgemm, sgemm_flops / f_sub)),
         ]
         for name, ours, before, limit in rows:
             with_floor = B == 1 and name == "full"
-            fns = [ours, before] + ([ref] if smplx_rate is None else []) + ([limit[0]] if limit else [])
+            fns = [ours, before] + ([smplx_call] if smplx_rate is None else []) + ([limit[0]] if limit else [])
             calls = best_rates(fns + ([products] if with_floor else []), 1, rounds=TIMING["rounds"])
             floor = calls.pop() if with_floor else None
             r, r0 = calls[0] * B, calls[1] * B
@@ -167,8 +167,8 @@ def main():
             if with_floor:
                 print(f"{'':<7} {'':>5} {floor:>10,.0f}  <- the call's blend and transform products alone: "
                       f"{100 * floor / cap:.1f}% of the limit, the layer at {100 * r / floor:.1f}% of them")
-    print("smplx: smplx.SMPL full forward (vertices + joints), torch CPU, 1 thread, no_grad; previous: the layer "
-          "before its speed-up, same path; us/call saved: previous minus ours, per call of the batch.")
+    print("smplx: smplx.SMPL full forward (vertices + joints), torch CPU, 1 thread, no_grad; reference: the plain "
+          "reference layer, same path; us/call saved: reference minus ours, per call of the batch.")
     print(f"load average at end {os.getloadavg()[0]:.2f}")
     if P == 0:
         print("this model has no pose correctives: smplx is given zero posedirs and still multiplies them.")

@@ -1,6 +1,6 @@
 """Imported first by the benchmarks: one BLAS / OpenMP thread, set before numpy or torch is
 imported (a core's rate, as each generation worker runs), and the repository and its tests/
-(model writers, the previous layer) on sys.path."""
+(model writers, the reference layer) on sys.path."""
 import os
 import sys
 from pathlib import Path

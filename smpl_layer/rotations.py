@@ -177,7 +177,7 @@ def euler_xyz(angles: np.ndarray) -> np.ndarray:
 
     Written out entry by entry: ~5x faster than two batched 3x3 products. The same rotation as
     ``euler_to_matrix(angles, "xyz")`` but other bits: the procedural source's collision checks
-    (and so its shards) were built on this one.
+    (and so its shards) depend on these bits.
     """
     angles = np.asarray(angles, np.float64)
     ca, cb, cc = np.cos(angles[..., 0]), np.cos(angles[..., 1]), np.cos(angles[..., 2])
@@ -266,7 +266,7 @@ def rotation_about(u: np.ndarray, angle: float) -> np.ndarray:
     """(3, 3) rotation by ``angle`` radians about unit axis u (3,).
 
     ``axis_angle_to_matrix(angle * u)`` up to the last bits (its products run in another
-    order): the BVH retargeting's shards were built on this one.
+    order): the BVH retargeting's shards depend on these bits.
     """
     K = np.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
     return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * (K @ K)
